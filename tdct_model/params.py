@@ -1,0 +1,252 @@
+"""The robot parameter object: one validated, immutable record loaded from YAML.
+
+Every number the model uses lives here, in SI units, with its derived section properties.
+Validation happens once, at construction, and names the bad field.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+__all__ = ["DEFAULT_PARAMS_FILE", "RobotParams", "load_params", "parse_override"]
+
+DEFAULT_PARAMS_FILE = Path(__file__).resolve().parent.parent / "config" / "tdct_paper.yaml"
+
+
+def _finite(name: str, value: Any) -> float:
+    try:
+        out = float(value)
+    except (TypeError, ValueError):
+        msg = f"{name} must be a number, got {value!r}"
+        raise ValueError(msg) from None
+    if not math.isfinite(out):
+        msg = f"{name} must be finite, got {value!r}"
+        raise ValueError(msg)
+    return out
+
+
+def _positive(name: str, value: Any) -> float:
+    out = _finite(name, value)
+    if out <= 0.0:
+        msg = f"{name} must be > 0, got {value!r}"
+        raise ValueError(msg)
+    return out
+
+
+def _nonnegative(name: str, value: Any) -> float:
+    out = _finite(name, value)
+    if out < 0.0:
+        msg = f"{name} must be >= 0, got {value!r}"
+        raise ValueError(msg)
+    return out
+
+
+def _vector(name: str, value: Any, size: int | None = None) -> tuple[float, ...]:
+    if isinstance(value, str):
+        value = [v for v in value.replace(" ", "").split(",") if v]
+    try:
+        items = list(value)
+    except TypeError:
+        msg = f"{name} must be a list of numbers, got {value!r}"
+        raise ValueError(msg) from None
+    if size is not None and len(items) != size:
+        msg = f"{name} must have {size} entries, got {len(items)} ({value!r})"
+        raise ValueError(msg)
+    return tuple(_finite(f"{name}[{i}]", v) for i, v in enumerate(items))
+
+
+@dataclass(frozen=True)
+class RobotParams:
+    """Geometry, materials, tendons, densities, gravity and discretisation of a TDCT robot.
+
+    Lengths in m, moduli in Pa, densities in kg/m, angles in rad, gravity in m/s^2 (world
+    frame ``tdct_base``: z along the unloaded backbone, tendon 1 at +y).
+    """
+
+    length: float = 0.160
+    body_diameter: float = 0.020
+    channel_diameter: float = 0.0015
+    body_youngs_modulus: float = 0.85e6
+    body_poisson_ratio: float = 0.5
+    backbone_outer_diameter: float = 1.397e-3
+    backbone_inner_diameter: float = 1.118e-3
+    backbone_youngs_modulus: float = 83e9
+    backbone_poisson_ratio: float = 0.33
+    tendon_offset: float = 0.007
+    tendon_angles: tuple[float, ...] = (
+        math.pi / 2,
+        math.pi,
+        3 * math.pi / 2,
+        0.0,
+    )
+    body_linear_density: float = 0.3436
+    backbone_linear_density: float = 3.55e-3
+    gravity: tuple[float, float, float] = (0.0, -9.81, 0.0)
+    steps: int = 100
+    max_tension: float = 10.0
+    extra: dict[str, Any] = field(default_factory=dict, compare=False, repr=False)
+
+    def __post_init__(self) -> None:
+        set_ = object.__setattr__
+        for name in ("length", "body_diameter", "body_youngs_modulus",
+                     "backbone_outer_diameter", "backbone_youngs_modulus", "max_tension"):
+            set_(self, name, _positive(name, getattr(self, name)))
+        for name in ("channel_diameter", "backbone_inner_diameter", "tendon_offset",
+                     "body_linear_density", "backbone_linear_density"):
+            set_(self, name, _nonnegative(name, getattr(self, name)))
+        for name in ("body_poisson_ratio", "backbone_poisson_ratio"):
+            nu = _finite(name, getattr(self, name))
+            if not -1.0 < nu <= 0.5:
+                msg = f"{name} must be in (-1, 0.5], got {nu!r}"
+                raise ValueError(msg)
+            set_(self, name, nu)
+        set_(self, "tendon_angles", _vector("tendon_angles", self.tendon_angles))
+        if not self.tendon_angles:
+            msg = "tendon_angles must list at least one tendon"
+            raise ValueError(msg)
+        set_(self, "gravity", _vector("gravity", self.gravity, 3))
+        steps = self.steps
+        if isinstance(steps, float) and steps.is_integer():
+            steps = int(steps)
+        if isinstance(steps, str) and steps.strip().isdigit():
+            steps = int(steps)
+        if isinstance(steps, bool) or not isinstance(steps, int) or not 4 <= steps <= 100_000:
+            msg = f"steps must be an integer in [4, 100000], got {self.steps!r}"
+            raise ValueError(msg)
+        set_(self, "steps", steps)
+        if self.backbone_inner_diameter >= self.backbone_outer_diameter:
+            msg = (f"backbone_inner_diameter ({self.backbone_inner_diameter!r}) must be smaller "
+                   f"than backbone_outer_diameter ({self.backbone_outer_diameter!r})")
+            raise ValueError(msg)
+        if self.channel_diameter >= self.body_diameter:
+            msg = (f"channel_diameter ({self.channel_diameter!r}) must be smaller than "
+                   f"body_diameter ({self.body_diameter!r})")
+            raise ValueError(msg)
+        if self.tendon_offset >= self.body_diameter / 2:
+            msg = (f"tendon_offset ({self.tendon_offset!r}) must lie inside the body "
+                   f"(< body_diameter/2 = {self.body_diameter / 2!r})")
+            raise ValueError(msg)
+
+    # -- derived section properties (Eqs. 29-30) -------------------------------------------
+    @property
+    def n_tendons(self) -> int:
+        return len(self.tendon_angles)
+
+    @property
+    def body_area(self) -> float:
+        """A1: silicone cross-section minus the central channel (tendon channels ignored)."""
+        return math.pi / 4 * (self.body_diameter**2 - self.channel_diameter**2)
+
+    @property
+    def body_inertia(self) -> float:
+        """I1 = I1x = I1y of the silicone annulus."""
+        return math.pi / 64 * (self.body_diameter**4 - self.channel_diameter**4)
+
+    @property
+    def backbone_area(self) -> float:
+        return math.pi / 4 * (self.backbone_outer_diameter**2 - self.backbone_inner_diameter**2)
+
+    @property
+    def backbone_inertia(self) -> float:
+        return math.pi / 64 * (self.backbone_outer_diameter**4 - self.backbone_inner_diameter**4)
+
+    @property
+    def body_shear_modulus(self) -> float:
+        return self.body_youngs_modulus / (2 * (1 + self.body_poisson_ratio))
+
+    @property
+    def backbone_shear_modulus(self) -> float:
+        return self.backbone_youngs_modulus / (2 * (1 + self.backbone_poisson_ratio))
+
+    @property
+    def tendon_positions(self) -> np.ndarray:
+        """r_i in the body frame, one row per tendon (m)."""
+        a = np.asarray(self.tendon_angles)
+        return np.column_stack([self.tendon_offset * np.cos(a),
+                                self.tendon_offset * np.sin(a),
+                                np.zeros_like(a)])
+
+    def replace(self, **changes: Any) -> RobotParams:
+        """A copy with some fields changed (validated again)."""
+        return dataclasses.replace(self, **changes)
+
+    def with_overrides(self, overrides: dict[str, str] | list[str]) -> RobotParams:
+        """Apply ``key=value`` strings (the CLI's ``--set``), keys as in the YAML."""
+        if isinstance(overrides, list):
+            overrides = dict(parse_override(o) for o in overrides)
+        return self.replace(**{k: _coerce(k, v) for k, v in overrides.items()})
+
+    def to_dict(self) -> dict[str, Any]:
+        out = {f.name: getattr(self, f.name) for f in dataclasses.fields(self) if f.name != "extra"}
+        out["tendon_angles"] = list(self.tendon_angles)
+        out["gravity"] = list(self.gravity)
+        return out
+
+
+_FIELDS = {f.name: f for f in dataclasses.fields(RobotParams) if f.name != "extra"}
+
+
+def _coerce(key: str, value: Any) -> Any:
+    if key not in _FIELDS:
+        msg = f"unknown parameter {key!r}; known: {', '.join(sorted(_FIELDS))}"
+        raise ValueError(msg)
+    if key in ("tendon_angles", "gravity"):
+        return _vector(key, value)
+    if key == "steps":
+        try:
+            return int(str(value))
+        except ValueError:
+            msg = f"steps must be an integer, got {value!r}"
+            raise ValueError(msg) from None
+    return _finite(key, value)
+
+
+def parse_override(text: str) -> tuple[str, str]:
+    """Split ``key=value``; raise ValueError naming the text when malformed."""
+    key, sep, value = text.partition("=")
+    if not sep or not key.strip():
+        msg = f"--set expects KEY=VALUE, got {text!r}"
+        raise ValueError(msg)
+    return key.strip(), value.strip()
+
+
+def load_params(path: str | Path | None = None, overrides: dict[str, str] | list[str] | None = None) -> RobotParams:
+    """Load robot parameters from YAML (default: ``config/tdct_paper.yaml``).
+
+    The YAML holds a mapping of the field names above (``tendon_angles`` may be given in
+    degrees as ``tendon_angles_deg``). Unknown keys raise ValueError naming them.
+
+    Raises:
+        ValueError: unreadable file, unknown key or bad value (the message names the field).
+    """
+    path = Path(path) if path is not None else DEFAULT_PARAMS_FILE
+    try:
+        data = yaml.safe_load(path.read_text())
+    except OSError as exc:
+        msg = f"cannot read parameter file {path}: {exc.strerror}"
+        raise ValueError(msg) from None
+    except yaml.YAMLError as exc:
+        msg = f"parameter file {path} is not valid YAML: {exc}"
+        raise ValueError(msg) from None
+    if not isinstance(data, dict):
+        msg = f"parameter file {path} must hold a mapping, got {type(data).__name__}"
+        raise ValueError(msg)
+    data = dict(data.get("robot", data))
+    if "tendon_angles_deg" in data:
+        deg = _vector("tendon_angles_deg", data.pop("tendon_angles_deg"))
+        data["tendon_angles"] = tuple(math.radians(a) for a in deg)
+    unknown = sorted(set(data) - set(_FIELDS))
+    if unknown:
+        msg = f"{path}: unknown parameter(s) {', '.join(unknown)}"
+        raise ValueError(msg)
+    params = RobotParams(**{k: _coerce(k, v) for k, v in data.items()})
+    if overrides:
+        params = params.with_overrides(overrides)
+    return params
