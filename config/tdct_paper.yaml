@@ -20,5 +20,5 @@ robot:
   # ASSUMPTION (not in the paper): Nitinol 6450 kg/m^3 times the tube section.
   backbone_linear_density: 3.55e-3 # kg/m
   gravity: [0.0, -9.81, 0.0]       # m/s^2, the rig is horizontal: gravity along -y
-  steps: 100                       # RK4 steps over the whole length (split by segment)
+  steps: 50                        # RK4 steps over the whole length (split by segment); 50 gives ~1 nm tip error
   max_tension: 10.0                # N, tau_max: largest tendon tension the rig applies

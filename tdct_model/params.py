@@ -89,7 +89,7 @@ class RobotParams:
     body_linear_density: float = 0.3436
     backbone_linear_density: float = 3.55e-3
     gravity: tuple[float, float, float] = (0.0, -9.81, 0.0)
-    steps: int = 100
+    steps: int = 50
     max_tension: float = 10.0
     extra: dict[str, Any] = field(default_factory=dict, compare=False, repr=False)
 

@@ -1,0 +1,639 @@
+"""Numba kernels of the TDCT rod model: right-hand sides, their tangents, RK4 shooting.
+
+Everything here is allocation-free scalar code over flat arrays, compiled once and cached,
+so one shooting pass (state + tangents) costs tens of microseconds.
+
+State vector ``y`` (18): ``p`` (0:3), ``R`` row-major (3:12), wrench (12:18).
+* Segment 2 (0..d, Nitinol inside): wrench is the lumped internal force and moment
+  ``n, m`` of body + backbone (world frame), Eqs. (23)-(30).
+* Segment 1 (d..L, silicone only): wrench is the rod + tendon wrench ``N = n + sum tau_i t_i``,
+  ``M = m + sum (R r_i) x tau_i t_i`` (``t_i`` the unit tendon tangent). For tendons that
+  end at the tip this obeys the free-rod balance ``N' = -rho g``, ``M' = -p' x N``; the strains
+  ``v, u`` follow from the Rucker-Webster constitutive law with tendon terms, solved locally by
+  Newton. Its Jacobian is exactly the matrix ``[[K_se + Q, G], [T, K_bt + H]]`` of Eq. (1), so
+  this is Eq. (1) integrated in its undifferentiated form (no drift of v, u).
+
+Tangent columns ``Y`` (18 x nc) are propagated by the exact derivative of the discrete RK4
+map (Rucker & Webster 2011, "Computing Jacobians and compliance matrices"), seeded by
+perturbations of the base wrench and of the tensions (``dtau``, nt x nc).
+
+Constants ``c``: 0 EI2 (E1 I1 + E2 I2), 1 GJ1, 2 EA1, 3 rho12 (rho1 + rho2), 4 GA1, 5 EI1,
+6 rho1.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+C_EI2, C_GJ1, C_EA1, C_RHO12, C_GA1, C_EI1, C_RHO1 = range(7)
+LOCAL_STEP_TOL = 1e-7
+LOCAL_MAXIT = 30
+
+
+# --------------------------------------------------------------------------- small algebra
+@njit(cache=True, inline="always")
+def _lu6(a, piv):
+    """In-place LU with partial pivoting of a 6x6 matrix. Returns False if singular."""
+    for k in range(6):
+        p = k
+        big = abs(a[k, k])
+        for i in range(k + 1, 6):
+            if abs(a[i, k]) > big:
+                big = abs(a[i, k])
+                p = i
+        if big == 0.0 or not math.isfinite(big):
+            return False
+        piv[k] = p
+        if p != k:
+            for j in range(6):
+                t = a[k, j]
+                a[k, j] = a[p, j]
+                a[p, j] = t
+        inv = 1.0 / a[k, k]
+        for i in range(k + 1, 6):
+            a[i, k] *= inv
+            f = a[i, k]
+            if f != 0.0:
+                for j in range(k + 1, 6):
+                    a[i, j] -= f * a[k, j]
+    return True
+
+
+@njit(cache=True, inline="always")
+def _lusolve6(a, piv, b):
+    """Solve in place with the factors of :func:`_lu6`."""
+    for k in range(6):
+        p = piv[k]
+        if p != k:
+            t = b[k]
+            b[k] = b[p]
+            b[p] = t
+    for i in range(1, 6):
+        s = b[i]
+        for j in range(i):
+            s -= a[i, j] * b[j]
+        b[i] = s
+    for i in range(5, -1, -1):
+        s = b[i]
+        for j in range(i + 1, 6):
+            s -= a[i, j] * b[j]
+        b[i] = s / a[i, i]
+
+
+# --------------------------------------------------------------------------- segment 2
+@njit(cache=True)
+def rhs2(y, tsum, rt0, rt1, c, g, dy):
+    """Segment 2, Eqs. (23)-(28). ``tsum`` = sum tau_i, ``rt`` = sum tau_i r_i (body frame)."""
+    EI2 = c[C_EI2]
+    GJ = c[C_GJ1]
+    EA = c[C_EA1]
+    rho = c[C_RHO12]
+    # a = R^T m, u = K_bt^-1 a  (28), (30)
+    a0 = y[3] * y[15] + y[6] * y[16] + y[9] * y[17]
+    a1 = y[4] * y[15] + y[7] * y[16] + y[10] * y[17]
+    a2 = y[5] * y[15] + y[8] * y[16] + y[11] * y[17]
+    u0 = a0 / EI2
+    u1 = a1 / EI2
+    u2 = a2 / GJ
+    # v_z (27)
+    bz = y[5] * y[12] + y[8] * y[13] + y[11] * y[14]
+    vz = 1.0 + bz / EA
+    for i in range(3):
+        Ri0 = y[3 + 3 * i]
+        Ri1 = y[4 + 3 * i]
+        Ri2 = y[5 + 3 * i]
+        dy[i] = vz * Ri2  # (23)
+        dy[3 + 3 * i] = Ri1 * u2 - Ri2 * u1  # (24) R u^
+        dy[4 + 3 * i] = -Ri0 * u2 + Ri2 * u0
+        dy[5 + 3 * i] = Ri0 * u1 - Ri1 * u0
+    # (25): n' = -sum tau R u^ e3 - rho g ; R u^ e3 is column 2 of R u^
+    for i in range(3):
+        dy[12 + i] = -tsum * dy[5 + 3 * i] - rho * g[i]
+    # (26): m' = -p' x n - sum tau R r^ u^ e3 = -p' x n + (rt . u_xy) R e3
+    s = rt0 * u0 + rt1 * u1
+    px, py, pz = dy[0], dy[1], dy[2]
+    nx, ny, nz = y[12], y[13], y[14]
+    dy[15] = -(py * nz - pz * ny) + s * y[5]
+    dy[16] = -(pz * nx - px * nz) + s * y[8]
+    dy[17] = -(px * ny - py * nx) + s * y[11]
+
+
+@njit(cache=True)
+def tan2(y, Y, dtsum, drt, tsum, rt0, rt1, c, g, dY):
+    """Tangent of :func:`rhs2` for every column of ``Y`` (``dtsum``/``drt`` per column)."""
+    EI2 = c[C_EI2]
+    GJ = c[C_GJ1]
+    EA = c[C_EA1]
+    a0 = y[3] * y[15] + y[6] * y[16] + y[9] * y[17]
+    a1 = y[4] * y[15] + y[7] * y[16] + y[10] * y[17]
+    a2 = y[5] * y[15] + y[8] * y[16] + y[11] * y[17]
+    u0 = a0 / EI2
+    u1 = a1 / EI2
+    u2 = a2 / GJ
+    bz = y[5] * y[12] + y[8] * y[13] + y[11] * y[14]
+    vz = 1.0 + bz / EA
+    s = rt0 * u0 + rt1 * u1
+    # p' and (R u^)[:,2]
+    p0 = vz * y[5]
+    p1 = vz * y[8]
+    p2 = vz * y[11]
+    nc = Y.shape[1]
+    for k in range(nc):
+        da0 = (Y[3, k] * y[15] + Y[6, k] * y[16] + Y[9, k] * y[17]
+               + y[3] * Y[15, k] + y[6] * Y[16, k] + y[9] * Y[17, k])
+        da1 = (Y[4, k] * y[15] + Y[7, k] * y[16] + Y[10, k] * y[17]
+               + y[4] * Y[15, k] + y[7] * Y[16, k] + y[10] * Y[17, k])
+        da2 = (Y[5, k] * y[15] + Y[8, k] * y[16] + Y[11, k] * y[17]
+               + y[5] * Y[15, k] + y[8] * Y[16, k] + y[11] * Y[17, k])
+        du0 = da0 / EI2
+        du1 = da1 / EI2
+        du2 = da2 / GJ
+        dbz = (Y[5, k] * y[12] + Y[8, k] * y[13] + Y[11, k] * y[14]
+               + y[5] * Y[12, k] + y[8] * Y[13, k] + y[11] * Y[14, k])
+        dvz = dbz / EA
+        for i in range(3):
+            Ri0 = y[3 + 3 * i]
+            Ri1 = y[4 + 3 * i]
+            Ri2 = y[5 + 3 * i]
+            dRi0 = Y[3 + 3 * i, k]
+            dRi1 = Y[4 + 3 * i, k]
+            dRi2 = Y[5 + 3 * i, k]
+            dY[i, k] = dvz * Ri2 + vz * dRi2
+            dY[3 + 3 * i, k] = dRi1 * u2 - dRi2 * u1 + Ri1 * du2 - Ri2 * du1
+            dY[4 + 3 * i, k] = -dRi0 * u2 + dRi2 * u0 - Ri0 * du2 + Ri2 * du0
+            col2 = Ri0 * u1 - Ri1 * u0
+            dcol2 = dRi0 * u1 - dRi1 * u0 + Ri0 * du1 - Ri1 * du0
+            dY[5 + 3 * i, k] = dcol2
+            dY[12 + i, k] = -dtsum[k] * col2 - tsum * dcol2
+        ds = drt[0, k] * u0 + drt[1, k] * u1 + rt0 * du0 + rt1 * du1
+        dp0 = dY[0, k]
+        dp1 = dY[1, k]
+        dp2 = dY[2, k]
+        nx, ny, nz = y[12], y[13], y[14]
+        dnx, dny, dnz = Y[12, k], Y[13, k], Y[14, k]
+        dY[15, k] = (-(dp1 * nz - dp2 * ny) - (p1 * dnz - p2 * dny)
+                     + ds * y[5] + s * Y[5, k])
+        dY[16, k] = (-(dp2 * nx - dp0 * nz) - (p2 * dnx - p0 * dnz)
+                     + ds * y[8] + s * Y[8, k])
+        dY[17, k] = (-(dp0 * ny - dp1 * nx) - (p0 * dny - p1 * dnx)
+                     + ds * y[11] + s * Y[11, k])
+
+
+# --------------------------------------------------------------------------- segment 1
+@njit(cache=True)
+def local_strains(b, a, tau, r, c, vu, A, piv, tvec, res):
+    """Solve the tendon-coupled constitutive law for v, u (body frame).
+
+    ``Kse (v - e3) + sum tau_i t_i = b`` and ``Kbt u + sum tau_i r_i x t_i = a`` with
+    ``t_i = q_i / |q_i|``, ``q_i = v + u x r_i``. ``vu`` holds the initial guess and receives
+    the solution; ``A`` receives the LU factors of the Jacobian (Eq. (1)'s matrix) and
+    ``tvec`` (nt x 3) the unit tendon tangents; ``res`` (6) is scratch. Newton converges
+    quadratically with this exact Jacobian, so a step below 1e-7 leaves an error ~1e-14 and
+    ends the loop. Returns False if it fails.
+    """
+    GA = c[C_GA1]
+    EA = c[C_EA1]
+    EI = c[C_EI1]
+    GJ = c[C_GJ1]
+    nt = tau.shape[0]
+    for _ in range(LOCAL_MAXIT):
+        v0, v1, v2, w0, w1, w2 = vu[0], vu[1], vu[2], vu[3], vu[4], vu[5]
+        res[0] = b[0] - GA * v0
+        res[1] = b[1] - GA * v1
+        res[2] = b[2] - EA * (v2 - 1.0)
+        res[3] = a[0] - EI * w0
+        res[4] = a[1] - EI * w1
+        res[5] = a[2] - GJ * w2
+        for i in range(6):
+            for j in range(6):
+                A[i, j] = 0.0
+        A[0, 0] = GA
+        A[1, 1] = GA
+        A[2, 2] = EA
+        A[3, 3] = EI
+        A[4, 4] = EI
+        A[5, 5] = GJ
+        for t in range(nt):
+            ti = tau[t]
+            rx, ry, rz = r[t, 0], r[t, 1], r[t, 2]
+            # q = v + u x r
+            q0 = v0 + (w1 * rz - w2 * ry)
+            q1 = v1 + (w2 * rx - w0 * rz)
+            q2 = v2 + (w0 * ry - w1 * rx)
+            qn = math.sqrt(q0 * q0 + q1 * q1 + q2 * q2)
+            if not qn > 1e-12:
+                return False
+            t0, t1, t2 = q0 / qn, q1 / qn, q2 / qn
+            tvec[t, 0] = t0
+            tvec[t, 1] = t1
+            tvec[t, 2] = t2
+            if ti == 0.0:
+                continue
+            # r x t
+            c0 = ry * t2 - rz * t1
+            c1 = rz * t0 - rx * t2
+            c2 = rx * t1 - ry * t0
+            res[0] -= ti * t0
+            res[1] -= ti * t1
+            res[2] -= ti * t2
+            res[3] -= ti * c0
+            res[4] -= ti * c1
+            res[5] -= ti * c2
+            # P = (I - t t^T)/|q| ; dq/dv = I, dq/du = -r^
+            f = ti / qn
+            P00 = f * (1 - t0 * t0)
+            P01 = -f * t0 * t1
+            P02 = -f * t0 * t2
+            P11 = f * (1 - t1 * t1)
+            P12 = -f * t1 * t2
+            P22 = f * (1 - t2 * t2)
+            P = ((P00, P01, P02), (P01, P11, P12), (P02, P12, P22))
+            rh = ((0.0, -rz, ry), (rz, 0.0, -rx), (-ry, rx, 0.0))
+            # Pr = P r^ ; rP = r^ P ; rPr = r^ P r^
+            for i in range(3):
+                for j in range(3):
+                    Pr = P[i][0] * rh[0][j] + P[i][1] * rh[1][j] + P[i][2] * rh[2][j]
+                    rP = rh[i][0] * P[0][j] + rh[i][1] * P[1][j] + rh[i][2] * P[2][j]
+                    A[i, j] += P[i][j]
+                    A[i, 3 + j] -= Pr
+                    A[3 + i, j] += rP
+                    rPr = 0.0
+                    for k in range(3):
+                        rPr += rh[i][k] * (P[k][0] * rh[0][j] + P[k][1] * rh[1][j]
+                                           + P[k][2] * rh[2][j])
+                    A[3 + i, 3 + j] -= rPr
+        if not _lu6(A, piv):
+            return False
+        _lusolve6(A, piv, res)
+        step = 0.0
+        size = 0.0
+        for i in range(6):
+            vu[i] += res[i]
+            step = max(step, abs(res[i]))
+            size = max(size, abs(vu[i]))
+        if not math.isfinite(step):
+            return False
+        if step <= LOCAL_STEP_TOL * (1.0 + size):
+            return True
+    return False
+
+
+@njit(cache=True)
+def rhs1(y, tau, r, c, g, vu, A, piv, tvec, wk, dy):
+    """Segment 1: p' = R v, R' = R u^, N' = -rho1 g, M' = -p' x N (tendon wrench included).
+
+    ``wk`` (12) is scratch."""
+    b = wk[0:3]
+    a = wk[3:6]
+    for j in range(3):
+        b[j] = y[3 + j] * y[12] + y[6 + j] * y[13] + y[9 + j] * y[14]
+        a[j] = y[3 + j] * y[15] + y[6 + j] * y[16] + y[9 + j] * y[17]
+    if not local_strains(b, a, tau, r, c, vu, A, piv, tvec, wk[6:12]):
+        return False
+    v0, v1, v2, u0, u1, u2 = vu[0], vu[1], vu[2], vu[3], vu[4], vu[5]
+    for i in range(3):
+        Ri0 = y[3 + 3 * i]
+        Ri1 = y[4 + 3 * i]
+        Ri2 = y[5 + 3 * i]
+        dy[i] = Ri0 * v0 + Ri1 * v1 + Ri2 * v2
+        dy[3 + 3 * i] = Ri1 * u2 - Ri2 * u1
+        dy[4 + 3 * i] = -Ri0 * u2 + Ri2 * u0
+        dy[5 + 3 * i] = Ri0 * u1 - Ri1 * u0
+        dy[12 + i] = -c[C_RHO1] * g[i]
+    px, py, pz = dy[0], dy[1], dy[2]
+    nx, ny, nz = y[12], y[13], y[14]
+    dy[15] = -(py * nz - pz * ny)
+    dy[16] = -(pz * nx - px * nz)
+    dy[17] = -(px * ny - py * nx)
+    return True
+
+
+@njit(cache=True)
+def tan1(y, Y, dtau, tau, r, vu, A, piv, tvec, rhs, dY):
+    """Tangent of :func:`rhs1` (uses the LU factors and tangents left by it; ``rhs`` (6) is
+    scratch)."""
+    nt = tau.shape[0]
+    nc = Y.shape[1]
+    v0, v1, v2, u0, u1, u2 = vu[0], vu[1], vu[2], vu[3], vu[4], vu[5]
+    p0 = y[3] * v0 + y[4] * v1 + y[5] * v2
+    p1 = y[6] * v0 + y[7] * v1 + y[8] * v2
+    p2 = y[9] * v0 + y[10] * v1 + y[11] * v2
+    for k in range(nc):
+        for j in range(3):
+            rhs[j] = (Y[3 + j, k] * y[12] + Y[6 + j, k] * y[13] + Y[9 + j, k] * y[14]
+                      + y[3 + j] * Y[12, k] + y[6 + j] * Y[13, k] + y[9 + j] * Y[14, k])
+            rhs[3 + j] = (Y[3 + j, k] * y[15] + Y[6 + j, k] * y[16] + Y[9 + j, k] * y[17]
+                          + y[3 + j] * Y[15, k] + y[6 + j] * Y[16, k] + y[9 + j] * Y[17, k])
+        for t in range(nt):
+            dt = dtau[t, k]
+            if dt != 0.0:
+                t0, t1, t2 = tvec[t, 0], tvec[t, 1], tvec[t, 2]
+                rx, ry, rz = r[t, 0], r[t, 1], r[t, 2]
+                rhs[0] -= dt * t0
+                rhs[1] -= dt * t1
+                rhs[2] -= dt * t2
+                rhs[3] -= dt * (ry * t2 - rz * t1)
+                rhs[4] -= dt * (rz * t0 - rx * t2)
+                rhs[5] -= dt * (rx * t1 - ry * t0)
+        _lusolve6(A, piv, rhs)
+        dv0, dv1, dv2, du0, du1, du2 = rhs[0], rhs[1], rhs[2], rhs[3], rhs[4], rhs[5]
+        for i in range(3):
+            Ri0 = y[3 + 3 * i]
+            Ri1 = y[4 + 3 * i]
+            Ri2 = y[5 + 3 * i]
+            dRi0 = Y[3 + 3 * i, k]
+            dRi1 = Y[4 + 3 * i, k]
+            dRi2 = Y[5 + 3 * i, k]
+            dY[i, k] = (dRi0 * v0 + dRi1 * v1 + dRi2 * v2
+                        + Ri0 * dv0 + Ri1 * dv1 + Ri2 * dv2)
+            dY[3 + 3 * i, k] = dRi1 * u2 - dRi2 * u1 + Ri1 * du2 - Ri2 * du1
+            dY[4 + 3 * i, k] = -dRi0 * u2 + dRi2 * u0 - Ri0 * du2 + Ri2 * du0
+            dY[5 + 3 * i, k] = dRi0 * u1 - dRi1 * u0 + Ri0 * du1 - Ri1 * du0
+            dY[12 + i, k] = 0.0
+        dp0, dp1, dp2 = dY[0, k], dY[1, k], dY[2, k]
+        nx, ny, nz = y[12], y[13], y[14]
+        dnx, dny, dnz = Y[12, k], Y[13, k], Y[14, k]
+        dY[15, k] = -(dp1 * nz - dp2 * ny) - (p1 * dnz - p2 * dny)
+        dY[16, k] = -(dp2 * nx - dp0 * nz) - (p2 * dnx - p0 * dnz)
+        dY[17, k] = -(dp0 * ny - dp1 * nx) - (p0 * dny - p1 * dnx)
+
+
+# --------------------------------------------------------------------------- transition
+@njit(cache=True)
+def to_segment1(y, Y, dtau, tau, r, c, vu, tvec):
+    """Eqs. (31)-(36): rod wrench (n, m) -> strains (v, u) by the body's own stiffness ->
+    rod + tendon wrench (N, M). In place on ``y`` and ``Y``; ``vu`` receives v, u."""
+    GA = c[C_GA1]
+    EA = c[C_EA1]
+    EI = c[C_EI1]
+    GJ = c[C_GJ1]
+    nt = tau.shape[0]
+    nc = Y.shape[1]
+    b = np.empty(3)
+    a = np.empty(3)
+    for j in range(3):
+        b[j] = y[3 + j] * y[12] + y[6 + j] * y[13] + y[9 + j] * y[14]
+        a[j] = y[3 + j] * y[15] + y[6 + j] * y[16] + y[9 + j] * y[17]
+    vu[0] = b[0] / GA
+    vu[1] = b[1] / GA
+    vu[2] = b[2] / EA + 1.0  # (35)
+    vu[3] = a[0] / EI
+    vu[4] = a[1] / EI
+    vu[5] = a[2] / GJ  # (36)
+    # c_loc = sum tau (r x t) ; f_loc = sum tau t (body frame)
+    f_loc = np.zeros(3)
+    c_loc = np.zeros(3)
+    qn_all = np.empty(nt)
+    for t in range(nt):
+        rx, ry, rz = r[t, 0], r[t, 1], r[t, 2]
+        q0 = vu[0] + (vu[4] * rz - vu[5] * ry)
+        q1 = vu[1] + (vu[5] * rx - vu[3] * rz)
+        q2 = vu[2] + (vu[3] * ry - vu[4] * rx)
+        qn = math.sqrt(q0 * q0 + q1 * q1 + q2 * q2)
+        qn_all[t] = qn
+        tvec[t, 0] = q0 / qn
+        tvec[t, 1] = q1 / qn
+        tvec[t, 2] = q2 / qn
+        ti = tau[t]
+        f_loc[0] += ti * tvec[t, 0]
+        f_loc[1] += ti * tvec[t, 1]
+        f_loc[2] += ti * tvec[t, 2]
+        c_loc[0] += ti * (ry * tvec[t, 2] - rz * tvec[t, 1])
+        c_loc[1] += ti * (rz * tvec[t, 0] - rx * tvec[t, 2])
+        c_loc[2] += ti * (rx * tvec[t, 1] - ry * tvec[t, 0])
+    # tangents first (they need the old y)
+    db = np.empty(3)
+    da = np.empty(3)
+    df = np.empty(3)
+    dc = np.empty(3)
+    for k in range(nc):
+        for j in range(3):
+            db[j] = (Y[3 + j, k] * y[12] + Y[6 + j, k] * y[13] + Y[9 + j, k] * y[14]
+                     + y[3 + j] * Y[12, k] + y[6 + j] * Y[13, k] + y[9 + j] * Y[14, k])
+            da[j] = (Y[3 + j, k] * y[15] + Y[6 + j, k] * y[16] + Y[9 + j, k] * y[17]
+                     + y[3 + j] * Y[15, k] + y[6 + j] * Y[16, k] + y[9 + j] * Y[17, k])
+        dv0 = db[0] / GA
+        dv1 = db[1] / GA
+        dv2 = db[2] / EA
+        du0 = da[0] / EI
+        du1 = da[1] / EI
+        du2 = da[2] / GJ
+        for j in range(3):
+            df[j] = 0.0
+            dc[j] = 0.0
+        for t in range(nt):
+            rx, ry, rz = r[t, 0], r[t, 1], r[t, 2]
+            dq0 = dv0 + (du1 * rz - du2 * ry)
+            dq1 = dv1 + (du2 * rx - du0 * rz)
+            dq2 = dv2 + (du0 * ry - du1 * rx)
+            t0, t1, t2 = tvec[t, 0], tvec[t, 1], tvec[t, 2]
+            tq = t0 * dq0 + t1 * dq1 + t2 * dq2
+            qn = qn_all[t]
+            dt0 = (dq0 - t0 * tq) / qn
+            dt1 = (dq1 - t1 * tq) / qn
+            dt2 = (dq2 - t2 * tq) / qn
+            ti = tau[t]
+            dti = dtau[t, k]
+            df[0] += ti * dt0 + dti * t0
+            df[1] += ti * dt1 + dti * t1
+            df[2] += ti * dt2 + dti * t2
+            dc[0] += ti * (ry * dt2 - rz * dt1) + dti * (ry * t2 - rz * t1)
+            dc[1] += ti * (rz * dt0 - rx * dt2) + dti * (rz * t0 - rx * t2)
+            dc[2] += ti * (rx * dt1 - ry * dt0) + dti * (rx * t1 - ry * t0)
+        for i in range(3):
+            Ri0 = y[3 + 3 * i]
+            Ri1 = y[4 + 3 * i]
+            Ri2 = y[5 + 3 * i]
+            dRi0 = Y[3 + 3 * i, k]
+            dRi1 = Y[4 + 3 * i, k]
+            dRi2 = Y[5 + 3 * i, k]
+            Y[12 + i, k] += (dRi0 * f_loc[0] + dRi1 * f_loc[1] + dRi2 * f_loc[2]
+                             + Ri0 * df[0] + Ri1 * df[1] + Ri2 * df[2])
+            Y[15 + i, k] += (dRi0 * c_loc[0] + dRi1 * c_loc[1] + dRi2 * c_loc[2]
+                             + Ri0 * dc[0] + Ri1 * dc[1] + Ri2 * dc[2])
+    for i in range(3):
+        y[12 + i] += y[3 + 3 * i] * f_loc[0] + y[4 + 3 * i] * f_loc[1] + y[5 + 3 * i] * f_loc[2]
+        y[15 + i] += y[3 + 3 * i] * c_loc[0] + y[4 + 3 * i] * c_loc[1] + y[5 + 3 * i] * c_loc[2]
+
+
+# --------------------------------------------------------------------------- shooting pass
+@njit(cache=True)
+def shoot(w0, seed_w, seed_tau, tau, r, c, g, d, L, n2, n1, traj, vus):
+    """Integrate from the base wrench ``w0`` = (n(0), m(0)) over both segments.
+
+    ``n2``/``n1`` RK4 steps in segment 2 (0..d) / segment 1 (d..L). Fills ``traj``
+    ((n2+n1+1) x 18: p, R and the *segment-1 form* wrench N, M at each node) and ``vus``
+    (strains v, u at each node; zero shear in segment 2). Tangent columns are seeded by
+    ``seed_w`` (6 x nc, base wrench) and ``seed_tau`` (nt x nc, tensions).
+
+    Returns ``(ok, yL, YL)``: the final state in segment-1 form (the tip is always passed
+    through the transition map, so d = L is the limit of d < L) and its tangents.
+    """
+    nt = tau.shape[0]
+    nc = seed_w.shape[1]
+    y = np.zeros(18)
+    Y = np.zeros((18, nc))
+    y[3] = 1.0
+    y[7] = 1.0
+    y[11] = 1.0
+    for i in range(6):
+        y[12 + i] = w0[i]
+        for k in range(nc):
+            Y[12 + i, k] = seed_w[i, k]
+    tsum = 0.0
+    rt0 = 0.0
+    rt1 = 0.0
+    for t in range(nt):
+        tsum += tau[t]
+        rt0 += tau[t] * r[t, 0]
+        rt1 += tau[t] * r[t, 1]
+    dtsum = np.zeros(nc)
+    drt = np.zeros((2, nc))
+    for k in range(nc):
+        for t in range(nt):
+            dtsum[k] += seed_tau[t, k]
+            drt[0, k] += seed_tau[t, k] * r[t, 0]
+            drt[1, k] += seed_tau[t, k] * r[t, 1]
+    k1 = np.empty(18)
+    k2 = np.empty(18)
+    k3 = np.empty(18)
+    k4 = np.empty(18)
+    K1 = np.empty((18, nc))
+    K2 = np.empty((18, nc))
+    K3 = np.empty((18, nc))
+    K4 = np.empty((18, nc))
+    ys = np.empty(18)
+    Ys = np.empty((18, nc))
+    vu = np.zeros(6)
+    A = np.empty((6, 6))
+    piv = np.zeros(6, dtype=np.int64)
+    tvec = np.empty((nt, 3))
+    node = 0
+    for j in range(18):
+        traj[0, j] = y[j]
+    if n2 > 0:
+        vus[0, 2] = 1.0 + w0[2] / c[C_EA1]
+        vus[0, 3] = w0[3] / c[C_EI2]
+        vus[0, 4] = w0[4] / c[C_EI2]
+        vus[0, 5] = w0[5] / c[C_GJ1]
+    # ---- segment 2
+    if n2 > 0:
+        h = d / n2
+        for step in range(n2):
+            rhs2(y, tsum, rt0, rt1, c, g, k1)
+            tan2(y, Y, dtsum, drt, tsum, rt0, rt1, c, g, K1)
+            for j in range(18):
+                ys[j] = y[j] + 0.5 * h * k1[j]
+                for k in range(nc):
+                    Ys[j, k] = Y[j, k] + 0.5 * h * K1[j, k]
+            rhs2(ys, tsum, rt0, rt1, c, g, k2)
+            tan2(ys, Ys, dtsum, drt, tsum, rt0, rt1, c, g, K2)
+            for j in range(18):
+                ys[j] = y[j] + 0.5 * h * k2[j]
+                for k in range(nc):
+                    Ys[j, k] = Y[j, k] + 0.5 * h * K2[j, k]
+            rhs2(ys, tsum, rt0, rt1, c, g, k3)
+            tan2(ys, Ys, dtsum, drt, tsum, rt0, rt1, c, g, K3)
+            for j in range(18):
+                ys[j] = y[j] + h * k3[j]
+                for k in range(nc):
+                    Ys[j, k] = Y[j, k] + h * K3[j, k]
+            rhs2(ys, tsum, rt0, rt1, c, g, k4)
+            tan2(ys, Ys, dtsum, drt, tsum, rt0, rt1, c, g, K4)
+            for j in range(18):
+                y[j] += h / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
+                for k in range(nc):
+                    Y[j, k] += h / 6.0 * (K1[j, k] + 2.0 * K2[j, k] + 2.0 * K3[j, k] + K4[j, k])
+            node += 1
+            for j in range(18):
+                traj[node, j] = y[j]
+            if not math.isfinite(y[12] + y[15] + y[0] + y[1]):
+                return False, y, Y
+            # strains at the node (segment 2: no shear)
+            a0 = y[3] * y[15] + y[6] * y[16] + y[9] * y[17]
+            a1 = y[4] * y[15] + y[7] * y[16] + y[10] * y[17]
+            a2 = y[5] * y[15] + y[8] * y[16] + y[11] * y[17]
+            bz = y[5] * y[12] + y[8] * y[13] + y[11] * y[14]
+            vus[node, 0] = 0.0
+            vus[node, 1] = 0.0
+            vus[node, 2] = 1.0 + bz / c[C_EA1]
+            vus[node, 3] = a0 / c[C_EI2]
+            vus[node, 4] = a1 / c[C_EI2]
+            vus[node, 5] = a2 / c[C_GJ1]
+    # ---- transition (31)-(36), also at the tip when d = L
+    to_segment1(y, Y, seed_tau, tau, r, c, vu, tvec)
+    for j in range(6):
+        vus[node, j] = vu[j]
+    for j in range(12, 18):
+        traj[node, j] = y[j]
+    if n1 > 0:
+        h = (L - d) / n1
+        wk = np.empty(12)
+        wk6 = np.empty(6)
+        for step in range(n1):
+            ok = rhs1(y, tau, r, c, g, vu, A, piv, tvec, wk, k1)
+            if not ok:
+                return False, y, Y
+            tan1(y, Y, seed_tau, tau, r, vu, A, piv, tvec, wk6, K1)
+            for j in range(18):
+                ys[j] = y[j] + 0.5 * h * k1[j]
+                for k in range(nc):
+                    Ys[j, k] = Y[j, k] + 0.5 * h * K1[j, k]
+            ok = rhs1(ys, tau, r, c, g, vu, A, piv, tvec, wk, k2)
+            if not ok:
+                return False, y, Y
+            tan1(ys, Ys, seed_tau, tau, r, vu, A, piv, tvec, wk6, K2)
+            for j in range(18):
+                ys[j] = y[j] + 0.5 * h * k2[j]
+                for k in range(nc):
+                    Ys[j, k] = Y[j, k] + 0.5 * h * K2[j, k]
+            ok = rhs1(ys, tau, r, c, g, vu, A, piv, tvec, wk, k3)
+            if not ok:
+                return False, y, Y
+            tan1(ys, Ys, seed_tau, tau, r, vu, A, piv, tvec, wk6, K3)
+            for j in range(18):
+                ys[j] = y[j] + h * k3[j]
+                for k in range(nc):
+                    Ys[j, k] = Y[j, k] + h * K3[j, k]
+            ok = rhs1(ys, tau, r, c, g, vu, A, piv, tvec, wk, k4)
+            if not ok:
+                return False, y, Y
+            tan1(ys, Ys, seed_tau, tau, r, vu, A, piv, tvec, wk6, K4)
+            for j in range(18):
+                y[j] += h / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
+                for k in range(nc):
+                    Y[j, k] += h / 6.0 * (K1[j, k] + 2.0 * K2[j, k] + 2.0 * K3[j, k] + K4[j, k])
+            node += 1
+            for j in range(18):
+                traj[node, j] = y[j]
+            if not math.isfinite(y[12] + y[15] + y[0] + y[1]):
+                return False, y, Y
+            for j in range(6):
+                vus[node, j] = vu[j]  # last-stage strains; refined by node_strains()
+    return True, y, Y
+
+
+@njit(cache=True)
+def node_strains(traj, vus, first, tau, r, c):
+    """Solve the segment-1 constitutive law at nodes ``first``.. (for output only)."""
+    nt = tau.shape[0]
+    A = np.empty((6, 6))
+    piv = np.zeros(6, dtype=np.int64)
+    tvec = np.empty((nt, 3))
+    b = np.empty(3)
+    a = np.empty(3)
+    res = np.empty(6)
+    vu = np.empty(6)
+    for node in range(first, traj.shape[0]):
+        y = traj[node]
+        for j in range(3):
+            b[j] = y[3 + j] * y[12] + y[6 + j] * y[13] + y[9 + j] * y[14]
+            a[j] = y[3 + j] * y[15] + y[6 + j] * y[16] + y[9 + j] * y[17]
+        for j in range(6):
+            vu[j] = vus[node, j]
+        if local_strains(b, a, tau, r, c, vu, A, piv, tvec, res):
+            for j in range(6):
+                vus[node, j] = vu[j]

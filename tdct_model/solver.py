@@ -1,0 +1,431 @@
+"""Shooting solver of the two-segment TDCT model: inputs in, a checked shape out.
+
+Unknowns are the base wrench ``n(0), m(0)``; residual is the tip balance (37)-(38) written
+for the rod + tendon wrench (``N(L) = F_tip``, ``M(L) = M_tip``). Newton uses the exact
+Jacobian of the discrete RK4 map (propagated tangents), an Armijo line search, an explicit
+warm start, and continuation in load when a cold start fails. A result that did not converge
+says so; it is never returned as if it had.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from . import kernels
+from .params import RobotParams
+
+__all__ = ["ForwardResult", "TDCTModel"]
+
+Array = NDArray[np.float64]
+E3 = np.array([0.0, 0.0, 1.0])
+
+
+@dataclass(frozen=True)
+class ForwardResult:
+    """A solved (or honestly failed) forward problem. SI units, frame ``tdct_base``.
+
+    ``s`` (N,) arc length from the base; ``positions`` (N, 3); ``rotations`` (N, 3, 3) body
+    frames; ``internal_force``/``internal_moment`` (N, 3) rod internal wrench (body +
+    backbone, tendon excluded), world frame; ``strains`` (N, 6) body-frame v, u.
+    ``residual`` is the tip-balance error in N (moments divided by L).
+    """
+
+    converged: bool
+    message: str
+    residual: float
+    iterations: int
+    s: Array
+    positions: Array
+    rotations: Array
+    internal_force: Array
+    internal_moment: Array
+    strains: Array
+    tensions: Array
+    depth: float
+    tip_force: Array
+    tip_moment: Array
+    base_wrench: Array
+    solve_time: float
+    # exact derivatives at the solution (scaled residual rows): d residual / d base wrench
+    # and d (tip p, tip R) / d base wrench
+    jacobian: Array = field(repr=False)
+    tip_tangents: Array = field(repr=False)
+
+    @property
+    def tip_position(self) -> Array:
+        return self.positions[-1]
+
+    @property
+    def tip_rotation(self) -> Array:
+        return self.rotations[-1]
+
+    @property
+    def tip_direction(self) -> Array:
+        """Unit tangent of the backbone at the tip (R e3)."""
+        t = self.rotations[-1][:, 2]
+        return t / np.linalg.norm(t)
+
+    @property
+    def tip_angle(self) -> float:
+        """theta_tip of Fig. 8(a): tangent angle at the tip in the z-y plane (rad, +y positive)."""
+        t = self.tip_direction
+        return math.atan2(t[1], t[2])
+
+    def to_dict(self, *, shape: bool = True) -> dict:
+        """JSON-ready summary (lists, SI units)."""
+        out = {
+            "converged": self.converged,
+            "message": self.message,
+            "residual": self.residual,
+            "iterations": self.iterations,
+            "solve_time": self.solve_time,
+            "tensions": self.tensions.tolist(),
+            "depth": self.depth,
+            "tip_force": self.tip_force.tolist(),
+            "tip_moment": self.tip_moment.tolist(),
+            "tip_position": self.tip_position.tolist(),
+            "tip_rotation": self.tip_rotation.tolist(),
+            "tip_angle": self.tip_angle,
+        }
+        if shape:
+            out["s"] = self.s.tolist()
+            out["positions"] = self.positions.tolist()
+        return out
+
+
+def _vec(name: str, value: ArrayLike | None, size: int | None, default: float = 0.0) -> Array:
+    if value is None:
+        return np.full(size or 0, default)
+    try:
+        arr = np.asarray(value, dtype=float).reshape(-1)
+    except (TypeError, ValueError):
+        msg = f"{name} must be a list of numbers, got {value!r}"
+        raise ValueError(msg) from None
+    if size is not None and arr.size != size:
+        msg = f"{name} must have {size} entries, got {arr.size} ({np.asarray(value).tolist()!r})"
+        raise ValueError(msg)
+    bad = ~np.isfinite(arr)
+    if bad.any():
+        i = int(np.argmax(bad))
+        msg = f"{name}[{i}] must be finite, got {arr[i]!r}"
+        raise ValueError(msg)
+    return arr
+
+
+@dataclass
+class _Eval:
+    ok: bool
+    res: Array
+    jac: Array
+    y_tip: Array
+    Y_tip: Array
+    traj: Array
+    vus: Array
+
+
+class TDCTModel:
+    """Forward mechanics of one robot (parameters fixed at construction).
+
+    >>> model = TDCTModel(load_params())
+    >>> res = model.solve([5, 0, 0, 0], depth=0.08)
+    >>> res.converged, res.tip_position
+    """
+
+    def __init__(self, params: RobotParams) -> None:
+        self.params = params
+        p = params
+        self._c = np.array([
+            p.body_youngs_modulus * p.body_inertia + p.backbone_youngs_modulus * p.backbone_inertia,
+            p.body_shear_modulus * 2.0 * p.body_inertia,
+            p.body_youngs_modulus * p.body_area,
+            p.body_linear_density + p.backbone_linear_density,
+            p.body_shear_modulus * p.body_area,
+            p.body_youngs_modulus * p.body_inertia,
+            p.body_linear_density,
+        ])
+        self._g = np.asarray(p.gravity, dtype=float)
+        self._r = np.ascontiguousarray(p.tendon_positions)
+        self.n_tendons = p.n_tendons
+        self.length = p.length
+
+    # ------------------------------------------------------------------ validation
+    def check_inputs(self, tensions: ArrayLike, depth: float, tip_force: ArrayLike | None = None,
+                     tip_moment: ArrayLike | None = None) -> tuple[Array, float, Array, Array]:
+        """Validate and normalise the inputs.
+
+        Raises:
+            ValueError: naming the field and the bad value (NaN/inf, negative tension, wrong
+                tendon count, depth outside [0, L], malformed vectors).
+        """
+        tau = _vec("tensions", tensions, self.n_tendons)
+        neg = tau < 0
+        if neg.any():
+            i = int(np.argmax(neg))
+            msg = f"tensions[{i}] must be >= 0 N (tendons only pull), got {tau[i]!r}"
+            raise ValueError(msg)
+        try:
+            d = float(depth)
+        except (TypeError, ValueError):
+            msg = f"depth must be a number, got {depth!r}"
+            raise ValueError(msg) from None
+        if not math.isfinite(d):
+            msg = f"depth must be finite, got {depth!r}"
+            raise ValueError(msg)
+        if not 0.0 <= d <= self.length:
+            msg = f"depth must be in [0, L] = [0, {self.length!r}] m, got {d!r}"
+            raise ValueError(msg)
+        f = _vec("tip_force", tip_force, 3)
+        mt = _vec("tip_moment", tip_moment, 3)
+        return tau, d, f, mt
+
+    # ------------------------------------------------------------------ internals
+    def split(self, depth: float) -> tuple[int, int]:
+        """RK4 steps in segment 2 (0..d) and segment 1 (d..L), proportional to length."""
+        steps = self.params.steps
+        L = self.length
+        if depth <= 0.0:
+            return 0, steps
+        if depth >= L:
+            return steps, 0
+        n2 = min(max(round(steps * depth / L), 1), steps - 1)
+        return n2, steps - n2
+
+    def _evaluate(self, w: Array, tau: Array, d: float, f: Array, mt: Array, g: Array,
+                  split: tuple[int, int], seed_tau: Array | None = None) -> _Eval:
+        n2, n1 = split
+        nodes = n2 + n1 + 1
+        traj = np.zeros((nodes, 18))
+        vus = np.zeros((nodes, 6))
+        nt = self.n_tendons
+        if seed_tau is None:
+            seed_w = np.eye(6)
+            seed_t = np.zeros((nt, 6))
+        else:
+            nc = 6 + seed_tau.shape[1]
+            seed_w = np.zeros((6, nc))
+            seed_w[:, :6] = np.eye(6)
+            seed_t = np.zeros((nt, nc))
+            seed_t[:, 6:] = seed_tau
+        ok, yL, YL = kernels.shoot(w, seed_w, seed_t, tau, self._r, self._c, g, d, self.length,
+                                   n2, n1, traj, vus)
+        L = self.length
+        res = np.empty(6)
+        res[:3] = yL[12:15] - f
+        res[3:] = (yL[15:18] - mt) / L
+        jac = YL[12:18].copy()
+        jac[3:] /= L
+        ok = bool(ok) and bool(np.all(np.isfinite(res))) and bool(np.all(np.isfinite(jac)))
+        return _Eval(ok, res, jac, yL, YL, traj, vus)
+
+    def initial_guess(self, tau: Array, d: float, f: Array, mt: Array, g: Array) -> Array:
+        """Base wrench from the equilibrium of the straight robot.
+
+        n(0) = tip force + weight - tendon pull; m(0) = tip moment + moment of tip force and
+        weight about the base - tendon moments (``sum tau_i r_i x e3``).
+        """
+        p = self.params
+        L = self.length
+        rho1 = p.body_linear_density
+        rho2 = p.backbone_linear_density
+        N0 = f + g * (rho1 * L + rho2 * d)
+        M0 = mt + np.cross(E3, f * L + g * (rho1 * L**2 / 2 + rho2 * d**2 / 2))
+        n0 = N0 - tau.sum() * E3
+        m0 = M0 - np.cross((tau[:, None] * self._r).sum(axis=0), E3)
+        return np.concatenate([n0, m0])
+
+    def _newton(self, w: Array, tau: Array, d: float, f: Array, mt: Array, g: Array,
+                split: tuple[int, int], tol: float, max_iter: int) -> tuple[bool, _Eval, Array, int, str]:
+        ev = self._evaluate(w, tau, d, f, mt, g, split)
+        if not ev.ok:
+            return False, ev, w, 0, "integration failed at the initial guess"
+        rn = float(np.linalg.norm(ev.res))
+        for it in range(1, max_iter + 1):
+            if rn <= tol:
+                return True, ev, w, it - 1, "converged"
+            try:
+                step = np.linalg.solve(ev.jac, -ev.res)
+            except np.linalg.LinAlgError:
+                return False, ev, w, it, "singular shooting Jacobian"
+            alpha = 1.0
+            while alpha >= 1.0 / 1024:
+                w_try = w + alpha * step
+                ev_try = self._evaluate(w_try, tau, d, f, mt, g, split)
+                if ev_try.ok:
+                    rn_try = float(np.linalg.norm(ev_try.res))
+                    if rn_try <= (1.0 - 1e-4 * alpha) * rn or rn_try <= tol:
+                        break
+                alpha *= 0.5
+            else:
+                return False, ev, w, it, f"line search stalled at residual {rn:.3e}"
+            w, ev, rn = w_try, ev_try, rn_try
+        if rn <= tol:
+            return True, ev, w, max_iter, "converged"
+        return False, ev, w, max_iter, f"no convergence in {max_iter} iterations (residual {rn:.3e})"
+
+    # ------------------------------------------------------------------ public API
+    def solve(self, tensions: ArrayLike, depth: float, *, tip_force: ArrayLike | None = None,
+              tip_moment: ArrayLike | None = None, guess: ForwardResult | ArrayLike | None = None,
+              tol: float = 1e-10, max_iter: int = 30) -> ForwardResult:
+        """Solve the forward problem.
+
+        Args:
+            tensions: one tension per tendon, N, >= 0.
+            depth: Nitinol insertion depth d in [0, L], m.
+            tip_force / tip_moment: wrench applied to the tip, world frame (N, N m).
+            guess: a previous result (or base wrench, 6 values) to warm start from; ``None``
+                is a deterministic cold start from the straight-robot equilibrium.
+            tol: residual tolerance (N; moments divided by L).
+
+        Raises:
+            ValueError: bad input (see :meth:`check_inputs`).
+        """
+        t0 = time.perf_counter()
+        tau, d, f, mt = self.check_inputs(tensions, depth, tip_force, tip_moment)
+        split = self.split(d)
+        g = self._g
+        if guess is None:
+            w0 = self.initial_guess(tau, d, f, mt, g)
+            warm = False
+        else:
+            w0 = _vec("guess", guess.base_wrench if isinstance(guess, ForwardResult) else guess, 6)
+            warm = True
+        ok, ev, w, iters, msg = self._newton(w0, tau, d, f, mt, g, split, tol, max_iter)
+        if not ok and warm:
+            w0 = self.initial_guess(tau, d, f, mt, g)
+            ok, ev, w, more, msg = self._newton(w0, tau, d, f, mt, g, split, tol, max_iter)
+            iters += more
+        if not ok:
+            ok, ev, w, more, msg = self._continuation(tau, d, f, mt, split, tol, max_iter)
+            iters += more
+        return self._result(ok, msg, ev, w, iters, tau, d, f, mt, time.perf_counter() - t0)
+
+    def _continuation(self, tau: Array, d: float, f: Array, mt: Array, split: tuple[int, int],
+                      tol: float, max_iter: int) -> tuple[bool, _Eval, Array, int, str]:
+        """Ramp tensions, tip wrench and gravity from 0 to 1, warm starting each step."""
+        lam = 0.0
+        dlam = 0.25
+        w = self.initial_guess(tau * 0, d, f * 0, mt * 0, self._g * 0)
+        total = 0
+        ev = None
+        while lam < 1.0:
+            nxt = min(1.0, lam + dlam)
+            ok, ev_n, w_n, it, msg = self._newton(w, tau * nxt, d, f * nxt, mt * nxt,
+                                                  self._g * nxt, split, tol, max_iter)
+            total += it
+            if ok:
+                lam, w, ev = nxt, w_n, ev_n
+                dlam = min(0.5, dlam * 1.5)
+            else:
+                dlam *= 0.5
+                if dlam < 1e-3:
+                    ev = ev_n if ev is None else ev
+                    return False, ev, w, total, (f"continuation failed at load fraction {lam:.3f}: "
+                                                 f"{msg}")
+        return True, ev, w, total, "converged (after load continuation)"
+
+    def _result(self, ok: bool, msg: str, ev: _Eval, w: Array, iters: int, tau: Array, d: float,
+                f: Array, mt: Array, elapsed: float) -> ForwardResult:
+        n2, n1 = self.split(d)
+        L = self.length
+        s = np.concatenate([np.linspace(0.0, d, n2 + 1), np.linspace(d, L, n1 + 1)[1:]])
+        traj, vus = ev.traj, ev.vus
+        if n1 > 0:
+            kernels.node_strains(traj, vus, n2 + 1, tau, self._r, self._c)
+        pos = traj[:, 0:3].copy()
+        rot = traj[:, 3:12].reshape(-1, 3, 3).copy()
+        c = self._c
+        kse = np.array([c[kernels.C_GA1], c[kernels.C_GA1], c[kernels.C_EA1]])
+        kbt = np.array([c[kernels.C_EI1], c[kernels.C_EI1], c[kernels.C_GJ1]])
+        nf = traj[:, 12:15].copy()
+        nm = traj[:, 15:18].copy()
+        # segment-1 nodes hold N, M: recover the rod wrench from the strains
+        seg1 = slice(n2, None)  # transition (or tip) node onward is in segment-1 form
+        v = vus[seg1, 0:3] - E3
+        u = vus[seg1, 3:6]
+        nf[seg1] = np.einsum("kij,kj->ki", rot[seg1], kse * v)
+        nm[seg1] = np.einsum("kij,kj->ki", rot[seg1], kbt * u)
+        residual = float(np.linalg.norm(ev.res)) if ev.ok else math.inf
+        if not ok and ev.ok is False:
+            msg = msg or "integration failed"
+        return ForwardResult(
+            converged=bool(ok), message=msg, residual=residual, iterations=int(iters), s=s,
+            positions=pos, rotations=rot, internal_force=nf, internal_moment=nm,
+            strains=vus.copy(), tensions=tau, depth=d, tip_force=f, tip_moment=mt,
+            base_wrench=np.asarray(w, dtype=float).copy(), solve_time=elapsed,
+            jacobian=ev.jac, tip_tangents=ev.Y_tip[0:12].copy(),
+        )
+
+    # ------------------------------------------------------------------ derivatives
+    def compliance_matrix(self, result: ForwardResult) -> Array:
+        """Exact CM = d p(L) / d f_tip (Eq. 41) at a converged solution, m/N.
+
+        From the tip balance r(w, F) = 0: dw/dF = J^-1 [I; 0], and CM = (dp(L)/dw) dw/dF,
+        all from the propagated tangents of the discrete model.
+        """
+        if not result.converged:
+            msg = f"compliance needs a converged solution ({result.message})"
+            raise ValueError(msg)
+        rhs = np.zeros((6, 3))
+        rhs[:3, :3] = np.eye(3)
+        dw_df = np.linalg.solve(result.jacobian, rhs)
+        return result.tip_tangents[0:3] @ dw_df
+
+    def tip_sensitivities(self, result: ForwardResult, *, depth_step: float = 1e-6) -> dict[str, Array]:
+        """Exact d(tip position, tip direction)/d tensions; depth by central differences.
+
+        Returns ``dp_dtau`` (3 x nt), ``dt_dtau`` (3 x nt), ``dp_dd`` (3,), ``dt_dd`` (3,).
+        The depth difference keeps the step split fixed, so it is smooth in d.
+        """
+        if not result.converged:
+            msg = f"sensitivities need a converged solution ({result.message})"
+            raise ValueError(msg)
+        tau, d, f, mt = result.tensions, result.depth, result.tip_force, result.tip_moment
+        split = self.split(d)
+        nt = self.n_tendons
+        ev = self._evaluate(result.base_wrench, tau, d, f, mt, self._g, split, np.eye(nt))
+        J = ev.jac
+        dw_dtau = -np.linalg.solve(J[:, :6], J[:, 6:])
+        Yp = ev.Y_tip[0:3]
+        Yt = ev.Y_tip[[5, 8, 11]]  # column 2 of R
+        out = {
+            "dp_dtau": Yp[:, :6] @ dw_dtau + Yp[:, 6:],
+            "dt_dtau": Yt[:, :6] @ dw_dtau + Yt[:, 6:],
+        }
+        L = self.length
+        lo = max(0.0, d - depth_step)
+        hi = min(L, d + depth_step)
+        if split[0] == 0 and hi > 0:
+            lo, split = 0.0, (1, self.params.steps - 1) if d == 0 else split
+        tips = []
+        for dd in (lo, hi):
+            sp = self._split_for_fd(dd, split)
+            ok, ev2, _, _, msg = self._newton(result.base_wrench, tau, dd, f, mt, self._g, sp,
+                                              1e-12, 20)
+            if not ok:
+                msg = f"depth sensitivity failed at d={dd}: {msg}"
+                raise RuntimeError(msg)
+            tips.append(ev2.y_tip)
+        h = hi - lo
+        out["dp_dd"] = (tips[1][0:3] - tips[0][0:3]) / h
+        t_hi = tips[1][[5, 8, 11]]
+        t_lo = tips[0][[5, 8, 11]]
+        out["dt_dd"] = (t_hi - t_lo) / h
+        return out
+
+    def _split_for_fd(self, d: float, split: tuple[int, int]) -> tuple[int, int]:
+        n2, n1 = split
+        L = self.length
+        if d <= 0.0:
+            return 0, n2 + n1
+        if d >= L:
+            return n2 + n1, 0
+        if n2 == 0:
+            return 1, n1 - 1
+        if n1 == 0:
+            return n2 - 1, 1
+        return n2, n1
