@@ -396,14 +396,9 @@ class TDCTModel:
             "dp_dtau": Yp[:, :6] @ dw_dtau + Yp[:, 6:],
             "dt_dtau": Yt[:, :6] @ dw_dtau + Yt[:, 6:],
         }
-        L = self.length
-        lo = max(0.0, d - depth_step)
-        hi = min(L, d + depth_step)
-        if split[0] == 0 and hi > 0:
-            lo, split = 0.0, (1, self.params.steps - 1) if d == 0 else split
+        (lo, hi), sp = self._depth_stencil(d, split, depth_step)
         tips = []
         for dd in (lo, hi):
-            sp = self._split_for_fd(dd, split)
             ok, ev2, _, _, msg = self._newton(result.base_wrench, tau, dd, f, mt, self._g, sp,
                                               1e-12, 20)
             if not ok:
@@ -412,20 +407,22 @@ class TDCTModel:
             tips.append(ev2.y_tip)
         h = hi - lo
         out["dp_dd"] = (tips[1][0:3] - tips[0][0:3]) / h
-        t_hi = tips[1][[5, 8, 11]]
-        t_lo = tips[0][[5, 8, 11]]
-        out["dt_dd"] = (t_hi - t_lo) / h
+        out["dt_dd"] = (tips[1][[5, 8, 11]] - tips[0][[5, 8, 11]]) / h
         return out
 
-    def _split_for_fd(self, d: float, split: tuple[int, int]) -> tuple[int, int]:
+    def _depth_stencil(self, d: float, split: tuple[int, int],
+                       h: float) -> tuple[tuple[float, float], tuple[int, int]]:
+        """Two depths around d and one step split valid for both, so the difference is smooth.
+
+        At d = 0 (or L) a one-sided pair just inside the body is used with one step moved
+        into (out of) segment 2.
+        """
         n2, n1 = split
         L = self.length
-        if d <= 0.0:
-            return 0, n2 + n1
-        if d >= L:
-            return n2 + n1, 0
         if n2 == 0:
-            return 1, n1 - 1
+            return (h, 2 * h), (1, n1 - 1)
         if n1 == 0:
-            return n2 - 1, 1
-        return n2, n1
+            return (L - 2 * h, L - h), (n2 - 1, 1)
+        lo = d - h if d - h > 0.0 else d
+        hi = d + h if d + h < L else d
+        return (lo, hi), split
