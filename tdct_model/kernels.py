@@ -285,14 +285,29 @@ def local_strains(b, a, tau, r, c, vu, A, piv, tvec, res):
 def rhs1(y, tau, r, c, g, vu, A, piv, tvec, wk, dy):
     """Segment 1: p' = R v, R' = R u^, N' = -rho1 g, M' = -p' x N (tendon wrench included).
 
-    ``wk`` (12) is scratch."""
+    ``wk`` (19) is scratch that also carries the previous local wrench (12:18) and whether
+    ``A`` holds valid factors (18): then a chord step ``vu += A^-1 (w - w_prev)`` predicts
+    the strains to second order before Newton, which then needs a single iteration."""
     b = wk[0:3]
     a = wk[3:6]
     for j in range(3):
         b[j] = y[3 + j] * y[12] + y[6 + j] * y[13] + y[9 + j] * y[14]
         a[j] = y[3 + j] * y[15] + y[6 + j] * y[16] + y[9 + j] * y[17]
+    if wk[18] == 1.0:
+        d = wk[6:12]
+        for j in range(3):
+            d[j] = b[j] - wk[12 + j]
+            d[3 + j] = a[j] - wk[15 + j]
+        _lusolve6(A, piv, d)
+        for j in range(6):
+            vu[j] += d[j]
+    wk[18] = 0.0
     if not local_strains(b, a, tau, r, c, vu, A, piv, tvec, wk[6:12]):
         return False
+    for j in range(3):
+        wk[12 + j] = b[j]
+        wk[15 + j] = a[j]
+    wk[18] = 1.0
     v0, v1, v2, u0, u1, u2 = vu[0], vu[1], vu[2], vu[3], vu[4], vu[5]
     for i in range(3):
         Ri0 = y[3 + 3 * i]
@@ -571,7 +586,7 @@ def shoot(w0, seed_w, seed_tau, tau, r, c, g, d, L, n2, n1, traj, vus):
         traj[node, j] = y[j]
     if n1 > 0:
         h = (L - d) / n1
-        wk = np.empty(12)
+        wk = np.zeros(19)
         wk6 = np.empty(6)
         for step in range(n1):
             ok = rhs1(y, tau, r, c, g, vu, A, piv, tvec, wk, k1)

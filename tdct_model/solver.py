@@ -25,6 +25,12 @@ Array = NDArray[np.float64]
 E3 = np.array([0.0, 0.0, 1.0])
 
 
+def _cross(a: Array, b: Array) -> Array:
+    """3-vector cross product (np.cross costs ~50 us of dispatch; this is a hot path)."""
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2],
+                     a[0] * b[1] - a[1] * b[0]])
+
+
 @dataclass(frozen=True)
 class ForwardResult:
     """A solved (or honestly failed) forward problem. SI units, frame ``tdct_base``.
@@ -152,6 +158,8 @@ class TDCTModel:
         self._r = np.ascontiguousarray(p.tendon_positions)
         self.n_tendons = p.n_tendons
         self.length = p.length
+        self._seed_w = np.eye(6)
+        self._seed_t = np.zeros((p.n_tendons, 6))
 
     # ------------------------------------------------------------------ validation
     def check_inputs(self, tensions: ArrayLike, depth: float, tip_force: ArrayLike | None = None,
@@ -203,8 +211,8 @@ class TDCTModel:
         vus = np.zeros((nodes, 6))
         nt = self.n_tendons
         if seed_tau is None:
-            seed_w = np.eye(6)
-            seed_t = np.zeros((nt, 6))
+            seed_w = self._seed_w
+            seed_t = self._seed_t
         else:
             nc = 6 + seed_tau.shape[1]
             seed_w = np.zeros((6, nc))
@@ -233,9 +241,9 @@ class TDCTModel:
         rho1 = p.body_linear_density
         rho2 = p.backbone_linear_density
         N0 = f + g * (rho1 * L + rho2 * d)
-        M0 = mt + np.cross(E3, f * L + g * (rho1 * L**2 / 2 + rho2 * d**2 / 2))
+        M0 = mt + _cross(E3, f * L + g * (rho1 * L**2 / 2 + rho2 * d**2 / 2))
         n0 = N0 - tau.sum() * E3
-        m0 = M0 - np.cross((tau[:, None] * self._r).sum(axis=0), E3)
+        m0 = M0 - _cross(tau @ self._r, E3)
         return np.concatenate([n0, m0])
 
     def _newton(self, w: Array, tau: Array, d: float, f: Array, mt: Array, g: Array,
@@ -291,8 +299,15 @@ class TDCTModel:
         if guess is None:
             w0 = self.initial_guess(tau, d, f, mt, g)
             warm = False
+        elif isinstance(guess, ForwardResult):
+            # previous base wrench, shifted by the change of the straight-robot equilibrium:
+            # that captures the direct effect of changed tensions, tip wrench and depth.
+            w0 = (guess.base_wrench + self.initial_guess(tau, d, f, mt, g)
+                  - self.initial_guess(guess.tensions, guess.depth, guess.tip_force,
+                                       guess.tip_moment, g))
+            warm = True
         else:
-            w0 = _vec("guess", guess.base_wrench if isinstance(guess, ForwardResult) else guess, 6)
+            w0 = _vec("guess", guess, 6)
             warm = True
         ok, ev, w, iters, msg = self._newton(w0, tau, d, f, mt, g, split, tol, max_iter)
         if not ok and warm:
