@@ -97,6 +97,10 @@ def tendon_tensions(model: TDCTModel, tension: float | ArrayLike, tendon: int = 
         out[int(tendon) - 1] = float(arr)
     else:
         out = arr.reshape(-1).astype(float)
+    for i, t in enumerate(out.tolist()):
+        if math.isfinite(t) and t < 0:
+            msg = f"tensions[{i}] must be >= 0 N (tendons only pull), got {t!r}"
+            raise ValueError(msg)
     # the solver's validation names the field and value (count, finite, >= 0)
     model.check_inputs(out, 0.0)
     return out

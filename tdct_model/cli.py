@@ -128,6 +128,10 @@ def _tension_vector(args: argparse.Namespace, model) -> np.ndarray:
             msg = (f"--tensions: expected {nt} comma-separated values (one per tendon), "
                    f"got {len(tau)} ({args.tensions!r})")
             raise InputError(msg)
+        for i, t in enumerate(tau):
+            if t < 0:
+                msg = f"--tensions: tension {i + 1} must be >= 0 N (tendons only pull), got {t!r}"
+                raise InputError(msg)
         return np.asarray(tau)
     t = _number(args.tension, "--tension") if args.tension is not None else 0.0
     return _on_tendon(model, t, args.tendon)
@@ -322,12 +326,14 @@ def _plot_compliance(model, res, c, path: str) -> None:
     ax3, ax2 = c.axes[2], c.axes[1]
     # CE points in the plane of the two largest axes: lam3 cos, lam2 sin (mm/N)
     u, v = lam[2] * np.cos(th), lam[1] * np.sin(th)
-    # the same curve in world coordinates, projected on z-y and scaled to ~L/5 at the tip
-    pts = np.outer(u, ax3) + np.outer(v, ax2)
-    scale = 0.2 * model.length / max(lam[2], 1e-300)
+    # the CE's projection on the z-y plane (image of the unit force sphere under the z, y
+    # rows of CM: an ellipse from their SVD), scaled to ~L/5 at the tip
+    uzy, szy, _ = np.linalg.svd(c.matrix[[2, 1], :])
+    ring = uzy @ (szy[:, None] * np.vstack([np.cos(th), np.sin(th)]))
+    scale = 0.2 * model.length / max(szy[0], 1e-300)
     tip = res.tip_position
-    ez = (tip[2] + scale * pts[:, 2]) * 1e3
-    ey = (tip[1] + scale * pts[:, 1]) * 1e3
+    ez = (tip[2] + scale * ring[0]) * 1e3
+    ey = (tip[1] + scale * ring[1]) * 1e3
     fig = plt.figure(figsize=(11, 4.5))
     a1 = fig.add_subplot(1, 2, 1)
     P = res.positions * 1e3
@@ -336,7 +342,7 @@ def _plot_compliance(model, res, c, path: str) -> None:
     if n2 > 0:
         a1.plot(P[:n2, 2], P[:n2, 1], "-", color="tab:blue", lw=2,
                 label=f"Nitinol (d = {res.depth * 1e3:g} mm)")
-    a1.plot(ez, ey, "-", color="tab:red", lw=1.2, label=f"CE (x{scale:.3g} m per m/N)")
+    a1.plot(ez, ey, "-", color="tab:red", lw=1.2, label=f"CE projected on z-y (x{scale:.3g} N)")
     a1.set_xlabel("z (mm)")
     a1.set_ylabel("y (mm)")
     a1.set_aspect("equal", adjustable="datalim")
