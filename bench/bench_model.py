@@ -1,0 +1,151 @@
+#!/usr/bin/env python3
+"""Benchmark of the TDCT model: prints median and p95 wall times (not a test).
+
+    .venv/bin/python bench/bench_model.py [--repeat N] [--params FILE] [--set KEY=VALUE ...]
+
+Measured: cold forward solve (no guess), warm-started forward solve (guess = the solution
+1 mm of insertion away), exact compliance (propagated tangents, given the solved shape) and
+finite-difference compliance (6 warm re-solves), each at several depths and tensions; the
+paper's 60-case Table 3 grid and the 176-case Fig 9 sweep (warm-started Sweep). The JIT is
+warmed up first. The paper's MATLAB solver took 0.82 +- 0.04 s per solve.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from tdct_model import TDCTModel, compliance, compliance_fd, load_params  # noqa: E402
+from tdct_model.analyses import (  # noqa: E402
+    FIG9_DEPTHS,
+    FIG9_TENSIONS,
+    Sweep,
+    table3,
+    tendon_tensions,
+    tip_weight,
+)
+
+PAPER_SOLVE_S = 0.82
+DEPTHS = (0.0, 0.04, 0.08, 0.12, 0.16)
+CASES = ((0.0, 0.0), (5.0, 0.02), (10.0, 0.05))  # (tension on tendon 1 N, tip mass kg)
+
+
+def stats(samples: list[float]) -> tuple[float, float]:
+    a = np.asarray(samples)
+    return float(np.median(a)), float(np.percentile(a, 95))
+
+
+def fmt(seconds: float) -> str:
+    if seconds < 1e-3:
+        return f"{seconds * 1e6:8.1f} us"
+    if seconds < 1.0:
+        return f"{seconds * 1e3:8.3f} ms"
+    return f"{seconds:8.3f} s "
+
+
+def report(name: str, samples: list[float], per: int | None = 1) -> None:
+    """``per``: forward solves the sample stands for (None: no comparison with the paper)."""
+    med, p95 = stats(samples)
+    line = f"  {name:<38s} median {fmt(med)}   p95 {fmt(p95)}   n={len(samples):<5d}"
+    if per:
+        line += f" vs paper {PAPER_SOLVE_S * per:g} s: {PAPER_SOLVE_S * per / med:,.0f}x faster"
+    print(line)
+
+
+def timed(fn, repeat: int) -> list[float]:
+    out = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        fn()
+        out.append(time.perf_counter() - t0)
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--repeat", type=int, default=50, help="repeats per single-solve case")
+    ap.add_argument("--grid-repeat", type=int, default=10, help="repeats of the grids")
+    ap.add_argument("--params", default=None)
+    ap.add_argument("--set", action="append", default=[])
+    args = ap.parse_args(argv)
+
+    t0 = time.perf_counter()
+    model = TDCTModel(load_params(args.params, args.set or None))
+    r = model.solve([1, 0, 0, 0], 0.05)
+    compliance(model, result=r)
+    compliance_fd(model, result=r)
+    jit = time.perf_counter() - t0
+
+    print("TDCT model benchmark")
+    print(f"  python {platform.python_version()}, numpy {np.__version__}, "
+          f"{os.cpu_count()} CPUs, {platform.machine()}; steps={model.params.steps}")
+    print(f"  import + JIT warm-up (first solve + compliance): {jit:.2f} s")
+    print(f"  single solves over depths {', '.join(f'{d * 1e3:g}' for d in DEPTHS)} mm x "
+          f"(tension N, tip mass g) {', '.join(f'({t:g}, {m * 1e3:g})' for t, m in CASES)}")
+    print(f"  paper (MATLAB, i9 2.3 GHz): {PAPER_SOLVE_S} s per forward solve")
+    print()
+
+    cold, warm, exact, fd, exact_solve = [], [], [], [], []
+    unconverged = 0
+    for tension, mass in CASES:
+        tau = tendon_tensions(model, tension, 1)
+        f = tip_weight(mass)
+        for d in DEPTHS:
+            nb = d - 0.001 if d > 0 else 0.001
+            neighbour = model.solve(tau, nb, tip_force=f)
+            res = model.solve(tau, d, tip_force=f)
+            unconverged += (not res.converged) + (not neighbour.converged)
+            cold += timed(lambda tau=tau, d=d, f=f: model.solve(tau, d, tip_force=f),
+                          args.repeat)
+            warm += timed(lambda tau=tau, d=d, f=f, g=neighbour:
+                          model.solve(tau, d, tip_force=f, guess=g), args.repeat)
+            exact += timed(lambda res=res: compliance(model, result=res), args.repeat)
+            exact_solve += timed(lambda tau=tau, d=d, f=f, g=neighbour: compliance(
+                model, result=model.solve(tau, d, tip_force=f, guess=g)), args.repeat)
+            fd += timed(lambda res=res: compliance_fd(model, result=res),
+                        max(args.repeat // 5, 3))
+    print("per call")
+    report("cold forward solve", cold)
+    report("warm forward solve (guess 1 mm away)", warm)
+    report("exact compliance (given the shape)", exact, per=None)
+    report("exact compliance incl. warm solve", exact_solve)
+    report("FD compliance (6 warm re-solves)", fd, per=None)
+
+    rows: list = []
+
+    def run_table3() -> None:
+        rows[:] = table3(model)
+
+    t3 = timed(run_table3, args.grid_repeat)
+    t3_ok = sum(r.converged for r in rows)
+    t3_res = max(r.residual for r in rows)
+
+    def run_fig9() -> None:
+        rows[:] = list(Sweep(model, FIG9_TENSIONS, FIG9_DEPTHS, (0.0,)))
+
+    f9 = timed(run_fig9, args.grid_repeat)
+    f9_ok = sum(r.converged for r in rows)
+    f9_res = max(r.residual for r in rows)
+    print("grids (warm-started Sweep, whole grid per sample)")
+    report(f"Table 3 grid, 60 cases ({t3_ok}/60 conv.)", t3, per=60)
+    report(f"Fig 9 sweep, 176 cases ({f9_ok}/176 conv.)", f9, per=176)
+    print(f"  per case: Table 3 {fmt(statistics.median(t3) / 60).strip()}, "
+          f"Fig 9 {fmt(statistics.median(f9) / 176).strip()}; max residual "
+          f"{max(t3_res, f9_res):.1e} N")
+    if unconverged:
+        print(f"  WARNING: {unconverged} single solves did not converge")
+    print("targets (issue 2): warm <= 1 ms, cold <= 3 ms, compliance <= 3 ms, Table 3 < 0.5 s")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
