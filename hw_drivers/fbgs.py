@@ -23,6 +23,7 @@ linear interpolation. :class:`FbgsShapeSensor` is the ``ShapeSensor`` backend ``
 
 from __future__ import annotations
 
+import contextlib
 import math
 import re
 import socket
@@ -182,7 +183,9 @@ def parse_frame(
         k = len(sensors)
         lab = tk.next(f"sensor {k} curvature label")
         if lab != CURVATURE_LABEL:
-            msg = f"expected {CURVATURE_LABEL!r} or end of frame, got {lab[:30]!r} (field {tk.i - 1})"
+            msg = (
+                f"expected {CURVATURE_LABEL!r} or end of frame, got {lab[:30]!r} (field {tk.i - 1})"
+            )
             raise ProtocolError(msg)
         first = channels_per_sensor * k
         if first >= len(channels):
@@ -327,13 +330,18 @@ def fiber_to_base(
     g = _check_grid(grid)
     if g is None:
         if length < 0:
-            msg = f"fiber of {s_f[-1] if p.shape[0] else 0:.4f} m does not reach the base at {off} m"
+            msg = (
+                f"fiber of {s_f[-1] if p.shape[0] else 0:.4f} m does not reach the base at {off} m"
+            )
             raise ConfigError(msg)
         beyond = s_f > off + 1e-12
         s = np.concatenate([[0.0], s_f[beyond] - off])
     else:
         if g[-1] > length + 0.5 * spacing:  # within half a point: clamp to the last point
-            msg = f"grid reaches {g[-1]:.4f} m but the fiber covers {max(length, 0):.4f} m past the base"
+            msg = (
+                f"grid reaches {g[-1]:.4f} m but the fiber covers {max(length, 0):.4f} m "
+                "past the base"
+            )
             raise ConfigError(msg)
         s = g
     q = s + off
@@ -453,9 +461,14 @@ class FbgsShapeSensor:
                 return
             self._closing.clear()
             try:
-                sock = socket.create_connection((self.host, self.port), timeout=self.connect_timeout)
+                sock = socket.create_connection(
+                    (self.host, self.port), timeout=self.connect_timeout
+                )
             except TimeoutError as exc:
-                msg = f"FBGS server {self.host}:{self.port} did not accept within {self.connect_timeout} s"
+                msg = (
+                    f"FBGS server {self.host}:{self.port} did not accept within "
+                    f"{self.connect_timeout} s"
+                )
                 raise DriverTimeout(msg) from exc
             except OSError as exc:
                 msg = f"cannot connect to FBGS server {self.host}:{self.port}: {exc}"
@@ -474,10 +487,8 @@ class FbgsShapeSensor:
         sock, self._sock = self._sock, None
         self._reader.clear()
         if sock is not None:
-            try:
+            with contextlib.suppress(OSError):
                 sock.close()
-            except OSError:
-                pass
 
     def reconnect(self, *, attempts: int = 5) -> None:
         """Drop the connection and connect again with exponential backoff.
@@ -574,14 +585,17 @@ class FbgsShapeSensor:
     def _parse(self, payload: bytes) -> FbgsFrame:
         try:
             frame = parse_frame(
-                payload, channels_per_sensor=self.channels_per_sensor, max_bytes=self.max_frame_bytes
+                payload,
+                channels_per_sensor=self.channels_per_sensor,
+                max_bytes=self.max_frame_bytes,
             )
         except ProtocolError:
             self.protocol_errors += 1
             raise
         if self.sensor_index >= len(frame.sensors):
             self.protocol_errors += 1
-            msg = f"frame {frame.sample} has {len(frame.sensors)} sensors, need index {self.sensor_index}"
+            n = len(frame.sensors)
+            msg = f"frame {frame.sample} has {n} sensors, need index {self.sensor_index}"
             raise ProtocolError(msg)
         self.last_frame = frame
         return frame
@@ -613,5 +627,7 @@ class FbgsShapeSensor:
 
     def _to_shape(self, frame: FbgsFrame, stamp: float) -> ShapeFrame:
         sensor = frame.sensors[self.sensor_index]
-        s, pos = fiber_to_base(sensor.points_cm, self.mapping, self.grid, spacing=self.point_spacing)
+        s, pos = fiber_to_base(
+            sensor.points_cm, self.mapping, self.grid, spacing=self.point_spacing
+        )
         return ShapeFrame(sample=frame.sample, arc_length=s, positions=pos, stamp=stamp)

@@ -31,6 +31,7 @@ raising; calls on a closed handle raise ``ValueError('not open')``.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import struct
 import threading
@@ -265,7 +266,9 @@ def _mask_bits(mask: int) -> tuple[int, ...]:
     return tuple(i for i in range(32) if mask >> i & 1)
 
 
-def parse_packet(packet: bytes, *, verify_checksum: bool = False) -> Measurement | Reply:
+def parse_packet(  # noqa: PLR0912  (one branch per measurement type, kept flat)
+    packet: bytes, *, verify_checksum: bool = False
+) -> Measurement | Reply:
     """Decode one reassembled packet.
 
     Raises:
@@ -292,12 +295,23 @@ def parse_packet(packet: bytes, *, verify_checksum: bool = False) -> Measurement
         return Measurement(mtype=mtype, sensors=(), samples=())
     fmt = _F32
     if mtype == MTYPE_NORMAL_REAL32:
-        header, sensors = 9, _mask_bits(struct.unpack_from("<H", packet, 5)[0]) if length >= 7 else ()
+        header, sensors = (
+            9,
+            _mask_bits(struct.unpack_from("<H", packet, 5)[0]) if length >= 7 else (),
+        )
         count_at = 7
     elif mtype == MTYPE_WIDE_REAL32:
-        header, sensors = 11, _mask_bits(struct.unpack_from("<I", packet, 5)[0]) if length >= 9 else ()
+        header, sensors = (
+            11,
+            _mask_bits(struct.unpack_from("<I", packet, 5)[0]) if length >= 9 else (),
+        )
         count_at = 9
-    elif mtype in (MTYPE_SINGLE_REAL32, MTYPE_APERIODIC_REAL32, MTYPE_SINGLE_INT32, MTYPE_APERIODIC_INT32):
+    elif mtype in (
+        MTYPE_SINGLE_REAL32,
+        MTYPE_APERIODIC_REAL32,
+        MTYPE_SINGLE_INT32,
+        MTYPE_APERIODIC_INT32,
+    ):
         header, sensors = 8, (packet[6],) if length >= 7 else ()
         count_at = 7
         if mtype in (MTYPE_SINGLE_INT32, MTYPE_APERIODIC_INT32):
@@ -455,12 +469,16 @@ class GdxForceSensor:
         if sign not in (1, -1, 1.0, -1.0):
             msg = f"sign must be +1 or -1, got {sign!r}"
             raise ConfigError(msg)
-        for name, val in (("period", period), ("timeout", timeout), ("command_timeout", command_timeout)):
+        for name, val in (
+            ("period", period),
+            ("timeout", timeout),
+            ("command_timeout", command_timeout),
+        ):
             if not (isinstance(val, int | float) and math.isfinite(val) and val > 0):
                 msg = f"{name} must be a positive number of seconds, got {val!r}"
                 raise ConfigError(msg)
         if not (0 < reconnect_backoff[0] <= reconnect_backoff[1]):
-            msg = f"reconnect_backoff must be (first, max) with 0 < first <= max, got {reconnect_backoff}"
+            msg = f"reconnect_backoff must be (first, max), 0 < first <= max: {reconnect_backoff}"
             raise ConfigError(msg)
         self.vid, self.pid, self.serial, self.path = vid, pid, serial, path
         self.channel = channel
@@ -533,7 +551,10 @@ class GdxForceSensor:
                 else:
                     dev.open(self.vid, self.pid, self.serial)
             except (OSError, ValueError) as exc:
-                msg = f"cannot open GDX-FOR (vid 0x{self.vid:04X} pid 0x{self.pid:04X} serial {self.serial}): {exc}"
+                msg = (
+                    f"cannot open GDX-FOR (vid 0x{self.vid:04X} pid 0x{self.pid:04X} "
+                    f"serial {self.serial}): {exc}"
+                )
                 raise DeviceDisconnected(msg) from exc
             self._dev = dev
             self._asm.reset()
@@ -609,10 +630,8 @@ class GdxForceSensor:
         self._streaming = False
         self._asm.reset()
         if dev is not None:
-            try:
+            with contextlib.suppress(OSError, ValueError):
                 dev.close()
-            except (OSError, ValueError):
-                pass
 
     # ------------------------------------------------------------------ measurement
     def start(self, period: float | None = None) -> None:
@@ -629,7 +648,10 @@ class GdxForceSensor:
             assert info is not None
             if info.granularity > 0:
                 p = max(1, round(p / info.granularity)) * info.granularity
-            if not (math.isfinite(p) and info.min_period - 1e-9 <= p <= max(info.max_period, info.min_period)):
+            if not (
+                math.isfinite(p)
+                and info.min_period - 1e-9 <= p <= max(info.max_period, info.min_period)
+            ):
                 msg = f"period {p} s outside the sensor's {info.min_period}..{info.max_period} s"
                 raise ConfigError(msg)
             if self._streaming:
@@ -746,7 +768,9 @@ class GdxForceSensor:
             while self._replies:
                 rep = self._replies.popleft()
                 if rep.cmd == cmd and rep.counter == counter:
-                    if cmd in (CMD_START, CMD_STOP, CMD_SET_PERIOD, CMD_INIT) and rep.payload[:1] not in (b"", b"\x00"):
+                    if cmd in (CMD_START, CMD_STOP, CMD_SET_PERIOD, CMD_INIT) and rep.payload[
+                        :1
+                    ] not in (b"", b"\x00"):
                         msg = f"GDX-FOR rejected command 0x{cmd:02X} with status {rep.payload[0]}"
                         raise CommandRejected(msg)
                     if cmd == CMD_SENSOR_INFO and len(rep.payload) < SENSOR_INFO_STRUCT.size:

@@ -13,6 +13,7 @@ the arrival time of the packet they came in.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import time
 from collections import deque
@@ -138,17 +139,13 @@ class GodirectForceSensor:
         dev, gd = self._dev, self._gd
         self._dev = self._gd = self._sensor = None
         self._streaming = False
-        for call in (
-            (lambda: dev.stop()) if dev is not None else None,
-            (lambda: dev.close()) if dev is not None else None,
-            (lambda: gd.quit()) if gd is not None else None,
-        ):
-            if call is None:
-                continue
-            try:
+        calls = [dev.stop, dev.close] if dev is not None else []
+        if gd is not None:
+            calls.append(gd.quit)
+        for call in calls:
+            # vendor code raises anything; close() must not
+            with contextlib.suppress(Exception):
                 call()
-            except Exception:  # noqa: BLE001,S110  (vendor code raises anything; close must not)
-                pass
 
     def start(self, period: float | None = None) -> None:
         """Start streaming (``period`` in s).

@@ -47,7 +47,9 @@ FrameGarble = Literal["length", "huge", "fields", "nan", "binary", "count", "tru
 ShapeFn = Callable[[], tuple[ArrayLike, ArrayLike]]
 
 
-def arc_shape(length: float = 0.16, curvature: float = 5.0, phi: float = 0.0, n: int = 161) -> ShapeFn:
+def arc_shape(
+    length: float = 0.16, curvature: float = 5.0, phi: float = 0.0, n: int = 161
+) -> ShapeFn:
     """Constant-curvature arc from the base along +z, bending in the plane at angle ``phi``
     from +x about z. ``curvature`` in 1/m (0 gives a straight line)."""
     s = np.linspace(0.0, length, n)
@@ -85,7 +87,9 @@ def model_shape_fn(
             params = load_params(params_file, overrides=param_overrides)
             res = TDCTModel(params).solve(list(tensions), float(depth))
             if not res.converged:
-                msg = f"model did not converge for tensions {tensions}, depth {depth}: {res.message}"
+                msg = (
+                    f"model did not converge for tensions {tensions}, depth {depth}: {res.message}"
+                )
                 raise RuntimeError(msg)
             cache["shape"] = (np.asarray(res.s, float), np.asarray(res.positions, float))
         return cache["shape"]
@@ -103,11 +107,11 @@ def fiber_points(
     s = np.asarray(s, dtype=np.float64)
     p = np.asarray(positions, dtype=np.float64)
     if s.ndim != 1 or p.shape != (s.size, 3) or s.size < 2:
-        msg = f"shape_fn must return s (N,) and positions (N, 3) with N >= 2, got {s.shape}, {p.shape}"
+        msg = f"shape_fn must give s (N,) and positions (N, 3), N >= 2: {s.shape}, {p.shape}"
         raise ValueError(msg)
     off = mapping.arc_offset
     total = off + (s[-1] - s[0])
-    n = int(math.ceil(total / spacing - 1e-9)) + 1  # the fiber reaches (just) past the tip
+    n = math.ceil(total / spacing - 1e-9) + 1  # the fiber reaches (just) past the tip
     s_f = np.arange(n) * spacing
     t0 = (p[1] - p[0]) / np.linalg.norm(p[1] - p[0])
     t1 = (p[-1] - p[-2]) / np.linalg.norm(p[-1] - p[-2])
@@ -364,7 +368,9 @@ class FbgsSimulator:
                     kind = self._garble.popleft() if self._garble and not stalled else None
                 if not stalled:
                     body = self.make_frame()
-                    data = self._corrupt(body, kind) if kind else struct.pack(">i", len(body)) + body
+                    data = (
+                        self._corrupt(body, kind) if kind else struct.pack(">i", len(body)) + body
+                    )
                     writer.write(data)
                     await writer.drain()
                     with self._cv:

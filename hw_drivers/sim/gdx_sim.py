@@ -32,6 +32,7 @@ from collections.abc import Callable, Sequence
 from typing import Any, Literal
 
 from hw_drivers.godirect_hid import (
+    CHUNK_MAX,
     CMD_AVAILABLE_MASK,
     CMD_DEFAULT_MASK,
     CMD_DEVICE_INFO,
@@ -42,7 +43,6 @@ from hw_drivers.godirect_hid import (
     CMD_START,
     CMD_STATUS,
     CMD_STOP,
-    CHUNK_MAX,
     DEVICE_INFO_STRUCT,
     GDX_PID,
     GDX_VID,
@@ -194,8 +194,14 @@ class GdxSimulator:
             self._cond.notify_all()
             return len(report)
 
-    def _read(self, generation: int, max_length: int, timeout_ms: int, nonblocking: bool) -> list[int]:
-        deadline = None if (timeout_ms <= 0 and not nonblocking) else time.monotonic() + max(timeout_ms, 0) / 1000
+    def _read(
+        self, generation: int, max_length: int, timeout_ms: int, nonblocking: bool
+    ) -> list[int]:
+        deadline = (
+            None
+            if (timeout_ms <= 0 and not nonblocking)
+            else time.monotonic() + max(timeout_ms, 0) / 1000
+        )
         with self._cond:
             while True:
                 if not self._alive(generation):
@@ -218,7 +224,7 @@ class GdxSimulator:
                 self._cond.wait(wait)
 
     # ------------------------------------------------------------------ state machine
-    def _handle_command_bytes(self, data: bytes) -> None:
+    def _handle_command_bytes(self, data: bytes) -> None:  # noqa: PLR0912  (a switch on the command)
         # Commands from the driver fit one report; a bad one is ignored like the firmware would.
         if len(data) < 5 or data[0] != HEADER_COMMAND or data[1] != len(data):
             return
@@ -273,10 +279,7 @@ class GdxSimulator:
                 self.streaming = True
                 self._t0, self._k = time.monotonic(), 0
             body = bytes([status])
-        elif cmd == CMD_STOP:
-            self.streaming = False
-            body = bytes([0])
-        elif cmd == CMD_DISCONNECT:
+        elif cmd in (CMD_STOP, CMD_DISCONNECT):
             self.streaming = False
             body = bytes([0])
         else:
@@ -331,7 +334,9 @@ class GdxSimulator:
         mask = sum(1 << c for c in channels)
         values = b"".join(struct.pack("<f", v) for row in rows for v in row)
         self._counter = (self._counter - 1) & 0xFF
-        pkt = bytearray([RESPONSE_MEASUREMENT, 9 + len(values), self._counter, 0, MTYPE_NORMAL_REAL32])
+        pkt = bytearray(
+            [RESPONSE_MEASUREMENT, 9 + len(values), self._counter, 0, MTYPE_NORMAL_REAL32]
+        )
         pkt += struct.pack("<HbB", mask, len(rows), 0) + values
         pkt[3] = checksum(pkt)
         bad_chunk = False
@@ -378,7 +383,9 @@ class SimHidDevice:
         self._gen: int | None = None
         self._nonblocking = False
 
-    def open(self, vendor_id: int = 0, product_id: int = 0, serial_number: str | None = None) -> None:
+    def open(
+        self, vendor_id: int = 0, product_id: int = 0, serial_number: str | None = None
+    ) -> None:
         self._gen = self._sim._open(vendor_id, product_id, serial_number)
 
     def open_path(self, path: bytes) -> None:
@@ -441,4 +448,3 @@ def start_simulator(**cfg: Any) -> _SimContext:
     ``with start_simulator(bias=0.2) as conn: GdxForceSensor(**conn, channel=1)``.
     """
     return _SimContext(GdxSimulator(**cfg))
-

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import math
 import socket
 import struct
@@ -42,7 +43,9 @@ KAPPA = 6.0
 GRID = np.linspace(0.0, L, 41)
 
 
-def true_on(grid: np.ndarray, length: float = L, kappa: float = KAPPA, phi: float = 0.7) -> np.ndarray:
+def true_on(
+    grid: np.ndarray, length: float = L, kappa: float = KAPPA, phi: float = 0.7
+) -> np.ndarray:
     """Closed-form constant-curvature arc (independent of the simulator's sampling)."""
     r = (1 - np.cos(kappa * grid)) / kappa
     return np.column_stack([r * math.cos(phi), r * math.sin(phi), np.sin(kappa * grid) / kappa])
@@ -135,10 +138,8 @@ def test_frame_reader_prefix_caps() -> None:
 @settings(max_examples=300, deadline=None)
 @given(st.binary(max_size=400))
 def test_fuzz_parse_random_bytes(data: bytes) -> None:
-    try:
+    with contextlib.suppress(ProtocolError):
         assert isinstance(parse_frame(data), FbgsFrame)
-    except ProtocolError:
-        pass
 
 
 _TOKEN = st.one_of(
@@ -150,10 +151,10 @@ _TOKEN = st.one_of(
 @settings(max_examples=300, deadline=None)
 @given(st.lists(_TOKEN, max_size=60))
 def test_fuzz_parse_token_soup(tokens: list[str]) -> None:
-    try:
-        parse_frame("\t".join(["01/01/2024", "10:00:00"] + tokens).encode())
-    except ProtocolError:
-        pass
+    with contextlib.suppress(ProtocolError):
+        assert isinstance(
+            parse_frame("\t".join(["01/01/2024", "10:00:00", *tokens]).encode()), FbgsFrame
+        )
 
 
 @settings(max_examples=200, deadline=None)
@@ -177,10 +178,8 @@ def test_fuzz_frame_reader_chunks(chunks: list[bytes]) -> None:
         r.feed(c)
         try:
             while (p := r.next_payload()) is not None:
-                try:
+                with contextlib.suppress(ProtocolError):
                     parse_frame(p)
-                except ProtocolError:
-                    pass
         except ProtocolError:
             r.clear()
 
@@ -249,7 +248,9 @@ def test_sim_fiber_points_match_mapping() -> None:
 # ------------------------------------------------------------------ against the simulator
 
 
-def test_measured_shape_matches_truth_at_noise_level(sim: FbgsSimulator, drv: FbgsShapeSensor) -> None:
+def test_measured_shape_matches_truth_at_noise_level(
+    sim: FbgsSimulator, drv: FbgsShapeSensor
+) -> None:
     assert isinstance(drv, ShapeSensor)
     errs = []
     for _ in range(10):
@@ -274,7 +275,9 @@ def test_raw_points_from_base(sim: FbgsSimulator) -> None:
 
 
 def test_wrong_offset_is_visible(sim: FbgsSimulator) -> None:
-    with FbgsShapeSensor(port=sim.port, rotation=R, translation=T, arc_offset=OFFSET - 0.01, grid=GRID) as d:
+    with FbgsShapeSensor(
+        port=sim.port, rotation=R, translation=T, arc_offset=OFFSET - 0.01, grid=GRID
+    ) as d:
         err = np.abs(d.read().positions - true_on(GRID)).max()
     assert err > 20 * sim.noise_std  # the check above would catch a mapping mistake
 
@@ -325,7 +328,9 @@ def test_no_server_and_backoff_gives_up() -> None:
 
 
 @pytest.mark.parametrize("kind", ["length", "huge", "fields", "nan", "binary", "count", "truncate"])
-def test_garbled_frames_typed_error_then_recovery(sim: FbgsSimulator, drv: FbgsShapeSensor, kind: str) -> None:
+def test_garbled_frames_typed_error_then_recovery(
+    sim: FbgsSimulator, drv: FbgsShapeSensor, kind: str
+) -> None:
     drv.read()
     sim.garble(1, kind)  # type: ignore[arg-type]
     errors, good = 0, 0
@@ -344,12 +349,17 @@ def test_garbled_frames_typed_error_then_recovery(sim: FbgsSimulator, drv: FbgsS
 
 
 def test_missing_sensor_index(sim: FbgsSimulator) -> None:
-    with FbgsShapeSensor(port=sim.port, sensor_index=1) as d, pytest.raises(ProtocolError, match="sensors"):
+    with (
+        FbgsShapeSensor(port=sim.port, sensor_index=1) as d,
+        pytest.raises(ProtocolError, match="sensors"),
+    ):
         d.read()
 
 
 def test_start_simulator_gives_driver_config() -> None:
-    ctx = start_simulator(shape_fn=arc_shape(0.1, 0.0), arc_offset=0.02, rotation_rpy=(0.0, 0.5, 0.0))
+    ctx = start_simulator(
+        shape_fn=arc_shape(0.1, 0.0), arc_offset=0.02, rotation_rpy=(0.0, 0.5, 0.0)
+    )
     with ctx as conn, FbgsShapeSensor(**conn, grid=[0.0, 0.05, 0.1]) as d:
         f = d.read()
         assert np.allclose(f.positions, [[0, 0, 0], [0, 0, 0.05], [0, 0, 0.1]], atol=1e-6)
@@ -367,9 +377,10 @@ def test_model_shape_fn_drives_the_simulator() -> None:
     except Exception as exc:  # the model is developed in parallel: report, do not hide
         pytest.skip(f"tdct_model not usable yet: {type(exc).__name__}: {exc}")
     grid = np.linspace(0.0, s[-1], 17)
-    with FbgsSimulator(fn, arc_offset=0.03, noise_std=1e-4, rate_hz=100) as sim, FbgsShapeSensor(
-        port=sim.port, arc_offset=0.03, grid=grid
-    ) as d:
+    with (
+        FbgsSimulator(fn, arc_offset=0.03, noise_std=1e-4, rate_hz=100) as sim,
+        FbgsShapeSensor(port=sim.port, arc_offset=0.03, grid=grid) as d,
+    ):
         f = d.read()
     truth = np.column_stack([np.interp(grid, s, p[:, i]) for i in range(3)])
     assert np.abs(f.positions - truth).max() < 5e-4 + 1e-5

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import math
 import struct
 import sys
@@ -118,9 +119,13 @@ def test_fuzz_parse_packet_random(data: bytes, verify: bool) -> None:
         lambda mask: st.tuples(
             st.just(mask),
             st.lists(
-                st.lists(st.floats(width=32, allow_nan=False), min_size=bin(mask).count("1"),
-                         max_size=bin(mask).count("1")),
-                min_size=1, max_size=3,
+                st.lists(
+                    st.floats(width=32, allow_nan=False),
+                    min_size=bin(mask).count("1"),
+                    max_size=bin(mask).count("1"),
+                ),
+                min_size=1,
+                max_size=3,
             ),
         )
     ),
@@ -149,10 +154,8 @@ def test_fuzz_assembler_reports(reports) -> None:
             continue
         if pkt is not None:
             assert len(pkt) == pkt[1]
-            try:
+            with contextlib.suppress(ProtocolError):
                 parse_packet(pkt)
-            except ProtocolError:
-                pass
 
 
 class ScriptedHid:
@@ -230,7 +233,9 @@ def test_sign_inverts(sim: GdxSimulator) -> None:
 
 
 @pytest.mark.parametrize("period", [0.002, 0.01])
-def test_period_honoured_by_sample_count(sim: GdxSimulator, drv: GdxForceSensor, period: float) -> None:
+def test_period_honoured_by_sample_count(
+    sim: GdxSimulator, drv: GdxForceSensor, period: float
+) -> None:
     drv.start(period)
     assert sim.period == pytest.approx(period)
     drv.read()
