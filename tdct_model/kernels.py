@@ -475,7 +475,7 @@ def to_segment1(y, Y, dtau, tau, r, c, vu, tvec):
 
 
 # --------------------------------------------------------------------------- shooting pass
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def shoot(w0, seed_w, seed_tau, tau, r, c, g, d, L, n2, n1, traj, vus):
     """Integrate from the base wrench ``w0`` = (n(0), m(0)) over both segments.
 
@@ -631,7 +631,7 @@ def shoot(w0, seed_w, seed_tau, tau, r, c, g, d, L, n2, n1, traj, vus):
     return True, y, Y
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def node_strains(traj, vus, first, tau, r, c):
     """Solve the segment-1 constitutive law at nodes ``first``.. (for output only)."""
     nt = tau.shape[0]
