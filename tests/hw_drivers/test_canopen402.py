@@ -1,0 +1,104 @@
+"""CiA 402 driver (canopen over python-can) against the LocalNode drive on a virtual bus."""
+
+from __future__ import annotations
+
+import pytest
+
+from hw_drivers.axes.canopen402 import state_name
+from hw_drivers.errors import ConfigError, DeviceDisconnected, DeviceFault, DriverTimeout
+from hw_drivers.registry import create
+
+from .conftest import AXIS_CONFIG
+
+
+def test_state_names_follow_cia402():
+    assert state_name(0x0027) == "OPERATION ENABLED"
+    assert state_name(0x0637) == "OPERATION ENABLED"  # with voltage, remote, target reached
+    assert state_name(0x0040) == "SWITCH ON DISABLED"
+    assert state_name(0x0021) == "READY TO SWITCH ON"
+    assert state_name(0x0023) == "SWITCHED ON"
+    assert state_name(0x0008) == "FAULT"
+
+
+def test_enable_reaches_operation_enabled_in_profile_position(make_rig):
+    rig = make_rig("canopen402")
+    sw = rig.axis.statusword()
+    assert sw & 0x6F == 0x27
+    assert rig.device.state == "OPERATION ENABLED"
+    assert rig.axis._sdo(0x6061) == 1
+    counts_per_m = 3200 / 0.002
+    assert rig.device.motor.max_velocity == pytest.approx(0.05 * counts_per_m, abs=1)
+
+
+def test_connect_enable_move_read(make_rig, contract):
+    rig = make_rig("canopen402")
+    contract.check_move_and_read(rig)
+    assert rig.device.set_points == 2
+
+
+def test_limits_refused_before_sending(make_rig, contract):
+    rig = make_rig("canopen402")
+    contract.check_limits_refused(rig, lambda: rig.device.set_points)
+
+
+def test_move_requires_enable(make_rig):
+    rig = make_rig("canopen402", enable=False)
+    with pytest.raises(DeviceFault, match="not enabled"):
+        rig.axis.move_to(0.001)
+
+
+def test_fault_during_move_stops_and_raises_then_resets(make_rig):
+    rig = make_rig("canopen402")
+    rig.axis.move_to(0.018)
+    rig.device.inject_fault(0x2310)
+    with pytest.raises(DeviceFault):
+        rig.axis.wait_until_reached(timeout=2.0)
+    state = rig.axis.read_state()
+    assert state.fault
+    assert abs(rig.device.motor.target - 0.018 * 3200 / 0.002) > 1000
+    with pytest.raises(DeviceFault, match="0x2310"):
+        rig.axis.move_to(0.001)
+    rig.axis.enable()  # fault reset (controlword bit 7 rising edge) and re-enable
+    assert not rig.axis.read_state().fault
+    rig.axis.move_to(0.001, wait=True)
+    assert rig.device_position() == pytest.approx(0.001, abs=2 * 0.002 / 3200)
+
+
+def test_halt_stops_motion(make_rig):
+    rig = make_rig("canopen402")
+    rig.axis.move_to(0.018)
+    rig.axis.stop()
+    assert abs(rig.device.motor.target - 0.018 * 3200 / 0.002) > 1000
+
+
+def test_timeout_when_drive_hangs_but_heartbeats(make_rig, contract):
+    contract.check_timeout_then_recovers(make_rig("canopen402"))
+
+
+def test_unplug_mid_motion_then_reconnect(make_rig, contract):
+    contract.check_unplug_mid_motion(make_rig("canopen402"))
+
+
+def test_no_heartbeat_supervision_reports_timeout(make_rig):
+    rig = make_rig("canopen402", heartbeat_period=0)
+    rig.device.unplug()
+    with pytest.raises(DriverTimeout):
+        rig.axis.read_state()
+
+
+def test_absent_node(make_rig):
+    rig = make_rig("canopen402")
+    other = create("axis", "canopen402", **{**rig.sim.config, "node_id": 9})
+    with pytest.raises((DeviceDisconnected, DriverTimeout)):
+        other.connect()
+    other.close()
+
+
+def test_close_twice_and_context_manager(make_rig, contract):
+    contract.check_close_twice_and_context(make_rig("canopen402"))
+
+
+def test_config_errors(contract):
+    contract.check_config_errors("canopen402", dict(AXIS_CONFIG))
+    with pytest.raises(ConfigError, match="node_id"):
+        create("axis", "canopen402", **AXIS_CONFIG, node_id=200)
