@@ -1,0 +1,196 @@
+"""Tendon tension control: force reading -> lead-screw position, as the paper's rig did.
+
+A PI law on the tension error gives a pull *velocity* (limited to ``max_speed``); the
+velocity is integrated into the axis position target, which is clamped to the axis travel.
+The position integration already removes steady-state error against a spring-like tendon;
+the integral term rejects drifts (creep of the silicone body). Anti-windup: the integrator
+is frozen while the velocity saturates or the target sits on a travel limit. A reading above
+``max_tension`` stops the axis and raises :class:`TensionCutoff`; the controller stays
+tripped until :meth:`TensionController.reset`.
+
+Depends only on the :class:`~hw_drivers.interfaces.LinearAxis` protocol and anything with a
+``read(timeout) -> ForceSample`` method.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections import deque
+from dataclasses import dataclass
+from typing import Protocol
+
+from hw_drivers.errors import ConfigError, DeviceFault, LimitError
+from hw_drivers.interfaces import ForceSample, LinearAxis
+
+__all__ = ["PIGains", "TensionController", "TensionCutoff", "pi_step"]
+
+
+class TensionCutoff(DeviceFault):
+    """The measured tension exceeded ``max_tension``; the axis was stopped."""
+
+
+class ForceReader(Protocol):
+    def read(self, timeout: float | None = None) -> ForceSample: ...
+
+
+@dataclass(frozen=True, kw_only=True)
+class PIGains:
+    """``kp`` (m/s per N), ``ki`` (m/s per N·s), ``max_speed`` (m/s), ``integral_band`` (N):
+    the integrator runs only while |error| is below it (integral separation, so a setpoint
+    step does not wind it up)."""
+
+    kp: float = 0.004
+    ki: float = 0.0005
+    max_speed: float = 0.01
+    integral_band: float = 0.2
+
+    def __post_init__(self) -> None:
+        for name in ("kp", "ki", "max_speed", "integral_band"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
+                msg = f"{name} must be finite and >= 0, got {value!r}"
+                raise ConfigError(msg)
+        if self.max_speed == 0:
+            msg = "max_speed must be > 0"
+            raise ConfigError(msg)
+
+
+def pi_step(error: float, integral: float, dt: float, gains: PIGains, *,
+            frozen: bool = False) -> tuple[float, float]:
+    """One PI update. Returns ``(velocity, integral)``; velocity limited to ±max_speed.
+
+    The integral is not advanced when ``frozen`` (a travel limit), when the output is
+    saturated in the direction the error pushes (conditional integration anti-windup), or
+    when |error| exceeds ``integral_band``.
+    """
+    candidate = integral + error * dt
+    v_raw = gains.kp * error + gains.ki * candidate
+    saturated = abs(v_raw) > gains.max_speed and math.copysign(1.0, v_raw) == math.copysign(
+        1.0, error)
+    if frozen or saturated or abs(error) > gains.integral_band:
+        candidate = integral
+        v_raw = gains.kp * error + gains.ki * candidate
+    velocity = min(max(v_raw, -gains.max_speed), gains.max_speed)
+    return velocity, candidate
+
+
+class TensionController:
+    """Closes the loop from a force reading to a linear axis.
+
+    Args:
+        axis: the tendon axis (connected and enabled by the caller).
+        sensor: the force sensor in series with the tendon (started by the caller).
+        max_tension: cut-off, N (> 0); setpoints must lie in [0, max_tension).
+        gains: PI gains and speed limit.
+        min_position, max_position: travel the controller may use, m (default: the axis
+            config's soft limits when it has them).
+        read_timeout: maximum wait for one force sample, s.
+    """
+
+    def __init__(
+        self,
+        axis: LinearAxis,
+        sensor: ForceReader,
+        *,
+        max_tension: float,
+        gains: PIGains | None = None,
+        min_position: float | None = None,
+        max_position: float | None = None,
+        read_timeout: float = 0.5,
+    ) -> None:
+        if not (math.isfinite(max_tension) and max_tension > 0):
+            msg = f"max_tension must be finite and > 0, got {max_tension!r}"
+            raise ConfigError(msg)
+        cfg = getattr(axis, "config", None)
+        lo = min_position if min_position is not None else getattr(cfg, "min_position", None)
+        hi = max_position if max_position is not None else getattr(cfg, "max_position", None)
+        if lo is None or hi is None or not lo < hi:
+            msg = "min_position/max_position must be given (or come from axis.config), min < max"
+            raise ConfigError(msg)
+        self.axis = axis
+        self.sensor = sensor
+        self.max_tension = float(max_tension)
+        self.gains = gains or PIGains()
+        self.min_position, self.max_position = float(lo), float(hi)
+        self.read_timeout = read_timeout
+        self.setpoint = 0.0
+        self.tripped = False
+        self.last_force: float | None = None
+        self._integral = 0.0
+        self._target: float | None = None
+        self._last_stamp: float | None = None
+
+    def set_setpoint(self, tension: float) -> None:
+        """Raises: LimitError outside [0, max_tension)."""
+        if not (math.isfinite(tension) and 0.0 <= tension < self.max_tension):
+            msg = f"tension setpoint {tension!r} N outside [0, {self.max_tension}) N"
+            raise LimitError(msg)
+        self.setpoint = float(tension)
+
+    def reset(self) -> None:
+        """Clear a cut-off trip and the integrator (re-reads the axis position next step)."""
+        self.tripped = False
+        self._integral = 0.0
+        self._target = None
+        self._last_stamp = None
+
+    def step(self) -> float:
+        """Wait for one force sample, update the axis target; returns the force (N).
+
+        Raises:
+            TensionCutoff: force above max_tension (axis stopped), or already tripped.
+            DriverError subclasses from the axis or sensor.
+        """
+        if self.tripped:
+            msg = "tension cut-off active; call reset()"
+            raise TensionCutoff(msg)
+        sample = self.sensor.read(self.read_timeout)
+        force = sample.force
+        self.last_force = force
+        if force > self.max_tension:
+            self.tripped = True
+            self.axis.stop()
+            msg = f"tension {force:.3f} N above cut-off {self.max_tension} N; axis stopped"
+            raise TensionCutoff(msg)
+        if self._target is None:
+            self._target = self.axis.read_state().position
+        dt = 0.0 if self._last_stamp is None else max(0.0, sample.stamp - self._last_stamp)
+        dt = min(dt, 0.1)  # a stalled sensor must not produce one huge step
+        self._last_stamp = sample.stamp
+        error = self.setpoint - force
+        at_limit = (self._target <= self.min_position and error < 0) or (
+            self._target >= self.max_position and error > 0)
+        velocity, self._integral = pi_step(error, self._integral, dt, self.gains,
+                                           frozen=at_limit)
+        target = min(max(self._target + velocity * dt, self.min_position), self.max_position)
+        if target != self._target:
+            self._target = target
+            self.axis.move_to(target)
+        return force
+
+    def run_until_settled(self, tension: float, *, tolerance: float = 0.05, samples: int = 20,
+                          timeout: float = 10.0) -> float:
+        """Drive to ``tension`` until the mean of the last ``samples`` readings is within
+        ``tolerance`` N of it; returns that mean.
+
+        Raises:
+            LimitError (bad setpoint), TensionCutoff, DriverTimeout (not settled in time).
+        """
+        from hw_drivers.errors import DriverTimeout  # noqa: PLC0415
+
+        self.set_setpoint(tension)
+        window: deque[float] = deque(maxlen=samples)
+        half = samples // 2
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            window.append(self.step())
+            if len(window) == samples:
+                values = list(window)
+                mean = sum(values) / samples
+                # settled: on target and no trend between the two halves of the window
+                trend = sum(values[half:]) / (samples - half) - sum(values[:half]) / half
+                if abs(mean - tension) <= tolerance / 2 and abs(trend) <= tolerance / 2:
+                    return mean
+        msg = f"tension did not settle at {tension} N within {timeout} s (last {self.last_force})"
+        raise DriverTimeout(msg)

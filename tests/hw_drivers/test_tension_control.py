@@ -1,0 +1,106 @@
+"""Tension loop through the real axis drivers, their simulators and a spring tendon."""
+
+from __future__ import annotations
+
+import pytest
+
+from hw_drivers.errors import ConfigError, LimitError
+from hw_drivers.interfaces import AxisState, ForceSample
+from hw_drivers.sim.tendon_spring import TendonSpring
+from hw_drivers.tension_control import PIGains, TensionController, TensionCutoff, pi_step
+
+SETPOINTS = [0.5, 2.0, 5.0, 10.0, 1.0, 0.0]
+
+
+def _loop(rig, **spring):
+    scale = rig.axis.config.counts_per_m
+    sensor = TendonSpring(lambda: rig.device.position_counts / scale, **spring)
+    return sensor, TensionController(rig.axis, sensor, max_tension=12.0)
+
+
+@pytest.mark.parametrize("backend", ["canopen402", "tmcl"])
+def test_settles_within_0_05_newton(make_rig, backend):
+    rig = make_rig(backend, max_position=0.01)
+    sensor, ctl = _loop(rig)
+    for setpoint in SETPOINTS:
+        mean = ctl.run_until_settled(setpoint, tolerance=0.05, timeout=10.0)
+        assert mean == pytest.approx(setpoint, abs=0.05)
+        assert sensor.true_force() == pytest.approx(setpoint, abs=0.05)
+
+
+def test_cutoff_stops_axis_and_latches(make_rig):
+    rig = make_rig("tmcl", max_position=0.01)
+    sensor, ctl = _loop(rig)
+    ctl.run_until_settled(2.0)
+    sensor.stiffness *= 10  # the tendon jams: 2 N becomes 20 N
+    with pytest.raises(TensionCutoff, match="cut-off"):
+        for _ in range(5):
+            ctl.step()
+    assert ctl.tripped
+    assert not rig.device.moving
+    with pytest.raises(TensionCutoff):
+        ctl.step()
+    ctl.reset()
+    sensor.stiffness /= 10
+    assert ctl.run_until_settled(1.0) == pytest.approx(1.0, abs=0.05)
+
+
+def test_setpoint_limits(make_rig):
+    rig = make_rig("tmcl")
+    _, ctl = _loop(rig)
+    for bad in (-0.1, 12.0, float("nan")):
+        with pytest.raises(LimitError):
+            ctl.set_setpoint(bad)
+
+
+def test_travel_limit_freezes_integrator():
+    class Axis:
+        class config:  # noqa: N801
+            min_position, max_position = 0.0, 0.001
+
+        def __init__(self):
+            self.targets = []
+
+        def read_state(self):
+            return AxisState(0.001, 0.0, False, False, 0.0)
+
+        def move_to(self, position, *, wait=False, timeout=None):
+            self.targets.append(position)
+
+        def stop(self):
+            pass
+
+    class Slack:  # never any tension: the loop pulls to the travel end
+        t = 0.0
+
+        def read(self, timeout=None):
+            self.t += 0.01
+            return ForceSample(0.0, self.t)
+
+    axis = Axis()
+    ctl = TensionController(axis, Slack(), max_tension=5.0)
+    ctl.set_setpoint(4.0)
+    for _ in range(50):
+        ctl.step()
+    assert all(t <= 0.001 for t in axis.targets)
+    assert ctl._integral == 0.0
+
+
+def test_pi_step_saturation_and_band():
+    gains = PIGains(kp=1.0, ki=1.0, max_speed=0.5, integral_band=10.0)
+    v, i = pi_step(2.0, 0.0, 0.1, gains)
+    assert v == 0.5
+    assert i == 0.0  # saturated in the error's direction: no integration
+    v, i = pi_step(0.1, 0.0, 0.1, gains)
+    assert v == pytest.approx(0.1 + 0.01)
+    assert i == pytest.approx(0.01)
+    _, i = pi_step(0.1, 0.0, 0.1, PIGains(kp=1.0, ki=1.0, integral_band=0.05))
+    assert i == 0.0
+
+
+def test_config_errors(make_rig):
+    rig = make_rig("tmcl")
+    with pytest.raises(ConfigError, match="max_tension"):
+        TensionController(rig.axis, TendonSpring(lambda: 0.0), max_tension=0.0)
+    with pytest.raises(ConfigError, match="kp"):
+        PIGains(kp=-1.0)
