@@ -108,7 +108,7 @@ class _Tokens:
         self.i += 1
         return tok
 
-    def int(self, what: str, lo: int, hi: int) -> int:
+    def integer(self, what: str, lo: int, hi: int) -> int:
         tok = self.next(what)
         if not _INT_RE.fullmatch(tok):
             msg = f"{what} {tok[:20]!r} (field {self.i - 1}) is not an integer"
@@ -168,17 +168,17 @@ def parse_frame(
     if not date or not clock:
         msg = "empty date or time field"
         raise ProtocolError(msg)
-    sample = tk.int("sample number", 0, 2**63 - 1)
-    n_ch = tk.int("channel count", 0, MAX_CHANNELS)
+    sample = tk.integer("sample number", 0, 2**63 - 1)
+    n_ch = tk.integer("channel count", 0, MAX_CHANNELS)
     channels = []
     for c in range(n_ch):
-        num = tk.int(f"channel {c} number", 0, 10_000)
-        n = tk.int(f"channel {c} grating count", 0, MAX_GRATINGS)
-        errs = tuple(tk.int(f"channel {c} error {e}", -(2**31), 2**31 - 1) for e in range(4))
+        num = tk.integer(f"channel {c} number", 0, 10_000)
+        n = tk.integer(f"channel {c} grating count", 0, MAX_GRATINGS)
+        errs = tuple(tk.integer(f"channel {c} error {e}", -(2**31), 2**31 - 1) for e in range(4))
         wl = tk.floats(f"channel {c} wavelengths", n)
         pw = tk.floats(f"channel {c} powers", n)
         channels.append(FbgsChannel(num, errs, wl, pw))  # type: ignore[arg-type]
-    sensors = []
+    sensors: list[FbgsSensor] = []
     while tk.remaining():
         k = len(sensors)
         lab = tk.next(f"sensor {k} curvature label")
@@ -199,7 +199,7 @@ def parse_frame(
         n_points = None
         for ax in "xyz":
             tk.label(f"sensor {k} {ax}")
-            npt = tk.int(f"sensor {k} {ax} point count", 1, MAX_POINTS)
+            npt = tk.integer(f"sensor {k} {ax} point count", 1, MAX_POINTS)
             if n_points is not None and npt != n_points:
                 msg = f"sensor {k}: {npt} {ax} points but {n_points} x points"
                 raise ProtocolError(msg)

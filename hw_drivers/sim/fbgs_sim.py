@@ -371,11 +371,11 @@ class FbgsSimulator:
                     data = (
                         self._corrupt(body, kind) if kind else struct.pack(">i", len(body)) + body
                     )
-                    writer.write(data)
-                    await writer.drain()
-                    with self._cv:
+                    with self._cv:  # counted before the write, so a reader never outruns it
                         self.frames_sent += 1
                         self._cv.notify_all()
+                    writer.write(data)
+                    await writer.drain()
                 next_t += period
                 await asyncio.sleep(max(0.0, next_t - loop.time()))
         except (ConnectionError, asyncio.CancelledError):
@@ -413,3 +413,31 @@ def start_simulator(**cfg: Any) -> _SimContext:
     ``with start_simulator(arc_offset=0.05) as conn: FbgsShapeSensor(**conn, grid=s)``.
     """
     return _SimContext(FbgsSimulator(**cfg))
+
+
+def start_for_config(config: dict[str, Any], options: dict[str, Any]) -> Any:
+    """Registry hook (``hw_drivers.registry.start_simulator("shape", "fbgs_tcp", ...)``).
+
+    The simulator takes the fiber mapping (``rotation``/``rotation_rpy``, ``translation``,
+    ``arc_offset``) from the driver ``config``; ``options`` go to :class:`FbgsSimulator`,
+    plus ``model={"tensions": [...], "depth": d, "overrides": {...}}`` for a true shape from
+    ``tdct_model``. Returns a ``SimulatorHandle`` (``config`` with ``host``/``port`` of the
+    running server, ``device`` the simulator); closing it stops the server.
+    """
+    from hw_drivers.registry import SimulatorHandle  # noqa: PLC0415  (registry imports us lazily)
+
+    opts = dict(options)
+    model = opts.pop("model", None)
+    if model is not None:
+        opts["shape_fn"] = model_shape_fn(
+            model["tensions"],
+            model["depth"],
+            model.get("overrides"),
+            params_file=model.get("params_file"),
+        )
+    for key in ("rotation", "rotation_rpy", "translation", "arc_offset"):
+        if config.get(key) is not None:
+            opts.setdefault(key, config[key])
+    sim = FbgsSimulator(**opts)
+    sim.start()
+    return SimulatorHandle(sim, {**config, "host": sim.host, "port": sim.port}, sim.stop)

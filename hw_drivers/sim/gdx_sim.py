@@ -448,3 +448,21 @@ def start_simulator(**cfg: Any) -> _SimContext:
     ``with start_simulator(bias=0.2) as conn: GdxForceSensor(**conn, channel=1)``.
     """
     return _SimContext(GdxSimulator(**cfg))
+
+
+def start_for_config(config: dict[str, Any], options: dict[str, Any]) -> Any:
+    """Registry hook (``hw_drivers.registry.start_simulator("force", "hid", ...)``).
+
+    Returns a ``SimulatorHandle`` whose ``config`` is the :class:`GdxForceSensor` config
+    pointed at a new simulated sensor (``device_factory`` set, ``path`` dropped) and whose
+    ``device`` is the :class:`GdxSimulator`; closing it unplugs the sensor.
+    """
+    from hw_drivers.registry import SimulatorHandle  # noqa: PLC0415  (registry imports us lazily)
+
+    opts = dict(options)
+    if config.get("serial") is not None:
+        opts.setdefault("serial", config["serial"])
+    sim = GdxSimulator(**opts)
+    cfg = {k: v for k, v in config.items() if k != "path"}
+    cfg.update(device_factory=sim.device_factory, vid=GDX_VID, pid=GDX_PID)
+    return SimulatorHandle(sim, cfg, sim.unplug)

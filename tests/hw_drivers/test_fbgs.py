@@ -384,3 +384,23 @@ def test_model_shape_fn_drives_the_simulator() -> None:
         f = d.read()
     truth = np.column_stack([np.interp(grid, s, p[:, i]) for i in range(3)])
     assert np.abs(f.positions - truth).max() < 5e-4 + 1e-5
+
+
+def test_registry_hook_points_real_driver_at_sim() -> None:
+    from hw_drivers.sim.fbgs_sim import start_for_config  # noqa: PLC0415
+
+    registry = pytest.importorskip("hw_drivers.registry")
+    cfg = {"arc_offset": 0.02, "rotation_rpy": [0.1, 0.2, 0.3], "translation": [0.0, 0.01, 0.0]}
+    opts = {"shape_fn": arc_shape(0.1, 4.0), "rate_hz": 100}
+    with (
+        start_for_config(cfg, opts) as handle,
+        FbgsShapeSensor(**handle.config, grid=[0.0, 0.1]) as d,
+    ):
+        assert np.allclose(d.read().positions, arc_shape(0.1, 4.0)()[1][[0, -1]], atol=1e-6)
+        assert handle.device.frames_sent >= 1
+    if "fbgs_tcp" in registry.BACKENDS["shape"]:
+        with (
+            registry.start_simulator("shape", "fbgs_tcp", **cfg) as h2,
+            registry.create("shape", "fbgs_tcp", **h2.config) as d2,
+        ):
+            assert isinstance(d2, FbgsShapeSensor) and d2.read().sample >= 1

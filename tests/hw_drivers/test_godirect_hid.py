@@ -455,3 +455,21 @@ def test_vendor_backend_against_fake_godirect(monkeypatch: pytest.MonkeyPatch) -
         d.start(0.01)
         assert [d.read().force for _ in range(3)] == [1.0, 1.5, 2.0]
         assert d.tare(2) == pytest.approx(2.75)
+
+
+def test_registry_hook_points_real_driver_at_sim() -> None:
+    from hw_drivers.sim.gdx_sim import start_for_config  # noqa: PLC0415
+
+    registry = pytest.importorskip("hw_drivers.registry")
+    with start_for_config({"channel": 1, "serial": "0XABC"}, {"bias": 0.25}) as handle:
+        with GdxForceSensor(**handle.config) as d:
+            d.start(0.01)
+            assert d.read().force == pytest.approx(0.25)
+            assert d.device_info is not None and d.device_info.serial_number == "0XABC"
+        if "hid" in registry.BACKENDS["force"]:
+            with (
+                registry.start_simulator("force", "hid") as h2,
+                registry.create("force", "hid", **h2.config) as d2,
+            ):
+                assert isinstance(d2, GdxForceSensor) and d2.connected
+    assert not handle.device.plugged
