@@ -255,7 +255,8 @@ def table3(model: TDCTModel, *, tendon: int = 1, progress: bool = False) -> list
 # --------------------------------------------------------------------------- Fig 9
 @dataclass(frozen=True)
 class TipPoseGrid:
-    """Tip pose over tension x depth (Fig 9). Arrays are (tip mass, tension, depth)."""
+    """Tip pose over tension x depth (Fig 9). Arrays are (tip mass, tension, depth), m and
+    rad; NaN where the solve did not converge (``converged`` says where)."""
 
     tensions: Array
     depths: Array
@@ -276,20 +277,24 @@ def tip_pose_grid(model: TDCTModel, tensions: Sequence[float], depths: Sequence[
     rows = sweep.rows()
     shape = sweep.shape
 
-    def grid(attr: str, dtype: type = float) -> NDArray:
-        return np.array([getattr(r, attr) for r in rows], dtype=dtype).reshape(shape)
+    conv = np.array([r.converged for r in rows], dtype=bool).reshape(shape)
+
+    def grid(attr: str) -> NDArray:
+        vals = np.array([getattr(r, attr) for r in rows], dtype=float).reshape(shape)
+        return np.where(conv, vals, np.nan)
 
     return TipPoseGrid(
         tensions=np.asarray(tensions, dtype=float), depths=sweep.depths,
         tip_masses=sweep.tip_masses, z_tip=grid("tip_z"), y_tip=grid("tip_y"),
-        x_tip=grid("tip_x"), theta_tip=grid("tip_angle"), converged=grid("converged", bool),
-        residual=grid("residual"))
+        x_tip=grid("tip_x"), theta_tip=grid("tip_angle"), converged=conv,
+        residual=np.array([r.residual for r in rows], dtype=float).reshape(shape))
 
 
 # --------------------------------------------------------------------------- Fig 8b
 @dataclass(frozen=True)
 class Workspace:
-    """Tip points over tension x depth (Fig 8b). ``points`` is (tension, depth, 3), m."""
+    """Tip points over tension x depth (Fig 8b). ``points`` is (tension, depth, 3), m; NaN
+    where the solve did not converge."""
 
     tensions: Array
     depths: Array
@@ -307,12 +312,43 @@ class Workspace:
         edge = [zy[:, 0], zy[-1, 1:], zy[::-1, -1][1:], zy[0, ::-1][1:]]
         return np.concatenate(edge, axis=0)
 
-    @property
-    def area(self) -> float:
-        """Area enclosed by :meth:`boundary` (m^2; shoelace). 0 for a curve."""
-        b = self.boundary()
-        z, y = b[:, 0], b[:, 1]
-        return float(abs(np.dot(z, np.roll(y, -1)) - np.dot(y, np.roll(z, -1))) / 2)
+    def area(self, resolution: float | None = None) -> float:
+        """Area (m^2) of the z-y region the tip reaches: the union of the grid cells mapped
+        to the tip (the map folds over itself for small tensions, so no shoelace formula),
+        rasterised at ``resolution`` m (default 1/1000 of the larger extent). 0 for a curve
+        (one depth or one tension); cells with an unconverged corner are left out.
+        """
+        from matplotlib.path import Path as _Path
+
+        zy = self.points[..., [2, 1]]
+        if zy.shape[0] < 2 or zy.shape[1] < 2:
+            return 0.0
+        flat = zy.reshape(-1, 2)
+        ok = np.isfinite(flat).all(axis=1)
+        if not ok.any():
+            return 0.0
+        lo, hi = flat[ok].min(axis=0), flat[ok].max(axis=0)
+        h = float(resolution) if resolution else float(max(hi - lo)) / 1000
+        if not h > 0:
+            return 0.0
+        n = np.ceil((hi - lo) / h).astype(int) + 1
+        mask = np.zeros((int(n[0]), int(n[1])), dtype=bool)
+        for i in range(zy.shape[0] - 1):
+            for j in range(zy.shape[1] - 1):
+                quad = np.array([zy[i, j], zy[i + 1, j], zy[i + 1, j + 1], zy[i, j + 1]])
+                if not np.isfinite(quad).all():
+                    continue
+                k0 = np.maximum(np.floor((quad.min(axis=0) - lo) / h).astype(int), 0)
+                k1 = np.minimum(np.ceil((quad.max(axis=0) - lo) / h).astype(int) + 1, n)
+                if (k1 <= k0).any():
+                    continue
+                cz = lo[0] + (np.arange(k0[0], k1[0]) + 0.5) * h
+                cy = lo[1] + (np.arange(k0[1], k1[1]) + 0.5) * h
+                gz, gy = np.meshgrid(cz, cy, indexing="ij")
+                inside = _Path(quad, closed=False).contains_points(
+                    np.column_stack([gz.ravel(), gy.ravel()])).reshape(gz.shape)
+                mask[k0[0]:k1[0], k0[1]:k1[1]] |= inside
+        return float(mask.sum()) * h * h
 
     def curve_deviation(self) -> float:
         """Largest distance (m) of a tip point from the d = first-depth curve, in z-y.
@@ -321,7 +357,9 @@ class Workspace:
         along a curve, the insertion DoF spreads it into an area.
         """
         curve = self.points[:, 0][:, [2, 1]]
+        curve = curve[np.isfinite(curve).all(axis=1)]
         pts = self.points[:, :, [2, 1]].reshape(-1, 2)
+        pts = pts[np.isfinite(pts).all(axis=1)]
         if len(curve) < 2:
             return float(np.max(np.linalg.norm(pts - curve[0], axis=1)))
         a, b = curve[:-1], curve[1:]
@@ -467,7 +505,8 @@ class OptimalDepth:
 
 
 def optimal_depth(model: TDCTModel, tension: float | ArrayLike, tip_mass: float,
-                  tendon: int = 1, *, grid_step: float = 0.010, xatol: float = 1e-6) -> OptimalDepth:
+                  tendon: int = 1, *, grid_step: float = 0.010,
+                  xatol: float = 1e-6) -> OptimalDepth:
     """Depth in [0, L] maximising y_tip with a tip mass hung at the tip.
 
     A coarse grid (``grid_step``, plus d = L) brackets the best grid point; a bounded

@@ -255,7 +255,7 @@ def cmd_solve(args: argparse.Namespace, out: io.TextIOBase) -> int:
     return EXIT_OK if res.converged else EXIT_NOT_CONVERGED
 
 
-def _plot_shape(model, res, path: str, ellipse: tuple[np.ndarray, np.ndarray] | None = None) -> None:
+def _plot_shape(model, res, path: str) -> None:
     plt = _pyplot()
     P = res.positions * 1e3
     L = model.length * 1e3
@@ -269,9 +269,6 @@ def _plot_shape(model, res, path: str, ellipse: tuple[np.ndarray, np.ndarray] | 
             ax.plot(P[:n2, i], P[:n2, j], "-", color="tab:blue", lw=2,
                     label=f"Nitinol (d = {res.depth * 1e3:g} mm)")
         ax.plot(P[-1, i], P[-1, j], "o", color="k", ms=4)
-        if ellipse is not None and (i, j) == (2, 1):
-            ax.plot(ellipse[0], ellipse[1], "-", color="tab:red", lw=1.2,
-                    label="CE in z-y (scaled)")
         ax.set_xlabel(xl)
         ax.set_ylabel(yl)
         ax.set_aspect("equal", adjustable="datalim")
