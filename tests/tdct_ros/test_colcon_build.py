@@ -150,7 +150,9 @@ def test_colcon_build_with_venv_underlay(tmp_path: Path) -> None:
         assert (install / pkg / "share" / pkg / "package.xml").is_file()
     # the packages' setup.py (package mapped onto its own directory) is not installed as a module
     for pkg in ["tdct_ros", "tdct_model", "hw_drivers"]:
-        assert (install / pkg / site / pkg).is_dir(), f"{pkg} python package not installed"
+        modules = {p.name for p in (ROOT / pkg).glob("*.py")} - {"setup.py"}
+        for module in modules:
+            assert (install / pkg / site / pkg / module).is_file(), f"{pkg}/{module} not installed"
         assert not (install / pkg / site / pkg / "setup.py").exists()
     assert (install / "tdct_model" / site / "tdct_model" / "__init__.py").is_file()
 
