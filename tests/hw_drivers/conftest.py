@@ -24,6 +24,12 @@ AXIS_CONFIG: dict[str, Any] = {
 }
 
 
+@pytest.fixture
+def axis_config() -> dict[str, Any]:
+    """A fresh copy of the fast test axis configuration."""
+    return dict(AXIS_CONFIG)
+
+
 class Rig:
     """A running simulator and a connected driver."""
 

@@ -8,8 +8,6 @@ from hw_drivers.axes.canopen402 import state_name
 from hw_drivers.errors import ConfigError, DeviceDisconnected, DeviceFault, DriverTimeout
 from hw_drivers.registry import create
 
-from .conftest import AXIS_CONFIG
-
 
 def test_state_names_follow_cia402():
     assert state_name(0x0027) == "OPERATION ENABLED"
@@ -98,7 +96,7 @@ def test_close_twice_and_context_manager(make_rig, contract):
     contract.check_close_twice_and_context(make_rig("canopen402"))
 
 
-def test_config_errors(contract):
-    contract.check_config_errors("canopen402", dict(AXIS_CONFIG))
+def test_config_errors(contract, axis_config):
+    contract.check_config_errors("canopen402", dict(axis_config))
     with pytest.raises(ConfigError, match="node_id"):
-        create("axis", "canopen402", **AXIS_CONFIG, node_id=200)
+        create("axis", "canopen402", **axis_config, node_id=200)

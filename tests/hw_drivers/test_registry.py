@@ -10,8 +10,6 @@ import pytest
 from hw_drivers.errors import ConfigError
 from hw_drivers.registry import BACKENDS, SIMULATORS, create, load, start_simulator
 
-from .conftest import AXIS_CONFIG
-
 
 def test_axis_backends_are_module_class_strings_that_resolve():
     assert set(BACKENDS["axis"]) >= {"canopen402", "tmcl", "zaber"}
@@ -41,9 +39,9 @@ def test_importing_the_registry_imports_no_device_library():
 
 
 @pytest.mark.parametrize("backend", ["canopen402", "tmcl", "zaber"])
-def test_start_simulator_points_the_real_driver_at_it(backend):
-    with start_simulator("axis", backend, **AXIS_CONFIG) as sim:
-        assert sim.config["screw_lead"] == AXIS_CONFIG["screw_lead"]
+def test_start_simulator_points_the_real_driver_at_it(backend, axis_config):
+    with start_simulator("axis", backend, **axis_config) as sim:
+        assert sim.config["screw_lead"] == axis_config["screw_lead"]
         with create("axis", backend, **sim.config) as axis:
             axis.enable()
             axis.move_to(0.001, wait=True)
@@ -52,6 +50,6 @@ def test_start_simulator_points_the_real_driver_at_it(backend):
     sim.close()
 
 
-def test_bad_config_reaches_simulator_start_as_config_error():
+def test_bad_config_reaches_simulator_start_as_config_error(axis_config):
     with pytest.raises(ConfigError, match="screw_lead"):
-        start_simulator("axis", "tmcl", **{**AXIS_CONFIG, "screw_lead": 0})
+        start_simulator("axis", "tmcl", **{**axis_config, "screw_lead": 0})

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import pytest
 
+from hw_drivers.axes.tmcl import MST
 from hw_drivers.errors import ConfigError, LimitError
 from hw_drivers.interfaces import AxisState, ForceSample
 from hw_drivers.sim.tendon_spring import TendonSpring
@@ -37,7 +38,9 @@ def test_cutoff_stops_axis_and_latches(make_rig):
         for _ in range(5):
             ctl.step()
     assert ctl.tripped
-    assert not rig.device.moving
+    assert rig.device.requests[-1][0] == MST  # the axis was stopped, nothing sent after
+    motor = rig.device.motor
+    assert abs(motor.target - motor.position) < 200  # at most the deceleration distance
     with pytest.raises(TensionCutoff):
         ctl.step()
     ctl.reset()

@@ -20,8 +20,6 @@ from hw_drivers.axes.tmcl import (
 from hw_drivers.errors import CommandRejected, DeviceDisconnected, ProtocolError
 from hw_drivers.registry import create
 
-from .conftest import AXIS_CONFIG
-
 
 def _reply(host=2, module=1, status=100, command=GAP, value=0) -> bytes:
     head = struct.pack(">BBBBi", host, module, status, command, value)
@@ -120,12 +118,12 @@ def test_stop_halts_motion(make_rig):
     assert abs(rig.device.motor.target - 0.018 * 3200 / 0.002) > 1000
 
 
-def test_config_errors(contract):
-    contract.check_config_errors("tmcl", {**AXIS_CONFIG, "port": "/dev/null"})
+def test_config_errors(contract, axis_config):
+    contract.check_config_errors("tmcl", {**axis_config, "port": "/dev/null"})
 
 
-def test_missing_port_is_disconnected():
-    axis = create("axis", "tmcl", **AXIS_CONFIG, port="/nonexistent/ttyX")
+def test_missing_port_is_disconnected(axis_config):
+    axis = create("axis", "tmcl", **axis_config, port="/nonexistent/ttyX")
     with pytest.raises(DeviceDisconnected, match="cannot open"):
         axis.connect()
     axis.close()

@@ -16,8 +16,6 @@ from hw_drivers.axes.zaber import (
 )
 from hw_drivers.errors import CommandRejected, DeviceFault, ProtocolError
 
-from .conftest import AXIS_CONFIG
-
 VALID = [
     b"@01 1 OK IDLE -- 0\r\n",
     b"@01 1 07 OK BUSY -- 1000\r\n",
@@ -163,5 +161,5 @@ def test_close_twice_and_context_manager(make_rig, contract):
     contract.check_close_twice_and_context(make_rig("zaber"))
 
 
-def test_config_errors(contract):
-    contract.check_config_errors("zaber", {**AXIS_CONFIG, "port": "/dev/null"})
+def test_config_errors(contract, axis_config):
+    contract.check_config_errors("zaber", {**axis_config, "port": "/dev/null"})
