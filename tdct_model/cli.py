@@ -217,6 +217,11 @@ def _dump_json(obj: Any, out: io.TextIOBase) -> None:
     out.write("\n")
 
 
+def _mm(v: float, nd: int = 3) -> float:
+    """m -> mm rounded to ``nd`` decimals, without printing -0.000 for round-off."""
+    return round(float(v) * 1e3, nd) + 0.0
+
+
 def _pyplot():
     import matplotlib
 
@@ -248,7 +253,7 @@ def cmd_solve(args: argparse.Namespace, out: io.TextIOBase) -> int:
                   f"residual    {res.residual:.3e} N   iterations {res.iterations}\n"
                   f"tensions    {', '.join(f'{t:g}' for t in res.tensions)} N   "
                   f"depth {res.depth * 1e3:g} mm\n"
-                  f"tip         x {p[0] * 1e3:.3f}  y {p[1] * 1e3:.3f}  z {p[2] * 1e3:.3f} mm\n"
+                  f"tip         x {_mm(p[0]):.3f}  y {_mm(p[1]):.3f}  z {_mm(p[2]):.3f} mm\n"
                   f"tip angle   {math.degrees(res.tip_angle):.3f} deg\n")
     if args.plot:
         _plot_shape(model, res, args.plot)
@@ -391,7 +396,7 @@ def _human_rows(rows, out: io.TextIOBase, tendon: int | None = None) -> None:
                "/".join(f"{t:g}" for t in r.tensions))
         tau_s = f"{tau:10g}" if tendon is not None else f"{tau:>10}"
         out.write(f"{r.index + 1:3d}  {tau_s}  {r.depth * 1e3:9.1f}  {r.tip_mass * 1e3:7.1f}  "
-                  f"{r.tip_x * 1e3:7.3f}  {r.tip_y * 1e3:8.3f}  {r.tip_z * 1e3:8.3f}  "
+                  f"{_mm(r.tip_x):7.3f}  {_mm(r.tip_y):8.3f}  {_mm(r.tip_z):8.3f}  "
                   f"{math.degrees(r.tip_angle):10.3f}  {'yes' if r.converged else 'NO':>4}  "
                   f"{r.residual:8.1e}  {r.iterations:4d}\n")
 
