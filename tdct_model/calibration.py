@@ -1,0 +1,575 @@
+"""Calibration: fit robot parameters to measured shapes (the paper's Sec. 3.2, generalised).
+
+A *case* is the inputs of one experiment (tensions, insertion depth, tip wrench) with the
+measured backbone shape as arc lengths ``s_k`` and positions ``p_exp(s_k)`` (frame
+``tdct_base``). The model shape is resampled *at the measured arc lengths* by cubic Hermite
+interpolation between the solver's nodes (node positions and tangents ``p' = R v``; error
+~1e-7 m at 50 steps, far below the FBG noise). The arc length is the model's material
+(reference) coordinate.
+
+The fit minimises the sum of squared point residuals ``p(s_k) - p_exp(s_k)`` over all cases
+(each measured point counts once; Eq. (39) RMSE per case is reported), over a chosen subset
+of ``RobotParams`` fields in log space (``value = value0 * exp(theta)``), with scipy's
+``least_squares`` (trust-region reflective, bounded to value0 / 20 .. value0 * 20 and the
+fields' own validity). The Jacobian is by central differences of warm-started forward
+solves. Standard errors: ``sigma^2 (J^T J)^-1`` at the optimum with ``sigma^2 = SSR /
+(m - n)``, mapped to the parameter's units (``se = value * se_theta``). They assume
+independent point errors; correlated shape-sensor errors make them optimistic.
+
+File formats (CSV / JSON): see ``docs/inverse.md``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import sys
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from .params import RobotParams
+from .solver import ForwardResult, TDCTModel
+
+__all__ = [
+    "DEFAULT_FIT",
+    "FITTABLE",
+    "CalibrationResult",
+    "ShapeCase",
+    "add_calibrate_parser",
+    "calibrate",
+    "case_errors",
+    "load_cases",
+    "model_shape_at",
+    "run_calibrate",
+    "save_cases",
+    "synthetic_cases",
+]
+
+Array = NDArray[np.float64]
+DEFAULT_FIT = ("body_youngs_modulus",)
+FITTABLE = (
+    "body_youngs_modulus",
+    "tendon_offset",
+    "body_linear_density",
+    "backbone_youngs_modulus",
+    "backbone_linear_density",
+    "body_diameter",
+    "length",
+)
+_LOG_BOUND = math.log(20.0)
+
+
+# =========================================================================== cases
+@dataclass(frozen=True)
+class ShapeCase:
+    """Inputs of one experiment and its measured shape (SI, frame ``tdct_base``)."""
+
+    tensions: Array
+    depth: float
+    s: Array
+    positions: Array
+    tip_force: Array = field(default_factory=lambda: np.zeros(3))
+    tip_moment: Array = field(default_factory=lambda: np.zeros(3))
+    name: str = ""
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"name": self.name, "tensions": self.tensions.tolist(), "depth": self.depth,
+                "tip_force": self.tip_force.tolist(), "tip_moment": self.tip_moment.tolist(),
+                "s": self.s.tolist(), "positions": self.positions.tolist()}
+
+
+def _arr(where: str, what: str, value: Any, shape: tuple[int, ...] | None = None) -> Array:
+    try:
+        a = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        msg = f"{where}: {what} must be numbers, got {value!r}"
+        raise ValueError(msg) from None
+    if shape is not None and (a.ndim != len(shape) or any(
+            n != -1 and a.shape[i] != n for i, n in enumerate(shape))):
+        msg = f"{where}: {what} must have shape {shape} (-1: any), got {a.shape}"
+        raise ValueError(msg)
+    if not np.all(np.isfinite(a)):
+        msg = f"{where}: {what} must be finite"
+        raise ValueError(msg)
+    return a
+
+
+def make_case(where: str, data: dict[str, Any], n_tendons: int | None = None) -> ShapeCase:
+    """A validated case from a mapping (the JSON form); ``where`` names it in errors."""
+    if not isinstance(data, dict):
+        msg = f"{where}: a case must be an object, got {type(data).__name__}"
+        raise ValueError(msg)
+    unknown = sorted(set(data) - {"name", "tensions", "depth", "tip_force", "tip_moment", "s",
+                                  "positions"})
+    if unknown:
+        msg = f"{where}: unknown key(s) {', '.join(unknown)}"
+        raise ValueError(msg)
+    for key in ("tensions", "depth", "s", "positions"):
+        if key not in data:
+            msg = f"{where}: missing {key!r}"
+            raise ValueError(msg)
+    tau = _arr(where, "tensions", data["tensions"], (-1,))
+    if n_tendons is not None and tau.size != n_tendons:
+        msg = f"{where}: tensions must have {n_tendons} entries, got {tau.size}"
+        raise ValueError(msg)
+    if np.any(tau < 0):
+        msg = f"{where}: tensions must be >= 0 N"
+        raise ValueError(msg)
+    depth = float(_arr(where, "depth", data["depth"], ()))
+    s = _arr(where, "s", data["s"], (-1,))
+    pos = _arr(where, "positions", data["positions"], (-1, 3))
+    if s.size == 0 or s.size != pos.shape[0]:
+        msg = f"{where}: s ({s.size}) and positions ({pos.shape[0]}) must have the same, >= 1, length"
+        raise ValueError(msg)
+    if np.any(s < 0):
+        msg = f"{where}: arc lengths s must be >= 0 m"
+        raise ValueError(msg)
+    f = _arr(where, "tip_force", data.get("tip_force", [0, 0, 0]), (3,))
+    mt = _arr(where, "tip_moment", data.get("tip_moment", [0, 0, 0]), (3,))
+    return ShapeCase(tau, depth, s, pos, f, mt, str(data.get("name", where)))
+
+
+def _check_cases(cases: Sequence[ShapeCase], params: RobotParams) -> None:
+    if not cases:
+        raise ValueError("no calibration cases")
+    L = params.length
+    for c in cases:
+        if c.tensions.size != params.n_tendons:
+            msg = f"case {c.name}: tensions must have {params.n_tendons} entries, got {c.tensions.size}"
+            raise ValueError(msg)
+        if not 0.0 <= c.depth <= L:
+            msg = f"case {c.name}: depth must be in [0, L] = [0, {L!r}] m, got {c.depth!r}"
+            raise ValueError(msg)
+        if c.s.max() > L * (1 + 1e-9):
+            msg = f"case {c.name}: arc length {c.s.max()!r} m is beyond the robot length {L!r} m"
+            raise ValueError(msg)
+
+
+_CSV_BASE = ("case", "depth", "s", "x", "y", "z")
+_CSV_OPT = ("tip_force_x", "tip_force_y", "tip_force_z", "tip_moment_x", "tip_moment_y",
+            "tip_moment_z")
+
+
+def _load_csv(path: Path) -> list[ShapeCase]:
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        msg = f"cannot read cases file {path}: {exc.strerror}"
+        raise ValueError(msg) from None
+    rows = list(csv.reader(line for line in text.splitlines() if line.strip()
+                           and not line.lstrip().startswith("#")))
+    if not rows:
+        msg = f"{path}: empty CSV"
+        raise ValueError(msg)
+    header = [h.strip() for h in rows[0]]
+    missing = [h for h in _CSV_BASE if h not in header]
+    tcols = sorted((h for h in header if h.startswith("tension_")),
+                   key=lambda h: int(h.split("_")[1]) if h.split("_")[1].isdigit() else 0)
+    if missing or not tcols:
+        need = ", ".join(missing + ([] if tcols else ["tension_1..tension_n"]))
+        msg = f"{path}: CSV header lacks {need} (have {', '.join(header)})"
+        raise ValueError(msg)
+    expect = [f"tension_{i + 1}" for i in range(len(tcols))]
+    if tcols != expect:
+        msg = f"{path}: tension columns must be {', '.join(expect)}, got {', '.join(tcols)}"
+        raise ValueError(msg)
+    unknown = sorted(set(header) - set(_CSV_BASE) - set(_CSV_OPT) - set(tcols))
+    if unknown:
+        msg = f"{path}: unknown CSV column(s) {', '.join(unknown)}"
+        raise ValueError(msg)
+    col = {h: i for i, h in enumerate(header)}
+    groups: dict[str, dict[str, Any]] = {}
+    order: list[str] = []
+    for ln, row in enumerate(rows[1:], start=2):
+        if len(row) != len(header):
+            msg = f"{path}:{ln}: expected {len(header)} fields, got {len(row)}"
+            raise ValueError(msg)
+
+        def num(h: str, row=row, ln=ln) -> float:
+            try:
+                v = float(row[col[h]])
+            except ValueError:
+                msg = f"{path}:{ln}: {h} = {row[col[h]]!r} is not a number"
+                raise ValueError(msg) from None
+            if not math.isfinite(v):
+                msg = f"{path}:{ln}: {h} must be finite"
+                raise ValueError(msg)
+            return v
+
+        name = row[col["case"]].strip()
+        inputs = ([num(h) for h in tcols], num("depth"),
+                  [num(h) if h in col else 0.0 for h in _CSV_OPT])
+        g = groups.get(name)
+        if g is None:
+            g = groups[name] = {"inputs": inputs, "s": [], "p": []}
+            order.append(name)
+        elif g["inputs"] != inputs:
+            msg = f"{path}:{ln}: inputs of case {name!r} differ from its first row"
+            raise ValueError(msg)
+        g["s"].append(num("s"))
+        g["p"].append([num("x"), num("y"), num("z")])
+    out = []
+    for name in order:
+        g = groups[name]
+        tau, depth, w = g["inputs"]
+        out.append(make_case(f"{path}: case {name!r}", {
+            "name": name, "tensions": tau, "depth": depth, "tip_force": w[:3],
+            "tip_moment": w[3:], "s": g["s"], "positions": g["p"]}))
+    return out
+
+
+def load_cases(path: str | Path) -> list[ShapeCase]:
+    """Read cases from ``.json`` or ``.csv`` (formats in ``docs/inverse.md``).
+
+    Raises:
+        ValueError: unreadable file or bad content (names the file, line/case and field).
+    """
+    path = Path(path)
+    suffix = path.suffix.lower()
+    if suffix == ".csv":
+        return _load_csv(path)
+    if suffix != ".json":
+        msg = f"cases file must end in .csv or .json, got {str(path)!r}"
+        raise ValueError(msg)
+    try:
+        data = json.loads(path.read_text())
+    except OSError as exc:
+        msg = f"cannot read cases file {path}: {exc.strerror}"
+        raise ValueError(msg) from None
+    except json.JSONDecodeError as exc:
+        msg = f"{path}: not valid JSON ({exc.msg} at line {exc.lineno})"
+        raise ValueError(msg) from None
+    if isinstance(data, dict):
+        if "cases" not in data:
+            msg = f"{path}: expected an object with 'cases' or a list of cases"
+            raise ValueError(msg)
+        data = data["cases"]
+    if not isinstance(data, list) or not data:
+        msg = f"{path}: 'cases' must be a non-empty list"
+        raise ValueError(msg)
+    return [make_case(f"{path}: case {i}", c) for i, c in enumerate(data)]
+
+
+def save_cases(path: str | Path, cases: Sequence[ShapeCase]) -> None:
+    """Write cases as ``.json`` or ``.csv`` (the formats :func:`load_cases` reads)."""
+    path = Path(path)
+    if path.suffix.lower() == ".json":
+        path.write_text(json.dumps({"cases": [c.to_dict() for c in cases]}))
+        return
+    nt = cases[0].tensions.size
+    with path.open("w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["case", *[f"tension_{i + 1}" for i in range(nt)], "depth", *_CSV_OPT,
+                    "s", "x", "y", "z"])
+        for c in cases:
+            for s, p in zip(c.s, c.positions, strict=True):
+                w.writerow([c.name, *map(repr, c.tensions.tolist()), repr(c.depth),
+                            *map(repr, c.tip_force.tolist()), *map(repr, c.tip_moment.tolist()),
+                            repr(float(s)), *map(repr, p.tolist())])
+
+
+# =========================================================================== shapes
+def model_shape_at(result: ForwardResult, s: ArrayLike) -> Array:
+    """Model positions at arc lengths ``s`` (cubic Hermite on nodes with p' = R v)."""
+    s = np.asarray(s, dtype=float)
+    S = result.s
+    P = result.positions
+    dP = np.einsum("kij,kj->ki", result.rotations, result.strains[:, :3])
+    j = np.clip(np.searchsorted(S, s, side="right") - 1, 0, len(S) - 2)
+    h = S[j + 1] - S[j]
+    t = np.clip((s - S[j]) / h, 0.0, 1.0)[:, None]
+    t2, t3 = t * t, t * t * t
+    h = h[:, None]
+    return ((2 * t3 - 3 * t2 + 1) * P[j] + (t3 - 2 * t2 + t) * h * dP[j]
+            + (-2 * t3 + 3 * t2) * P[j + 1] + (t3 - t2) * h * dP[j + 1])
+
+
+def _tip_index(case: ShapeCase) -> int:
+    return int(np.argmax(case.s))
+
+
+def case_errors(model: TDCTModel, case: ShapeCase,
+                guess: ForwardResult | None = None) -> tuple[float, float, ForwardResult]:
+    """(RMSE Eq. 39, tip error, forward result) of one case, m. Tip error: at the measured
+    point of largest arc length."""
+    fr = model.solve(case.tensions, case.depth, tip_force=case.tip_force,
+                     tip_moment=case.tip_moment, guess=guess)
+    if not fr.converged:
+        return math.inf, math.inf, fr
+    e = model_shape_at(fr, case.s) - case.positions
+    rmse = float(np.sqrt(np.mean(np.sum(e * e, axis=1))))
+    tip = float(np.linalg.norm(e[_tip_index(case)]))
+    return rmse, tip, fr
+
+
+def synthetic_cases(model: TDCTModel, inputs: Sequence[tuple[ArrayLike, float]]
+                    | Sequence[tuple[ArrayLike, float, ArrayLike]], *, spacing: float = 0.004,
+                    noise: float = 0.2e-3, seed: int | None = 0) -> list[ShapeCase]:
+    """Cases made with the forward model: shapes every ``spacing`` m of arc length plus
+    Gaussian noise of ``noise`` m per coordinate. ``inputs``: (tensions, depth[, tip_force])."""
+    rng = np.random.default_rng(seed)
+    L = model.length
+    s = np.linspace(0.0, L, int(round(L / spacing)) + 1)
+    out = []
+    prev = None
+    for k, item in enumerate(inputs):
+        tau, d = item[0], item[1]
+        f = item[2] if len(item) > 2 else None  # type: ignore[misc]
+        fr = model.solve(tau, d, tip_force=f, guess=prev)
+        if not fr.converged:
+            msg = f"synthetic case {k}: forward solve failed ({fr.message})"
+            raise RuntimeError(msg)
+        prev = fr
+        pos = model_shape_at(fr, s) + rng.normal(0.0, noise, (s.size, 3))
+        out.append(ShapeCase(fr.tensions.copy(), fr.depth, s.copy(), pos, fr.tip_force.copy(),
+                             fr.tip_moment.copy(), f"case{k + 1}"))
+    return out
+
+
+# =========================================================================== fit
+@dataclass(frozen=True)
+class CalibrationResult:
+    """Fitted values and standard errors (parameter units), and errors before/after (m)."""
+
+    converged: bool
+    message: str
+    fit: tuple[str, ...]
+    initial: dict[str, float]
+    fitted: dict[str, float]
+    standard_errors: dict[str, float]
+    correlation: Array
+    params: RobotParams
+    sigma: float
+    rmse_before: float
+    rmse_after: float
+    cases: list[dict[str, Any]]
+    nfev: int
+    n_points: int
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "converged": self.converged,
+            "message": self.message,
+            "fit": list(self.fit),
+            "initial": self.initial,
+            "fitted": self.fitted,
+            "standard_errors": self.standard_errors,
+            "relative_standard_errors": {k: self.standard_errors[k] / self.fitted[k]
+                                         for k in self.fit},
+            "correlation": self.correlation.tolist(),
+            "sigma": self.sigma,
+            "rmse_before": self.rmse_before,
+            "rmse_after": self.rmse_after,
+            "mean_case_rmse_before": float(np.mean([c["rmse_before"] for c in self.cases])),
+            "mean_case_rmse_after": float(np.mean([c["rmse_after"] for c in self.cases])),
+            "mean_tip_error_before": float(np.mean([c["tip_error_before"] for c in self.cases])),
+            "mean_tip_error_after": float(np.mean([c["tip_error_after"] for c in self.cases])),
+            "cases": self.cases,
+            "nfev": self.nfev,
+            "n_points": self.n_points,
+        }
+
+
+def _check_fit(fit: Sequence[str] | str) -> tuple[str, ...]:
+    if isinstance(fit, str):
+        fit = [f.strip() for f in fit.split(",") if f.strip()]
+    fit = tuple(fit)
+    if not fit:
+        raise ValueError("--fit: name at least one parameter")
+    for name in fit:
+        if name not in FITTABLE:
+            msg = f"cannot fit {name!r}; fittable: {', '.join(FITTABLE)}"
+            raise ValueError(msg)
+    if len(set(fit)) != len(fit):
+        msg = f"fit lists a parameter twice: {', '.join(fit)}"
+        raise ValueError(msg)
+    return fit
+
+
+def _upper(name: str, params: RobotParams) -> float:
+    """Largest valid value of a field (validity of RobotParams), or inf."""
+    if name == "tendon_offset":
+        return 0.999 * params.body_diameter / 2
+    return math.inf
+
+
+class _Problem:
+    def __init__(self, params: RobotParams, cases: Sequence[ShapeCase], fit: tuple[str, ...]):
+        self.base = params
+        self.cases = list(cases)
+        self.fit = fit
+        self.v0 = np.array([float(getattr(params, n)) for n in fit])
+        if np.any(self.v0 <= 0):
+            bad = fit[int(np.argmax(self.v0 <= 0))]
+            msg = f"cannot fit {bad}: its starting value must be > 0 (log-space fit)"
+            raise ValueError(msg)
+        self.guesses: list[ForwardResult | None] = [None] * len(self.cases)
+        self.m = 3 * sum(c.s.size for c in self.cases)
+        self.nfev = 0
+
+    def params_at(self, theta: Array) -> RobotParams:
+        vals = self.v0 * np.exp(theta)
+        return self.base.replace(**{n: float(v) for n, v in zip(self.fit, vals, strict=True)})
+
+    def residual(self, theta: Array, *, keep: bool = True) -> Array:
+        self.nfev += 1
+        try:
+            model = TDCTModel(self.params_at(theta))
+        except ValueError:
+            return np.full(self.m, 1.0)
+        parts = []
+        for k, c in enumerate(self.cases):
+            fr = model.solve(c.tensions, c.depth, tip_force=c.tip_force,
+                             tip_moment=c.tip_moment, guess=self.guesses[k])
+            if not fr.converged:
+                parts.append(np.full(3 * c.s.size, 1.0))  # 1 m: pushes the fit away
+                continue
+            if keep:
+                self.guesses[k] = fr
+            parts.append((model_shape_at(fr, c.s) - c.positions).ravel())
+        return np.concatenate(parts)
+
+    def jacobian(self, theta: Array, h: float = 1e-4) -> Array:
+        J = np.empty((self.m, theta.size))
+        for j in range(theta.size):
+            e = np.zeros_like(theta)
+            e[j] = h
+            J[:, j] = (self.residual(theta + e, keep=False)
+                       - self.residual(theta - e, keep=False)) / (2 * h)
+        return J
+
+
+def calibrate(params: RobotParams, cases: Sequence[ShapeCase],
+              fit: Sequence[str] | str = DEFAULT_FIT) -> CalibrationResult:
+    """Fit ``fit`` (RobotParams field names) to measured shapes by least squares.
+
+    Raises:
+        ValueError: unknown/unfittable field names or bad cases.
+    """
+    from scipy.optimize import least_squares
+
+    fit = _check_fit(fit)
+    _check_cases(cases, params)
+    prob = _Problem(params, cases, fit)
+    ub = np.array([min(_LOG_BOUND, math.log(_upper(n, params) / v) if math.isfinite(
+        _upper(n, params)) else _LOG_BOUND) for n, v in zip(fit, prob.v0, strict=True)])
+    lb = np.full(len(fit), -_LOG_BOUND)
+    theta0 = np.zeros(len(fit))
+    r0 = prob.residual(theta0)
+    sol = least_squares(prob.residual, theta0, jac=lambda th: prob.jacobian(th),
+                        bounds=(lb, np.maximum(ub, 1e-12)), method="trf", x_scale=1.0,
+                        xtol=1e-10, ftol=1e-12, gtol=1e-12, max_nfev=100)
+    theta = sol.x
+    r1 = prob.residual(theta)
+    J = prob.jacobian(theta)
+    n = len(fit)
+    dof = max(prob.m - n, 1)
+    ssr = float(r1 @ r1)
+    sigma2 = ssr / dof
+    try:
+        cov = sigma2 * np.linalg.inv(J.T @ J)
+    except np.linalg.LinAlgError:
+        cov = np.full((n, n), math.inf)
+    se_theta = np.sqrt(np.abs(np.diag(cov)))
+    vals = prob.v0 * np.exp(theta)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        corr = cov / np.outer(se_theta, se_theta)
+    fitted_params = prob.params_at(theta)
+    # per-case errors before / after
+    m0, m1 = TDCTModel(params), TDCTModel(fitted_params)
+    rows = []
+    for c in cases:
+        rb, tb, _ = case_errors(m0, c)
+        ra, ta, _ = case_errors(m1, c)
+        rows.append({"name": c.name, "n_points": int(c.s.size), "rmse_before": rb,
+                     "rmse_after": ra, "tip_error_before": tb, "tip_error_after": ta})
+    npts = prob.m // 3
+    at_bound = np.any(np.isclose(theta, lb, atol=1e-9) | np.isclose(theta, ub, atol=1e-9))
+    ok = bool(sol.success) and bool(np.all(np.isfinite(r1))) and not at_bound
+    msg = sol.message if not at_bound else (
+        f"{sol.message}; a parameter ended on its bound (value0/20 .. value0*20)")
+    return CalibrationResult(
+        converged=ok, message=str(msg), fit=fit,
+        initial={k: float(v) for k, v in zip(fit, prob.v0, strict=True)},
+        fitted={k: float(v) for k, v in zip(fit, vals, strict=True)},
+        standard_errors={k: float(v * s) for k, v, s in zip(fit, vals, se_theta, strict=True)},
+        correlation=corr, params=fitted_params, sigma=math.sqrt(sigma2),
+        rmse_before=float(np.sqrt(r0 @ r0 / npts)), rmse_after=float(np.sqrt(r1 @ r1 / npts)),
+        cases=rows, nfev=prob.nfev, n_points=npts)
+
+
+# =========================================================================== CLI
+EXIT_OK, EXIT_NOT_CONVERGED, EXIT_BAD_INPUT = 0, 1, 2
+
+
+def add_calibrate_parser(subparsers: Any, parents: tuple = ()) -> argparse.ArgumentParser:
+    """Register ``tdct-model calibrate`` on an argparse subparsers object."""
+    from .inverse import _add_model_options
+
+    p = subparsers.add_parser(
+        "calibrate", parents=list(parents), help="fit parameters to measured shapes",
+        description="Fit robot parameters to measured shapes (CSV/JSON cases, see "
+                    "docs/inverse.md). Exit 0 converged, 1 not, 2 bad input.")
+    p.add_argument("cases", metavar="CASES.{csv,json}", nargs="?", default=None,
+                   help="measured cases")
+    p.add_argument("--fit", metavar="NAME[,NAME...]", default=",".join(DEFAULT_FIT),
+                   help=f"parameters to fit (default {DEFAULT_FIT[0]}); fittable: "
+                        f"{', '.join(FITTABLE)}")
+    p.add_argument("--write-params", metavar="OUT.yaml", default=None,
+                   help="write the calibrated parameter file")
+    _add_model_options(p)
+    if "--json" not in p._option_string_actions:
+        p.add_argument("--json", action="store_true", help="print JSON")
+    p.set_defaults(func=run_calibrate)
+    return p
+
+
+def run_calibrate(args: argparse.Namespace, out: Any = None) -> int:
+    """``tdct-model calibrate``: fitted values, standard errors, RMSE before/after."""
+    from .inverse import _cli_error, _load_model_args, dump_json
+
+    out = sys.stdout if out is None else out
+    prog = "tdct-model calibrate"
+    try:
+        if args.cases is None:
+            raise ValueError("give the cases file: tdct-model calibrate CASES.{csv,json}")
+        fit = _check_fit(args.fit)
+        params = _load_model_args(args)
+        cases = load_cases(args.cases)
+        _check_cases(cases, params)
+        wp = getattr(args, "write_params", None)
+        if wp is not None and not str(wp).endswith((".yaml", ".yml")):
+            raise ValueError(f"--write-params: file must end in .yaml, got {wp!r}")
+        res = calibrate(params, cases, fit)
+    except ValueError as exc:
+        return _cli_error(prog, exc)
+    if getattr(args, "write_params", None):
+        import yaml
+
+        d = res.params.to_dict()
+        try:
+            Path(args.write_params).write_text(yaml.safe_dump({"robot": d}, sort_keys=False))
+        except OSError as exc:
+            return _cli_error(prog, ValueError(f"cannot write {args.write_params}: {exc.strerror}"))
+    if getattr(args, "json", False):
+        dump_json(res.to_dict(), out)
+    else:
+        out.write(f"converged  {res.converged}  ({res.message})\n")
+        for k in res.fit:
+            out.write(f"{k:26s} {res.initial[k]:.6g} -> {res.fitted[k]:.6g} "
+                      f"+- {res.standard_errors[k]:.3g}\n")
+        out.write(f"RMSE       {res.rmse_before * 1e3:.4f} mm -> {res.rmse_after * 1e3:.4f} mm "
+                  f"({res.n_points} points, {len(res.cases)} cases)\n")
+        for c in res.cases:
+            out.write(f"  {c['name']:12s} RMSE {c['rmse_before'] * 1e3:.3f} -> "
+                      f"{c['rmse_after'] * 1e3:.3f} mm   tip {c['tip_error_before'] * 1e3:.3f} -> "
+                      f"{c['tip_error_after'] * 1e3:.3f} mm\n")
+    return EXIT_OK if res.converged else EXIT_NOT_CONVERGED
+
