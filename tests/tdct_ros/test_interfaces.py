@@ -310,3 +310,33 @@ def test_every_field_is_documented(path: Path) -> None:
         if "=" not in line:  # constants are documented by their block
             assert UNIT.search(text), f"{path.name}: field '{line}' documents no unit or frame"
         comment = []
+
+
+def test_robot_shape_over_dds(ros_context) -> None:
+    """A RobotShape published on this test's domain arrives over real DDS (FastRTPS)."""
+    import time  # noqa: PLC0415
+
+    from rclpy.executors import SingleThreadedExecutor  # noqa: PLC0415
+    from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: PLC0415
+
+    assert rclpy.get_rmw_implementation_identifier() == "rmw_fastrtps_cpp"
+    node = rclpy.create_node("interfaces_probe", namespace="/tdct", context=ros_context)
+    executor = SingleThreadedExecutor(context=ros_context)
+    executor.add_node(node)
+    try:
+        qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+        got: list = []
+        node.create_subscription(tdct_msgs_msg.RobotShape, "shape/predicted", got.append, qos)
+        pub = node.create_publisher(tdct_msgs_msg.RobotShape, "shape/predicted", qos)
+        shape = tdct_msgs_msg.RobotShape(arc_length=[0.0, 0.16], poses=[_pose(0.0), _pose(0.16)])
+        shape.header.frame_id = tdct_msgs_msg.RobotShape.FRAME_BASE
+        deadline = time.monotonic() + 10.0
+        while not got and time.monotonic() < deadline:
+            pub.publish(shape)
+            executor.spin_once(timeout_sec=0.05)
+        assert got, "no RobotShape received within 10 s"
+        assert got[0] == shape
+        assert pub.topic_name == "/tdct/shape/predicted"
+    finally:
+        executor.shutdown()
+        node.destroy_node()
