@@ -118,7 +118,7 @@ def _vec(name: str, value: ArrayLike | None, size: int | None, default: float = 
     bad = ~np.isfinite(arr)
     if bad.any():
         i = int(np.argmax(bad))
-        msg = f"{name}[{i}] must be finite, got {arr[i]!r}"
+        msg = f"{name}[{i}] must be finite, got {float(arr[i])!r}"
         raise ValueError(msg)
     return arr
 
@@ -174,7 +174,7 @@ class TDCTModel:
         neg = tau < 0
         if neg.any():
             i = int(np.argmax(neg))
-            msg = f"tensions[{i}] must be >= 0 N (tendons only pull), got {tau[i]!r}"
+            msg = f"tensions[{i}] must be >= 0 N (tendons only pull), got {float(tau[i])!r}"
             raise ValueError(msg)
         try:
             d = float(depth)
@@ -338,9 +338,10 @@ class TDCTModel:
             else:
                 dlam *= 0.5
                 if dlam < 1e-3:
-                    ev = ev_n if ev is None else ev
-                    return False, ev, w, total, (f"continuation failed at load fraction {lam:.3f}: "
-                                                 f"{msg}")
+                    # report the full-load residual of the last iterate, not the partial load's
+                    ev = self._evaluate(w, tau, d, f, mt, self._g, split)
+                    return False, ev, w, total, (f"continuation failed: equilibrium found up "
+                                                 f"to load fraction {lam:.3f} only ({msg})")
         return True, ev, w, total, "converged (after load continuation)"
 
     def _result(self, ok: bool, msg: str, ev: _Eval, w: Array, iters: int, tau: Array, d: float,

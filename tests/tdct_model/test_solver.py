@@ -170,3 +170,12 @@ def test_any_input_gives_value_error_or_an_honest_result(model, tensions, depth,
         assert np.all(np.isfinite(res.positions))
     else:
         assert res.message
+
+
+def test_failed_continuation_does_not_report_a_partial_load_residual(model):
+    """A 30 N axial push on a tensioned robot has no equilibrium the solver finds: the result
+    says so and its residual is the full-load one, not the last partial load's."""
+    res = model.solve([10, 0, 0, 0], 0.0, tip_force=(0, 0, 30))
+    assert not res.converged
+    assert "load fraction" in res.message
+    assert not res.residual < 1e-8
