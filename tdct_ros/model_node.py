@@ -1,0 +1,314 @@
+"""Model node: streams the predicted shape for the measured actuation and serves solves.
+
+A thin adapter over :mod:`tdct_model`: parameters in, messages out. Streaming solves run in
+one mutually exclusive callback group (warm-started from the previous prediction); services
+run in a reentrant group on other executor threads, so a long inverse solve never blocks the
+stream and the stream never blocks a service (the numba kernels release the GIL).
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+from geometry_msgs.msg import PoseStamped, WrenchStamped
+from nav_msgs.msg import Path as PathMsg
+from rcl_interfaces.msg import ParameterType, SetParametersResult
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Header
+from visualization_msgs.msg import MarkerArray
+
+from tdct_model import DEFAULT_PARAMS_FILE, ForwardResult, TDCTModel, ellipsoid, load_params
+from tdct_model.inverse import InverseSolver
+from tdct_msgs.msg import Actuation, RobotShape
+from tdct_msgs.srv import ComputeCompliance, SolveForward, SolveInverse
+
+from . import conversions as conv
+from .diagnostics import ERROR, OK, WARN, DiagnosticsUpdater
+from .node_support import descriptor, run_node
+
+__all__ = ["ModelNode", "main"]
+
+# Latest-value-wins input: best effort, depth 1. Compatible with reliable and best-effort
+# publishers; a slow solve drops stale actuation instead of queueing it.
+INPUT_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
+# Predictions are recorded: reliable, a short queue.
+OUTPUT_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+
+
+class ModelNode(Node):
+    """Node ``model`` (namespace /tdct): prediction stream + forward/inverse/compliance."""
+
+    def __init__(self, **kwargs) -> None:
+        kwargs.setdefault("namespace", "/tdct")
+        super().__init__("model", **kwargs)
+        self.declare_parameter("robot_params_file", "", descriptor(
+            "Robot parameter YAML ('' = the packaged config/tdct_paper.yaml)", read_only=True))
+        self.declare_parameter("steps", 0, descriptor(
+            "RK4 steps over the length (0 = as in the robot file)", imin=0, imax=10000,
+            read_only=True))
+        self.declare_parameter("frame_id", "tdct_base", descriptor(
+            "Frame of every published pose"))
+        self.declare_parameter("viz_rate", 30.0, descriptor(
+            "Rate of nav_msgs/Path and MarkerArray output [Hz] (the shape and tip pose follow "
+            "the actuation rate)", fmin=0.1, fmax=1000.0))
+        self.declare_parameter("ellipsoid_scale", 0.1, descriptor(
+            "Force [N] whose tip displacement the compliance ellipsoid marker shows",
+            fmin=0.001, fmax=100.0))
+        self.declare_parameter("tendon_joints", ["tendon_1", "tendon_2", "tendon_3", "tendon_4"],
+                               descriptor("JointState names of the tendons, in tendon order"))
+        self.declare_parameter("insertion_joint", "insertion", descriptor(
+            "JointState name of the insertion axis"))
+        self.declare_parameter("diagnostics_period", 1.0, descriptor(
+            "Period of /diagnostics [s]", fmin=0.05, fmax=60.0, read_only=True))
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+
+        path = self.get_parameter("robot_params_file").value or str(DEFAULT_PARAMS_FILE)
+        params = load_params(Path(path))  # ValueError names the bad field; main() reports it
+        steps = int(self.get_parameter("steps").value)
+        if steps:
+            params = params.replace(steps=steps)
+        self.params = params
+        self.model = TDCTModel(params)
+        self._inverse = InverseSolver(self.model)
+        self._inverse_lock = threading.Lock()
+        self._frame = str(self.get_parameter("frame_id").value)
+        self._tendon_joints = list(self.get_parameter("tendon_joints").value)
+        self._insertion_joint = str(self.get_parameter("insertion_joint").value)
+        self._viz_period = 1.0 / float(self.get_parameter("viz_rate").value)
+        self._ellipsoid_scale = float(self.get_parameter("ellipsoid_scale").value)
+
+        nt = params.n_tendons
+        self._tensions: np.ndarray | None = None
+        self._depth: float | None = None
+        self._tip_force = np.zeros(3)
+        self._tip_moment = np.zeros(3)
+        self._last: ForwardResult | None = None
+        self._last_viz = 0.0
+        self._stats_lock = threading.Lock()
+        self._solves = 0
+        self._failures = 0
+        self._rejected = 0
+        self._solve_time = math.nan
+        if len(self._tendon_joints) != nt:
+            msg = (f"tendon_joints lists {len(self._tendon_joints)} names but the robot has "
+                   f"{nt} tendons")
+            raise ValueError(msg)
+
+        self._stream_group = MutuallyExclusiveCallbackGroup()
+        self._service_group = ReentrantCallbackGroup()
+        self._pub_shape = self.create_publisher(RobotShape, "shape/predicted", OUTPUT_QOS)
+        self._pub_path = self.create_publisher(PathMsg, "shape/predicted_path", 1)
+        self._pub_tip = self.create_publisher(PoseStamped, "shape/predicted_tip", OUTPUT_QOS)
+        self._pub_markers = self.create_publisher(MarkerArray, "shape/markers", 1)
+        g = self._stream_group
+        self.create_subscription(JointState, "tendons/joint_states", self._on_tendons,
+                                 INPUT_QOS, callback_group=g)
+        self.create_subscription(JointState, "insertion/joint_states", self._on_insertion,
+                                 INPUT_QOS, callback_group=g)
+        self.create_subscription(Actuation, "actuation", self._on_actuation, INPUT_QOS,
+                                 callback_group=g)
+        self.create_subscription(WrenchStamped, "model/tip_wrench", self._on_tip_wrench,
+                                 INPUT_QOS, callback_group=g)
+        s = self._service_group
+        self.create_service(SolveForward, "~/solve_forward", self._srv_forward, callback_group=s)
+        self.create_service(SolveInverse, "~/solve_inverse", self._srv_inverse, callback_group=s)
+        self.create_service(ComputeCompliance, "~/compute_compliance", self._srv_compliance,
+                            callback_group=s)
+        self._diag = DiagnosticsUpdater(
+            self, "tdct/model", "tdct_model",
+            float(self.get_parameter("diagnostics_period").value),
+            callback_group=MutuallyExclusiveCallbackGroup())
+        self._diag.update(WARN, "waiting for actuation (tendons/joint_states + "
+                          "insertion/joint_states, or actuation)", tendons=nt,
+                          steps=params.steps)
+        self.get_logger().info(f"model ready: {path} (steps {params.steps})")
+
+    # ------------------------------------------------------------------ parameters
+    def _on_set_parameters(self, changes) -> SetParametersResult:
+        for p in changes:
+            if p.name == "frame_id" and (p.type_ != ParameterType.PARAMETER_STRING or not p.value):
+                return SetParametersResult(successful=False, reason="frame_id must be non-empty")
+            if p.name == "tendon_joints" and len(p.value or []) != self.model.n_tendons:
+                return SetParametersResult(
+                    successful=False,
+                    reason=f"tendon_joints needs {self.model.n_tendons} names")
+        for p in changes:
+            if p.name == "frame_id":
+                self._frame = p.value
+            elif p.name == "viz_rate":
+                self._viz_period = 1.0 / p.value
+            elif p.name == "ellipsoid_scale":
+                self._ellipsoid_scale = p.value
+            elif p.name == "tendon_joints":
+                self._tendon_joints = list(p.value)
+            elif p.name == "insertion_joint":
+                self._insertion_joint = p.value
+        return SetParametersResult(successful=True)
+
+    # ------------------------------------------------------------------ stream
+    def _on_tendons(self, msg: JointState) -> None:
+        index = {n: i for i, n in enumerate(msg.name)}
+        missing = [n for n in self._tendon_joints if n not in index]
+        if missing or len(msg.effort) < len(msg.name):
+            self._reject(f"tendons/joint_states lacks effort for {missing or 'some joints'}")
+            return
+        self._tensions = np.array([msg.effort[index[n]] for n in self._tendon_joints])
+        self._predict(msg.header)
+
+    def _on_insertion(self, msg: JointState) -> None:
+        try:
+            i = list(msg.name).index(self._insertion_joint)
+            self._depth = float(msg.position[i])
+        except (ValueError, IndexError):
+            self._reject(f"insertion/joint_states lacks position of {self._insertion_joint!r}")
+            return
+        self._predict(msg.header)
+
+    def _on_actuation(self, msg: Actuation) -> None:
+        self._tensions = np.asarray(msg.tendon_tensions, dtype=float)
+        self._depth = float(msg.insertion_depth)
+        self._predict(msg.header)
+
+    def _on_tip_wrench(self, msg: WrenchStamped) -> None:
+        self._tip_force, self._tip_moment = conv.wrench_to_arrays(msg.wrench)
+
+    def _reject(self, why: str) -> None:
+        with self._stats_lock:
+            self._rejected += 1
+        self.get_logger().warn(why, throttle_duration_sec=2.0)
+        self._diag.update(WARN, f"input rejected: {why}", rejected=self._rejected)
+
+    def _predict(self, header: Header) -> None:
+        if self._tensions is None or self._depth is None:
+            return
+        try:
+            res = self.model.solve(self._tensions, self._depth, tip_force=self._tip_force,
+                                   tip_moment=self._tip_moment, guess=self._last)
+        except ValueError as exc:
+            self._reject(str(exc))
+            return
+        with self._stats_lock:
+            self._solves += 1
+            self._solve_time = res.solve_time
+        if not res.converged:
+            with self._stats_lock:
+                self._failures += 1
+            self._diag.update(ERROR, f"solve failed: {res.message}", failures=self._failures,
+                              residual=res.residual)
+            self.get_logger().error(f"solve failed: {res.message}", throttle_duration_sec=2.0)
+            return  # never publish a wrong shape
+        self._last = res
+        out_header = Header(stamp=header.stamp, frame_id=self._frame)
+        if out_header.stamp.sec == 0 and out_header.stamp.nanosec == 0:
+            out_header.stamp = self.get_clock().now().to_msg()
+        shape = conv.shape_from_arrays(out_header, res.s, res.positions, res.rotations)
+        self._pub_shape.publish(shape)
+        self._pub_tip.publish(PoseStamped(header=out_header, pose=shape.poses[-1]))
+        now = time.monotonic()
+        if now - self._last_viz >= self._viz_period:
+            self._last_viz = now
+            self._pub_path.publish(conv.path_from_shape(shape))
+            self._publish_markers(out_header, res)
+        self._diag.update(OK, "predicting", solves=self._solves, failures=self._failures,
+                          rejected=self._rejected, solve_time=res.solve_time,
+                          residual=res.residual, iterations=res.iterations,
+                          depth=res.depth, tensions=res.tensions.round(4).tolist())
+
+    def _publish_markers(self, header: Header, res: ForwardResult) -> None:
+        markers = [conv.tube_marker(header, res.positions, self.params.body_diameter)]
+        try:
+            semi, axes = ellipsoid(self.model.compliance_matrix(res))
+            markers.append(conv.ellipsoid_marker(header, res.tip_position, semi, axes,
+                                                 scale=self._ellipsoid_scale))
+        except (ValueError, np.linalg.LinAlgError):
+            pass
+        self._pub_markers.publish(conv.marker_array(markers))
+
+    # ------------------------------------------------------------------ services
+    def _header(self) -> Header:
+        return Header(stamp=self.get_clock().now().to_msg(), frame_id=self._frame)
+
+    def _srv_forward(self, req: SolveForward.Request, resp: SolveForward.Response):
+        force, moment = conv.wrench_to_arrays(req.tip_wrench)
+        try:
+            res = self.model.solve(list(req.tendon_tensions), req.insertion_depth,
+                                   tip_force=force, tip_moment=moment)
+        except ValueError as exc:
+            resp.success = False
+            resp.message = f"bad request: {exc}"
+            return resp
+        resp.residual = float(res.residual)
+        resp.iterations = int(res.iterations)
+        resp.solve_time = float(res.solve_time)
+        resp.success = bool(res.converged)
+        resp.message = res.message
+        if res.converged:
+            resp.shape = conv.shape_from_arrays(self._header(), res.s, res.positions,
+                                                res.rotations)
+            resp.tip_pose = resp.shape.poses[-1]
+        return resp
+
+    def _srv_compliance(self, req: ComputeCompliance.Request, resp: ComputeCompliance.Response):
+        force, moment = conv.wrench_to_arrays(req.tip_wrench)
+        try:
+            res = self.model.solve(list(req.tendon_tensions), req.insertion_depth,
+                                   tip_force=force, tip_moment=moment)
+        except ValueError as exc:
+            resp.success = False
+            resp.message = f"bad request: {exc}"
+            return resp
+        if not res.converged:
+            resp.success = False
+            resp.message = f"forward solve failed: {res.message}"
+            return resp
+        cm = self.model.compliance_matrix(res)
+        semi, axes = ellipsoid(cm)
+        resp.success = True
+        resp.message = "ok"
+        resp.matrix = [float(x) for x in cm.ravel()]
+        resp.eigenvalues = [float(x) for x in semi]
+        resp.axes = [conv.vector3(a) for a in axes]
+        return resp
+
+    def _srv_inverse(self, req: SolveInverse.Request, resp: SolveInverse.Response):
+        force, moment = conv.wrench_to_arrays(req.tip_wrench)
+        t = req.target_position
+        d = req.target_direction
+        mode = req.insertion_mode or "fixed"
+        try:
+            with self._inverse_lock:  # one warm-started solver: one solve at a time
+                res = self._inverse.solve(
+                    [t.x, t.y, t.z], direction=[d.x, d.y, d.z] if req.use_direction else None,
+                    mode=mode, depth=req.insertion_depth, tip_force=force, tip_moment=moment)
+        except ValueError as exc:
+            resp.success = False
+            resp.message = f"bad request: {exc}"
+            return resp
+        resp.success = bool(res.converged)
+        resp.message = res.message
+        resp.tendon_tensions = [float(x) for x in res.tensions]
+        resp.insertion_depth = float(res.depth)
+        if res.forward is not None:
+            resp.tip_pose = conv.pose_from_matrix(res.forward.tip_position,
+                                                  res.forward.tip_rotation)
+        resp.position_error = float(res.position_error)
+        resp.direction_error = float(res.direction_error or 0.0)
+        resp.iterations = int(res.iterations)
+        resp.solve_time = float(res.solve_time)
+        return resp
+
+
+def main(args: list[str] | None = None) -> None:
+    # 4 threads: the stream, diagnostics and two concurrent service calls
+    run_node(ModelNode, args, threads=4, name="model_node")
+
+
+if __name__ == "__main__":
+    main()

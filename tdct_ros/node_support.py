@@ -1,0 +1,86 @@
+"""Small pieces every tdct node shares: parameter descriptors, reconnect backoff, main().
+
+Kept here so each node file stays a thin adapter (parameters in, messages out).
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from collections.abc import Callable
+
+import rclpy
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.node import Node
+
+__all__ = ["Backoff", "descriptor", "run_node"]
+
+
+def descriptor(description: str, *, fmin: float | None = None, fmax: float | None = None,
+               imin: int | None = None, imax: int | None = None,
+               read_only: bool = False) -> ParameterDescriptor:
+    """A ParameterDescriptor with an optional float or integer range."""
+    d = ParameterDescriptor(description=description, read_only=read_only)
+    if fmin is not None or fmax is not None:
+        d.floating_point_range = [FloatingPointRange(
+            from_value=-1e300 if fmin is None else fmin,
+            to_value=1e300 if fmax is None else fmax, step=0.0)]
+    if imin is not None or imax is not None:
+        d.integer_range = [IntegerRange(from_value=-(2**62) if imin is None else imin,
+                                        to_value=2**62 if imax is None else imax, step=1)]
+    return d
+
+
+class Backoff:
+    """Exponential reconnect backoff: ``ready()`` says whether to try now; ``failed()`` doubles
+    the wait up to ``maximum``; ``succeeded()`` resets it."""
+
+    def __init__(self, initial: float = 0.2, maximum: float = 5.0,
+                 clock: Callable[[], float] = time.monotonic) -> None:
+        self.initial = initial
+        self.maximum = maximum
+        self._clock = clock
+        self._delay = initial
+        self._next = 0.0
+        self.attempts = 0
+
+    def ready(self) -> bool:
+        return self._clock() >= self._next
+
+    def failed(self) -> float:
+        self.attempts += 1
+        self._next = self._clock() + self._delay
+        delay = self._delay
+        self._delay = min(self.maximum, self._delay * 2)
+        return delay
+
+    def succeeded(self) -> None:
+        self._delay = self.initial
+        self._next = 0.0
+        self.attempts = 0
+
+
+def run_node(factory: Callable[[], Node], args: list[str] | None = None, *,
+             threads: int = 2, name: str = "node") -> None:
+    """The Jazzy main() idiom: init, spin a multi-threaded executor, exit cleanly on Ctrl-C
+    or SIGTERM (exit 0), report a bad configuration (ValueError) in one line (exit 2)."""
+    rclpy.init(args=args)
+    node = None
+    code = 0
+    try:
+        node = factory()
+        executor = MultiThreadedExecutor(num_threads=threads)
+        executor.add_node(node)
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except ValueError as exc:
+        print(f"{name}: {exc}", file=sys.stderr, flush=True)
+        code = 2
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    if code:
+        raise SystemExit(code)

@@ -1,0 +1,271 @@
+"""The model node over real DDS: services, the prediction stream, bad requests, shutdown."""
+
+from __future__ import annotations
+
+import math
+import os
+import signal
+import subprocess
+import sys
+import threading
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+rclpy = pytest.importorskip("rclpy")
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus  # noqa: E402
+from geometry_msgs.msg import Point, Vector3, Wrench  # noqa: E402
+from nav_msgs.msg import Path as PathMsg  # noqa: E402
+from rclpy.node import Node  # noqa: E402
+from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
+from sensor_msgs.msg import JointState  # noqa: E402
+from visualization_msgs.msg import MarkerArray  # noqa: E402
+
+from tdct_model import TDCTModel, compliance, load_params  # noqa: E402
+from tdct_msgs.msg import Actuation, RobotShape  # noqa: E402
+from tdct_msgs.srv import ComputeCompliance, SolveForward, SolveInverse  # noqa: E402
+from tdct_ros.conversions import shape_arrays  # noqa: E402
+from tdct_ros.model_node import ModelNode  # noqa: E402
+
+from .ros_helpers import Collector, Spinner, call  # noqa: E402
+
+VENV_BIN = Path(sys.executable).parent
+
+
+@pytest.fixture
+def graph(ros_context):
+    node = ModelNode(context=ros_context)
+    client = Node("test_client", context=ros_context)
+    with Spinner(ros_context, node, client) as spinner:
+        yield node, client, spinner
+    client.destroy_node()
+    node.destroy_node()
+
+
+def forward_request(tensions, depth, force=(0, 0, 0)):
+    req = SolveForward.Request()
+    req.tendon_tensions = [float(t) for t in tensions]
+    req.insertion_depth = float(depth)
+    req.tip_wrench = Wrench(force=Vector3(x=float(force[0]), y=float(force[1]),
+                                          z=float(force[2])))
+    return req
+
+
+def test_forward_service_equals_the_library_bit_for_bit(graph):
+    _, client, _ = graph
+    cli = client.create_client(SolveForward, "/tdct/model/solve_forward")
+    resp = call(cli, forward_request([6, 0, 1, 0], 0.07, (0, -0.2, 0)))
+    assert resp.success, resp.message
+    expected = TDCTModel(load_params()).solve([6, 0, 1, 0], 0.07, tip_force=(0, -0.2, 0))
+    s, pos = shape_arrays(resp.shape)
+    assert np.array_equal(s, expected.s)
+    assert np.array_equal(pos, expected.positions)
+    assert resp.shape.header.frame_id == "tdct_base"
+    assert resp.residual == expected.residual and resp.iterations == expected.iterations
+    assert resp.tip_pose.position.y == expected.tip_position[1]
+
+
+@pytest.mark.parametrize(
+    ("tensions", "depth", "reason"),
+    [
+        ([math.nan, 0, 0, 0], 0.05, "finite"),
+        ([-2, 0, 0, 0], 0.05, ">= 0"),
+        ([1, 0, 0], 0.05, "4 entries"),
+        ([1, 0, 0, 0], 0.5, "depth must be in"),
+        ([1, 0, 0, 0], math.inf, "depth must be finite"),
+    ],
+)
+def test_bad_forward_requests_fail_with_a_reason_and_the_node_lives(graph, tensions, depth,
+                                                                   reason):
+    _, client, _ = graph
+    cli = client.create_client(SolveForward, "/tdct/model/solve_forward")
+    resp = call(cli, forward_request(tensions, depth))
+    assert not resp.success
+    assert reason in resp.message
+    ok = call(cli, forward_request([1, 0, 0, 0], 0.05))
+    assert ok.success
+
+
+def test_compliance_service(graph):
+    _, client, _ = graph
+    cli = client.create_client(ComputeCompliance, "/tdct/model/compute_compliance")
+    req = ComputeCompliance.Request()
+    req.tendon_tensions = [0.0, 0.0, 0.0, 0.0]
+    req.insertion_depth = 0.15
+    resp = call(cli, req)
+    assert resp.success, resp.message
+    expected = compliance(TDCTModel(load_params()), [0, 0, 0, 0], 0.15)
+    np.testing.assert_allclose(np.reshape(resp.matrix, (3, 3)), expected.matrix, rtol=1e-12)
+    assert list(resp.eigenvalues) == sorted(resp.eigenvalues)
+    assert resp.eigenvalues[2] == pytest.approx(expected.major)
+    bad = ComputeCompliance.Request()
+    bad.tendon_tensions = [0.0, 0.0, 0.0, 0.0]
+    bad.insertion_depth = -1.0
+    resp = call(cli, bad)
+    assert not resp.success and "depth" in resp.message
+
+
+def test_inverse_service_round_trip_and_unreachable(graph):
+    _, client, _ = graph
+    model = TDCTModel(load_params())
+    truth = model.solve([5, 0, 0, 0], 0.06)
+    cli = client.create_client(SolveInverse, "/tdct/model/solve_inverse")
+    req = SolveInverse.Request()
+    p = truth.tip_position
+    req.target_position = Point(x=float(p[0]), y=float(p[1]), z=float(p[2]))
+    req.insertion_mode = "fixed"
+    req.insertion_depth = 0.06
+    resp = call(cli, req, timeout=60)
+    assert resp.success, resp.message
+    assert resp.position_error < 1e-6
+    np.testing.assert_allclose(resp.tendon_tensions, [5, 0, 0, 0], atol=1e-4)
+    far = SolveInverse.Request()
+    far.target_position = Point(x=0.0, y=0.0, z=0.5)
+    far.insertion_mode = "free"
+    resp = call(cli, far, timeout=60)
+    assert not resp.success and resp.message
+    bad = SolveInverse.Request()
+    bad.target_position = Point(x=math.nan, y=0.0, z=0.1)
+    bad.insertion_mode = "fixed"
+    bad.insertion_depth = 0.05
+    resp = call(cli, bad)
+    assert not resp.success and "bad request" in resp.message
+    mode = SolveInverse.Request()
+    mode.target_position = Point(x=0.0, y=0.0, z=0.15)
+    mode.insertion_mode = "sideways"
+    resp = call(cli, mode)
+    assert not resp.success and "mode" in resp.message
+
+
+def test_stream_publishes_shape_path_markers_and_diagnostics(graph):
+    node, client, spinner = graph
+    shapes, paths, markers, diags = Collector(), Collector(), Collector(), Collector()
+    client.create_subscription(RobotShape, "/tdct/shape/predicted", shapes, 10)
+    client.create_subscription(PathMsg, "/tdct/shape/predicted_path", paths, 10)
+    client.create_subscription(MarkerArray, "/tdct/shape/markers", markers, 10)
+    client.create_subscription(DiagnosticArray, "/diagnostics", diags, 10)
+    pub_t = client.create_publisher(JointState, "/tdct/tendons/joint_states", 10)
+    pub_d = client.create_publisher(JointState, "/tdct/insertion/joint_states", 10)
+    tendons = JointState(name=["tendon_1", "tendon_2", "tendon_3", "tendon_4"],
+                         position=[0.0] * 4, effort=[4.0, 0.0, 0.0, 0.0])
+    insertion = JointState(name=["insertion"], position=[0.05])
+    expected = TDCTModel(load_params()).solve([4, 0, 0, 0], 0.05)
+
+    def got_expected(msgs):
+        if not msgs:
+            return False
+        _, pos = shape_arrays(msgs[-1])
+        return np.allclose(pos[-1], expected.tip_position, atol=1e-9)
+
+    stop = threading.Event()
+
+    def publish_until_seen():
+        while not stop.is_set():
+            pub_d.publish(insertion)
+            pub_t.publish(tendons)
+            stop.wait(0.05)
+
+    t = threading.Thread(target=publish_until_seen, daemon=True)
+    t.start()
+    try:
+        shapes.wait_for(got_expected)
+        paths.wait_for()
+        markers.wait_for()
+        diags.wait_for(lambda m: any(s.name == "tdct/model" and s.level == DiagnosticStatus.OK
+                                     for a in m for s in a.status))
+    finally:
+        stop.set()
+        t.join()
+    assert len(markers.messages[-1].markers) == 2  # tube + compliance ellipsoid
+    assert len(paths.messages[-1].poses) == len(expected.s)
+
+
+def test_bad_stream_input_is_rejected_without_publishing(graph):
+    node, client, _ = graph
+    diags = Collector()
+    client.create_subscription(DiagnosticArray, "/diagnostics", diags, 10)
+    pub = client.create_publisher(Actuation, "/tdct/actuation",
+                                  QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE))
+    bad = Actuation(tendon_tensions=[-1.0, 0.0, 0.0, 0.0], insertion_depth=0.05)
+    stop = threading.Event()
+
+    def spam():
+        while not stop.is_set():
+            pub.publish(bad)
+            stop.wait(0.05)
+
+    t = threading.Thread(target=spam, daemon=True)
+    t.start()
+    try:
+        diags.wait_for(lambda m: any("rejected" in s.message for a in m for s in a.status))
+    finally:
+        stop.set()
+        t.join()
+    assert node._last is None  # nothing was predicted from the bad input
+
+
+def test_console_script_serves_streams_and_exits_cleanly_on_sigint(ros_env, ros_context):
+    exe = VENV_BIN / "model_node"
+    assert exe.exists(), f"{exe} missing: run scripts/bootstrap"
+    proc = subprocess.Popen([str(exe)], env=ros_env, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True)
+    client = Node("xproc_client", context=ros_context)
+    try:
+        with Spinner(ros_context, client):
+            shapes = Collector()
+            client.create_subscription(RobotShape, "/tdct/shape/predicted", shapes, 10)
+            fwd = client.create_client(SolveForward, "/tdct/model/solve_forward")
+            resp = call(fwd, forward_request([3, 0, 0, 0], 0.1), timeout=60)
+            assert resp.success
+            cc = client.create_client(ComputeCompliance, "/tdct/model/compute_compliance")
+            req = ComputeCompliance.Request()
+            req.tendon_tensions = [3.0, 0.0, 0.0, 0.0]
+            req.insertion_depth = 0.1
+            assert call(cc, req).success
+            inv = client.create_client(SolveInverse, "/tdct/model/solve_inverse")
+            ireq = SolveInverse.Request()
+            ireq.target_position = resp.tip_pose.position
+            ireq.insertion_mode = "fixed"
+            ireq.insertion_depth = 0.1
+            assert call(inv, ireq, timeout=60).success
+            pub = client.create_publisher(Actuation, "/tdct/actuation", 10)
+            stop = threading.Event()
+
+            def spam():
+                while not stop.is_set():
+                    pub.publish(Actuation(tendon_tensions=[2.0, 0.0, 0.0, 0.0],
+                                          insertion_depth=0.03))
+                    stop.wait(0.05)
+
+            t = threading.Thread(target=spam, daemon=True)
+            t.start()
+            try:
+                shapes.wait_for()
+            finally:
+                stop.set()
+                t.join()
+    finally:
+        client.destroy_node()
+        proc.send_signal(signal.SIGINT)
+        try:
+            out, _ = proc.communicate(timeout=5)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            out, _ = proc.communicate()
+            pytest.fail(f"model_node did not exit within 5 s of SIGINT:\n{out}")
+    assert proc.returncode == 0, out
+    assert "Traceback" not in out, out
+
+
+def test_bad_parameter_file_exits_2_with_one_line(ros_env, tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("robot:\n  length: -1\n")
+    proc = subprocess.run([str(VENV_BIN / "model_node"), "--ros-args", "-p",
+                           f"robot_params_file:={bad}"], env=ros_env, capture_output=True,
+                          text=True, timeout=60, check=False)
+    assert proc.returncode == 2
+    assert "length must be > 0" in proc.stderr + proc.stdout
+    assert "Traceback" not in proc.stderr
+    assert os.path.exists(bad)
