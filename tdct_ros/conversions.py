@@ -15,9 +15,8 @@ from geometry_msgs.msg import Point, Pose, PoseStamped, Quaternion, Vector3, Wre
 from nav_msgs.msg import Path
 from scipy.spatial.transform import Rotation
 from std_msgs.msg import ColorRGBA, Header
-from visualization_msgs.msg import Marker, MarkerArray
-
 from tdct_msgs.msg import RobotShape
+from visualization_msgs.msg import Marker, MarkerArray
 
 __all__ = [
     "diagnostic_status",

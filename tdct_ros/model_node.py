@@ -22,12 +22,12 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Header
+from tdct_msgs.msg import Actuation, RobotShape
+from tdct_msgs.srv import ComputeCompliance, SolveForward, SolveInverse
 from visualization_msgs.msg import MarkerArray
 
 from tdct_model import DEFAULT_PARAMS_FILE, ForwardResult, TDCTModel, ellipsoid, load_params
 from tdct_model.inverse import InverseSolver
-from tdct_msgs.msg import Actuation, RobotShape
-from tdct_msgs.srv import ComputeCompliance, SolveForward, SolveInverse
 
 from . import conversions as conv
 from .diagnostics import ERROR, OK, WARN, DiagnosticsUpdater

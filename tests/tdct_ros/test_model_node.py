@@ -21,11 +21,11 @@ from nav_msgs.msg import Path as PathMsg  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
+from tdct_msgs.msg import Actuation, RobotShape  # noqa: E402
+from tdct_msgs.srv import ComputeCompliance, SolveForward, SolveInverse  # noqa: E402
 from visualization_msgs.msg import MarkerArray  # noqa: E402
 
 from tdct_model import TDCTModel, compliance, load_params  # noqa: E402
-from tdct_msgs.msg import Actuation, RobotShape  # noqa: E402
-from tdct_msgs.srv import ComputeCompliance, SolveForward, SolveInverse  # noqa: E402
 from tdct_ros.conversions import shape_arrays  # noqa: E402
 from tdct_ros.model_node import ModelNode  # noqa: E402
 

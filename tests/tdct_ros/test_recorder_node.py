@@ -1,0 +1,79 @@
+"""The recorder writes a readable MCAP bag and publishes Eq. (39) shape error."""
+
+from __future__ import annotations
+
+import threading
+
+import numpy as np
+import pytest
+
+rclpy = pytest.importorskip("rclpy")
+
+from rclpy.node import Node  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
+from std_msgs.msg import Header  # noqa: E402
+from tdct_msgs.msg import RobotShape, ShapeError  # noqa: E402
+
+from tdct_model import TDCTModel, load_params  # noqa: E402
+from tdct_model.shape_error import shape_error  # noqa: E402
+from tdct_ros.bag_io import BagReader  # noqa: E402
+from tdct_ros.conversions import shape_from_arrays  # noqa: E402
+from tdct_ros.recorder_node import RecorderNode  # noqa: E402
+
+from .ros_helpers import Collector, Spinner  # noqa: E402
+
+
+def test_records_shapes_and_publishes_shape_error(ros_context, tmp_path):
+    node = RecorderNode(context=ros_context, parameter_overrides=[
+        Parameter("output_dir", value=str(tmp_path)), Parameter("bag_name", value="run1")])
+    client = Node("feeder", context=ros_context)
+    model = TDCTModel(load_params())
+    pred = model.solve([5, 0, 0, 0], 0.05)
+    meas_pos = pred.positions + np.array([0.0, 0.001, 0.0])  # a known 1 mm offset
+    header = Header(frame_id="tdct_base")
+    pred_msg = shape_from_arrays(header, pred.s, pred.positions, pred.rotations)
+    meas_msg = shape_from_arrays(header, pred.s, meas_pos, None)
+    errors = Collector()
+    client.create_subscription(ShapeError, "/tdct/shape/error", errors, 10)
+    pub_p = client.create_publisher(RobotShape, "/tdct/shape/predicted", 10)
+    pub_m = client.create_publisher(RobotShape, "/tdct/shape/measured", 10)
+    stop = threading.Event()
+    with Spinner(ros_context, node, client):
+        def feed():
+            while not stop.is_set():
+                pub_p.publish(pred_msg)
+                pub_m.publish(meas_msg)
+                stop.wait(0.05)
+
+        t = threading.Thread(target=feed, daemon=True)
+        t.start()
+        try:
+            errors.wait_for(lambda m: len(m) >= 3)
+        finally:
+            stop.set()
+            t.join()
+        counts = node.counts
+    node.destroy_node()  # closes the bag
+    client.destroy_node()
+    err = errors.messages[-1]
+    expected = shape_error(pred.s, meas_pos, pred.s, pred.positions)
+    assert err.rmse == pytest.approx(expected.rmse) == pytest.approx(0.001)
+    assert err.tip_error == pytest.approx(0.001)
+    assert err.point_count == len(pred.s)
+    # the bag holds what was counted, readable with the same types
+    bag = BagReader(tmp_path / "run1")
+    topics = bag.topics()
+    assert topics["/tdct/shape/predicted"] == counts["/tdct/shape/predicted"] > 0
+    assert topics["/tdct/shape/error"] >= 1
+    first = next(m for topic, _, m in bag.messages(["/tdct/shape/measured"]))
+    got = np.array([[p.position.x, p.position.y, p.position.z] for p in first.poses])
+    np.testing.assert_allclose(got, meas_pos)
+    assert (tmp_path / "run1" / "metadata.yaml").exists()
+    assert list((tmp_path / "run1").glob("*.mcap"))
+
+
+def test_unknown_topic_is_a_clear_error(ros_context, tmp_path):
+    with pytest.raises(ValueError, match="unknown topic"):
+        RecorderNode(context=ros_context, parameter_overrides=[
+            Parameter("output_dir", value=str(tmp_path)),
+            Parameter("topics", value=["shape/measured", "/chatter"])])
