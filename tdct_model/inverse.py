@@ -191,6 +191,7 @@ class InverseResult:
     compliance_major: float | None = None
     forward: ForwardResult | None = field(default=None, repr=False)
     x: Array = field(default=None, repr=False)  # type: ignore[assignment]
+    state: Any = field(default=None, repr=False, compare=False)  # last evaluation (warm start)
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -243,6 +244,12 @@ class _Eval:
     pos_err: float
     dir_err: float
     ang_err: float
+    # d(tip position)/dX and d(unit tip tangent)/dX, 3 x 4 each (depth column NaN if unknown)
+    dp: Array | None = None
+    dt: Array | None = None
+    # derivatives of a nearby earlier iterate (a warm start's first step uses them)
+    dp_old: Array | None = None
+    dt_old: Array | None = None
 
 
 class _Stats:
@@ -443,31 +450,38 @@ class InverseSolver:
         r = np.concatenate(parts)
         return _Eval(X, fr, tau, r, 0.5 * float(r @ r), pos_err, dir_err, ang_err)
 
-    def _jacobian(self, ev: _Eval, mask: Array, spec: _Spec,
-                  tau_max: float | None = None) -> Array:
-        """d residual / d x (active unknowns): exact in tensions, depth by the model's FD."""
+    def _derivs(self, ev: _Eval, need_depth: bool, tau_max: float | None) -> None:
+        """Fill ev.dp, ev.dt: exact in tensions, depth by the model's FD (when needed)."""
+        if ev.dp is not None and (not need_depth or not np.isnan(ev.dp[0, _ID])):
+            return
         tmap = self.map if tau_max is None else TendonMap(self.model.params, tau_max)
         X = ev.x
-        need_depth = bool(mask[_ID])
         sens = _sensitivities(self.model, ev.fr, need_depth)
         dtau = tmap.jacobian(X[:2], X[_IC] * tmap.tau_max)  # n x 3
         L = self.L
-        zero = np.zeros(3)
-        dp = np.column_stack([sens["dp_dtau"] @ dtau, sens.get("dp_dd", zero) * L])
-        draw = np.column_stack([sens["dt_dtau"] @ dtau, sens.get("dt_dd", zero) * L])
-        cols = [dp]
-        if spec.direction is not None or spec.tip_angle is not None:
-            raw = ev.fr.rotations[-1][:, 2]
-            nr = float(np.linalg.norm(raw))
-            t = raw / nr
-            dt = (np.eye(3) - np.outer(t, t)) @ draw / nr
-            if spec.direction is not None:
-                cols.append(L * dt)
-            if spec.tip_angle is not None:
-                den = t[1] ** 2 + t[2] ** 2
-                cols.append(L * ((t[2] * dt[1] - t[1] * dt[2]) / den)[None, :])
-        J = np.vstack(cols)
-        return J[:, mask]
+        nan = np.full(3, np.nan)
+        dp = np.column_stack([sens["dp_dtau"] @ dtau, sens.get("dp_dd", nan / L) * L])
+        draw = np.column_stack([sens["dt_dtau"] @ dtau, sens.get("dt_dd", nan / L) * L])
+        raw = ev.fr.rotations[-1][:, 2]
+        nr = float(np.linalg.norm(raw))
+        t = raw / nr
+        ev.dp = dp
+        ev.dt = (np.eye(3) - np.outer(t, t)) @ draw / nr
+
+    def _jacobian(self, ev: _Eval, mask: Array, spec: _Spec,
+                  tau_max: float | None = None) -> Array:
+        """d residual / d X[mask]."""
+        self._derivs(ev, bool(mask[_ID]), tau_max)
+        assert ev.dp is not None and ev.dt is not None
+        L = self.L
+        cols = [ev.dp]
+        if spec.direction is not None:
+            cols.append(L * ev.dt)
+        if spec.tip_angle is not None:
+            t = ev.fr.tip_direction
+            den = t[1] ** 2 + t[2] ** 2
+            cols.append(L * ((t[2] * ev.dt[1] - t[1] * ev.dt[2]) / den)[None, :])
+        return np.vstack(cols)[:, mask]
 
     def _met(self, ev: _Eval, spec: _Spec) -> bool:
         return (ev.pos_err <= spec.tol and ev.dir_err <= spec.angle_tol
@@ -476,11 +490,21 @@ class InverseSolver:
     # ------------------------------------------------------------------ LM core
     def _lm(self, X0: Array, mask: Array, spec: _Spec, st: _Stats, guess: ForwardResult | None,
             lo: Array, hi: Array, tau_max: float | None = None,
-            max_iter: int | None = None) -> tuple[_Eval | None, str]:
+            max_iter: int | None = None, reuse: _Eval | None = None) -> tuple[_Eval | None, str]:
         """Bounded Levenberg-Marquardt over X[mask] in the box [lo, hi] (full-size arrays)."""
         max_iter = self.max_iter if max_iter is None else max_iter
         X0 = np.clip(X0, lo, hi)
-        ev = self._evaluate(X0, spec, guess, st, tau_max)
+        ev = None
+        if reuse is not None and tau_max is None and np.array_equal(reuse.x, X0) and \
+                np.array_equal(reuse.fr.tip_force, spec.tip_force) and \
+                np.array_equal(reuse.fr.tip_moment, spec.tip_moment):
+            # warm start at the previous solution: its shape and derivatives still hold
+            ev = self._residual(X0, reuse.fr, reuse.tau, spec)
+            ev.dp, ev.dt = reuse.dp, reuse.dt
+            ev.dp_old = reuse.dp if reuse.dp is not None else reuse.dp_old
+            ev.dt_old = reuse.dt if reuse.dt is not None else reuse.dt_old
+        if ev is None:
+            ev = self._evaluate(X0, spec, guess, st, tau_max)
         if ev is None:
             # the forward model failed at the start: fall back to the straight robot
             X0 = X0.copy()
@@ -491,11 +515,23 @@ class InverseSolver:
         lo_m, hi_m = lo[mask], hi[mask]
         mu = 1e-4
         stall = 0
+        first = True
+        broyden: Array | None = None
         for _ in range(max_iter):
             if self._met(ev, spec):
                 return ev, "converged"
+            stale = (first and ev.dp is None and ev.dp_old is not None
+                     and (not mask[_ID] or not np.isnan(ev.dp_old[0, _ID])))
+            first = False
             try:
-                J = self._jacobian(ev, mask, spec, tau_max)
+                if broyden is not None:
+                    J = broyden
+                elif stale:
+                    ev.dp, ev.dt = ev.dp_old, ev.dt_old
+                    J = self._jacobian(ev, mask, spec, tau_max)
+                    ev.dp = ev.dt = None
+                else:
+                    J = self._jacobian(ev, mask, spec, tau_max)
             except (RuntimeError, ValueError, np.linalg.LinAlgError):
                 return ev, "sensitivities failed"
             st.iterations += 1
@@ -505,6 +541,9 @@ class InverseSolver:
             at_hi = (x >= hi_m - 1e-12) & (g < 0)
             free = ~(at_lo | at_hi)
             if not free.any():
+                if broyden is not None or stale:
+                    broyden = None
+                    continue
                 return ev, "stalled at bounds"
             Jf = J[:, free]
             A = Jf.T @ Jf
@@ -537,10 +576,24 @@ class InverseSolver:
                     rel = (ev.cost - ev_new.cost) / max(ev.cost, 1e-300)
                     far = ev_new.pos_err > 1e3 * spec.tol
                     stall = stall + 1 if rel < (1e-3 if far else 1e-6) else 0
+                    ev_new.dp_old = ev.dp if ev.dp is not None else ev.dp_old
+                    ev_new.dt_old = ev.dt if ev.dt is not None else ev.dt_old
+                    # an inexact (stale / Broyden) Jacobian that gave a fast decrease is
+                    # updated by Broyden's rank-1 rule instead of a new exact one
+                    if mask[_ID] and (broyden is not None or stale) and ev_new.cost <= ev.cost / 400.0:
+                        broyden = J + np.outer(ev_new.r - ev.r - Ja, actual) / float(
+                            actual @ actual)
+                    else:
+                        broyden = None
                     ev = ev_new
                     accepted = True
                     break
+                if broyden is not None or stale:
+                    break
                 mu = max(mu * 10.0, 1e-3)
+            if not accepted and (broyden is not None or stale):
+                broyden = None
+                continue
             if not accepted:
                 return ev, "no descent (local minimum of the error)"
             if stall >= 3:
@@ -640,11 +693,12 @@ class InverseSolver:
 
     def _multistart(self, starts: list[Array], mask: Array, lo: Array, hi: Array, spec: _Spec,
                     st: _Stats, guess: ForwardResult | None, max_starts: int = 5,
-                    budget: float = 0.15) -> tuple[_Eval | None, str]:
+                    budget: float = 0.15, reuse: _Eval | None = None) -> tuple[_Eval | None, str]:
         best, best_msg = None, "forward solve failed"
         t0 = time.perf_counter()
         for k, X0 in enumerate(starts[:max_starts]):
-            ev, msg = self._lm(X0, mask, spec, st, guess if k == 0 else None, lo, hi)
+            ev, msg = self._lm(X0, mask, spec, st, guess if k == 0 else None, lo, hi,
+                               reuse=reuse if k == 0 else None)
             if ev is not None and (best is None or ev.cost < best.cost):
                 best, best_msg = ev, msg
             if best is not None and self._met(best, spec):
@@ -661,13 +715,14 @@ class InverseSolver:
         if quick and start is not None and start.x is not None:
             X = start.x.copy()
             X[_ID] = depth / self.L
-            ev, _ = self._lm(X, mask, spec, st, start.forward, lo, hi)
+            ev, _ = self._lm(X, mask, spec, st, start.forward, lo, hi, reuse=start.state)
             if ev is not None and self._met(ev, spec):
                 return ev
             return ev
         starts = self._start(start, depth, spec, self.preload)
         guess = start.forward if start is not None else None
-        ev, _ = self._multistart(starts, mask, lo, hi, spec, st, guess)
+        reuse = start.state if start is not None else None
+        ev, _ = self._multistart(starts, mask, lo, hi, spec, st, guess, reuse=reuse)
         return ev
 
     def _solve_free(self, spec: _Spec, depth: float | None, start: InverseResult | None,
@@ -678,7 +733,8 @@ class InverseSolver:
         warm_preload = start is not None and start.x is not None and start.x[_IC] > 0
         best = None
         if not (warm_preload and self.preload):
-            best, _ = self._multistart(starts, mask, lo, hi, spec, st, guess)
+            best, _ = self._multistart(starts, mask, lo, hi, spec, st, guess,
+                                       reuse=start.state if start is not None else None)
             if best is not None and self._met(best, spec):
                 return best
         if self.preload:
@@ -755,7 +811,7 @@ class InverseSolver:
     def _as_start(self, ev: _Eval) -> InverseResult:
         return InverseResult(True, "", "", ev.tau, float(ev.x[_ID] * self.L), 0.0, np.zeros(2),
                              ev.fr.tip_position, ev.fr.tip_direction, 0.0, np.zeros(3), 0.0,
-                             None, None, 0, 0, 0.0, forward=ev.fr, x=ev.x.copy())
+                             None, None, 0, 0, 0.0, forward=ev.fr, x=ev.x.copy(), state=ev)
 
     def _fixed_from(self, spec: _Spec, ev: _Eval, d: float, st: _Stats) -> _Eval | None:
         e = self._solve_fixed(spec, d, self._as_start(ev), st, quick=True)
@@ -874,7 +930,8 @@ class InverseSolver:
             direction_error=ev.dir_err if spec.direction is not None else None,
             angle_error=ev.ang_err if spec.tip_angle is not None else None,
             iterations=st.iterations, forward_solves=st.solves,
-            solve_time=time.perf_counter() - t0, compliance_major=major, forward=fr, x=X.copy())
+            solve_time=time.perf_counter() - t0, compliance_major=major, forward=fr, x=X.copy(),
+            state=ev)
 
 
 def _sensitivities(model: TDCTModel, fr: ForwardResult, need_depth: bool) -> dict[str, Array]:
