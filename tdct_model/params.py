@@ -226,6 +226,11 @@ def load_params(path: str | Path | None = None, overrides: dict[str, str] | list
     Raises:
         ValueError: unreadable file, unknown key or bad value (the message names the field).
     """
+    if path is None and not DEFAULT_PARAMS_FILE.exists():
+        # installed without the source tree (colcon on a rig): the defaults are Table 2,
+        # kept equal to config/tdct_paper.yaml by tests/tdct_model/test_params.py
+        params = RobotParams()
+        return params.with_overrides(overrides) if overrides else params
     path = Path(path) if path is not None else DEFAULT_PARAMS_FILE
     try:
         data = yaml.safe_load(path.read_text())
