@@ -700,6 +700,12 @@ def build_parser() -> argparse.ArgumentParser:
     o.add_argument("--plot", metavar="FILE.png", default=None,
                    help="y_tip vs depth with the optimum marked")
     o.set_defaults(func=cmd_optimal_depth)
+
+    from .calibration import add_calibrate_parser  # noqa: PLC0415 - keeps CLI start-up lean
+    from .inverse import add_inverse_parser  # noqa: PLC0415
+
+    add_inverse_parser(sub, parents=[common])
+    add_calibrate_parser(sub, parents=[common])
     return p
 
 

@@ -391,10 +391,12 @@ class TDCTModel:
         dw_df = np.linalg.solve(result.jacobian, rhs)
         return result.tip_tangents[0:3] @ dw_df
 
-    def tip_sensitivities(self, result: ForwardResult, *, depth_step: float = 1e-6) -> dict[str, Array]:
+    def tip_sensitivities(self, result: ForwardResult, *, depth: bool = True,
+                          depth_step: float = 1e-6) -> dict[str, Array]:
         """Exact d(tip position, tip direction)/d tensions; depth by central differences.
 
-        Returns ``dp_dtau`` (3 x nt), ``dt_dtau`` (3 x nt), ``dp_dd`` (3,), ``dt_dd`` (3,).
+        Returns ``dp_dtau`` (3 x nt), ``dt_dtau`` (3 x nt) and, unless ``depth=False``,
+        ``dp_dd`` (3,), ``dt_dd`` (3,). ``t`` is the raw R e3 (unit up to RK4 drift).
         The depth difference keeps the step split fixed, so it is smooth in d.
         """
         if not result.converged:
@@ -412,6 +414,8 @@ class TDCTModel:
             "dp_dtau": Yp[:, :6] @ dw_dtau + Yp[:, 6:],
             "dt_dtau": Yt[:, :6] @ dw_dtau + Yt[:, 6:],
         }
+        if not depth:
+            return out
         (lo, hi), sp = self._depth_stencil(d, split, depth_step)
         tips = []
         for dd in (lo, hi):
