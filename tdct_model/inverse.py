@@ -935,23 +935,8 @@ class InverseSolver:
 
 
 def _sensitivities(model: TDCTModel, fr: ForwardResult, need_depth: bool) -> dict[str, Array]:
-    """Tip sensitivities; without the depth column (one shooting pass instead of ~7) when
-    the depth is not an unknown. Uses the model's tangent propagation directly."""
-    if need_depth:
-        return model.tip_sensitivities(fr)
-    try:
-        nt = model.n_tendons
-        ev = model._evaluate(fr.base_wrench, fr.tensions, fr.depth, fr.tip_force,  # noqa: SLF001
-                             fr.tip_moment, model._g, model.split(fr.depth), np.eye(nt))
-        if not ev.ok:
-            return model.tip_sensitivities(fr)
-        J = ev.jac
-        dw = -np.linalg.solve(J[:, :6], J[:, 6:])
-        Yp = ev.Y_tip[0:3]
-        Yt = ev.Y_tip[[5, 8, 11]]
-        return {"dp_dtau": Yp[:, :6] @ dw + Yp[:, 6:], "dt_dtau": Yt[:, :6] @ dw + Yt[:, 6:]}
-    except (AttributeError, TypeError):  # the model's internals changed: public path
-        return model.tip_sensitivities(fr)
+    """Exact tip sensitivities (one shooting pass); the depth column only when needed."""
+    return model.tip_sensitivities(fr, depth=need_depth)
 
 
 def _major(model: TDCTModel, fr: ForwardResult) -> float:

@@ -476,13 +476,19 @@ def to_segment1(y, Y, dtau, tau, r, c, vu, tvec):
 
 # --------------------------------------------------------------------------- shooting pass
 @njit(cache=True, nogil=True)
-def shoot(w0, seed_w, seed_tau, tau, r, c, g, d, L, n2, n1, traj, vus):
+def shoot(w0, seed_w, seed_tau, tau, r, c, g, d, L, n2, n1, traj, vus, depth_col=-1):
     """Integrate from the base wrench ``w0`` = (n(0), m(0)) over both segments.
 
     ``n2``/``n1`` RK4 steps in segment 2 (0..d) / segment 1 (d..L). Fills ``traj``
     ((n2+n1+1) x 18: p, R and the *segment-1 form* wrench N, M at each node) and ``vus``
     (strains v, u at each node; zero shear in segment 2). Tangent columns are seeded by
     ``seed_w`` (6 x nc, base wrench) and ``seed_tau`` (nt x nc, tensions).
+
+    If ``depth_col`` >= 0, that tangent column (seeded zero) receives the derivative with
+    respect to the depth d: moving the transition by dd lengthens segment 2 and shortens
+    segment 1, so the column starts at the transition as ``dT/dy f2(y(d-)) - f1(y(d+))``
+    (``T`` the map (31)-(36)) and is carried to the tip by segment 1's tangent map. Exact up
+    to the RK4 discretisation error.
 
     Returns ``(ok, yL, YL)``: the final state in segment-1 form (the tip is always passed
     through the transition map, so d = L is the limit of d < L) and its tangents.
@@ -579,15 +585,24 @@ def shoot(w0, seed_w, seed_tau, tau, r, c, g, d, L, n2, n1, traj, vus):
             vus[node, 4] = a1 / c[C_EI2]
             vus[node, 5] = a2 / c[C_GJ1]
     # ---- transition (31)-(36), also at the tip when d = L
+    if depth_col >= 0:
+        rhs2(y, tsum, rt0, rt1, c, g, k1)
+        for j in range(18):
+            Y[j, depth_col] = k1[j]
     to_segment1(y, Y, seed_tau, tau, r, c, vu, tvec)
     for j in range(6):
         vus[node, j] = vu[j]
     for j in range(12, 18):
         traj[node, j] = y[j]
+    wk = np.zeros(19)
+    wk6 = np.empty(6)
+    if depth_col >= 0:
+        if not rhs1(y, tau, r, c, g, vu, A, piv, tvec, wk, k1):
+            return False, y, Y
+        for j in range(18):
+            Y[j, depth_col] -= k1[j]
     if n1 > 0:
         h = (L - d) / n1
-        wk = np.zeros(19)
-        wk6 = np.empty(6)
         for step in range(n1):
             ok = rhs1(y, tau, r, c, g, vu, A, piv, tvec, wk, k1)
             if not ok:

@@ -204,23 +204,26 @@ class TDCTModel:
         return n2, steps - n2
 
     def _evaluate(self, w: Array, tau: Array, d: float, f: Array, mt: Array, g: Array,
-                  split: tuple[int, int], seed_tau: Array | None = None) -> _Eval:
+                  split: tuple[int, int], seed_tau: Array | None = None,
+                  depth_column: bool = False) -> _Eval:
         n2, n1 = split
         nodes = n2 + n1 + 1
         traj = np.zeros((nodes, 18))
         vus = np.zeros((nodes, 6))
         nt = self.n_tendons
-        if seed_tau is None:
+        if seed_tau is None and not depth_column:
             seed_w = self._seed_w
             seed_t = self._seed_t
         else:
-            nc = 6 + seed_tau.shape[1]
+            ntau = 0 if seed_tau is None else seed_tau.shape[1]
+            nc = 6 + ntau + int(depth_column)
             seed_w = np.zeros((6, nc))
             seed_w[:, :6] = np.eye(6)
             seed_t = np.zeros((nt, nc))
-            seed_t[:, 6:] = seed_tau
+            if ntau:
+                seed_t[:, 6:6 + ntau] = seed_tau
         ok, yL, YL = kernels.shoot(w, seed_w, seed_t, tau, self._r, self._c, g, d, self.length,
-                                   n2, n1, traj, vus)
+                                   n2, n1, traj, vus, seed_w.shape[1] - 1 if depth_column else -1)
         L = self.length
         res = np.empty(6)
         res[:3] = yL[12:15] - f
@@ -391,58 +394,29 @@ class TDCTModel:
         dw_df = np.linalg.solve(result.jacobian, rhs)
         return result.tip_tangents[0:3] @ dw_df
 
-    def tip_sensitivities(self, result: ForwardResult, *, depth: bool = True,
-                          depth_step: float = 1e-6) -> dict[str, Array]:
-        """Exact d(tip position, tip direction)/d tensions; depth by central differences.
+    def tip_sensitivities(self, result: ForwardResult, *, depth: bool = True) -> dict[str, Array]:
+        """Exact d(tip position, tip direction)/d(tensions, depth) from propagated tangents.
 
         Returns ``dp_dtau`` (3 x nt), ``dt_dtau`` (3 x nt) and, unless ``depth=False``,
-        ``dp_dd`` (3,), ``dt_dd`` (3,). ``t`` is the raw R e3 (unit up to RK4 drift).
-        The depth difference keeps the step split fixed, so it is smooth in d.
+        ``dp_dd`` (3,), ``dt_dd`` (3,). ``t`` is the raw R e3 (unit up to RK4 drift). At d = 0
+        and d = L the depth derivative is the one-sided one from inside [0, L].
         """
         if not result.converged:
             msg = f"sensitivities need a converged solution ({result.message})"
             raise ValueError(msg)
         tau, d, f, mt = result.tensions, result.depth, result.tip_force, result.tip_moment
-        split = self.split(d)
         nt = self.n_tendons
-        ev = self._evaluate(result.base_wrench, tau, d, f, mt, self._g, split, np.eye(nt))
+        ev = self._evaluate(result.base_wrench, tau, d, f, mt, self._g, self.split(d),
+                            np.eye(nt), depth_column=depth)
         J = ev.jac
-        dw_dtau = -np.linalg.solve(J[:, :6], J[:, 6:])
+        # columns: 0..5 base wrench, 6..6+nt tensions, last: depth
+        dw = -np.linalg.solve(J[:, :6], J[:, 6:])
         Yp = ev.Y_tip[0:3]
         Yt = ev.Y_tip[[5, 8, 11]]  # column 2 of R
-        out = {
-            "dp_dtau": Yp[:, :6] @ dw_dtau + Yp[:, 6:],
-            "dt_dtau": Yt[:, :6] @ dw_dtau + Yt[:, 6:],
-        }
-        if not depth:
-            return out
-        (lo, hi), sp = self._depth_stencil(d, split, depth_step)
-        tips = []
-        for dd in (lo, hi):
-            ok, ev2, _, _, msg = self._newton(result.base_wrench, tau, dd, f, mt, self._g, sp,
-                                              1e-12, 20)
-            if not ok:
-                msg = f"depth sensitivity failed at d={dd}: {msg}"
-                raise RuntimeError(msg)
-            tips.append(ev2.y_tip)
-        h = hi - lo
-        out["dp_dd"] = (tips[1][0:3] - tips[0][0:3]) / h
-        out["dt_dd"] = (tips[1][[5, 8, 11]] - tips[0][[5, 8, 11]]) / h
+        dp = Yp[:, :6] @ dw + Yp[:, 6:]
+        dt = Yt[:, :6] @ dw + Yt[:, 6:]
+        out = {"dp_dtau": dp[:, :nt], "dt_dtau": dt[:, :nt]}
+        if depth:
+            out["dp_dd"] = dp[:, nt]
+            out["dt_dd"] = dt[:, nt]
         return out
-
-    def _depth_stencil(self, d: float, split: tuple[int, int],
-                       h: float) -> tuple[tuple[float, float], tuple[int, int]]:
-        """Two depths around d and one step split valid for both, so the difference is smooth.
-
-        At d = 0 (or L) a one-sided pair just inside the body is used with one step moved
-        into (out of) segment 2.
-        """
-        n2, n1 = split
-        L = self.length
-        if n2 == 0:
-            return (h, 2 * h), (1, n1 - 1)
-        if n1 == 0:
-            return (L - 2 * h, L - h), (n2 - 1, 1)
-        lo = d - h if d - h > 0.0 else d
-        hi = d + h if d + h < L else d
-        return (lo, hi), split

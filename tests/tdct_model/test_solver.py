@@ -179,3 +179,38 @@ def test_failed_continuation_does_not_report_a_partial_load_residual(model):
     assert not res.converged
     assert "load fraction" in res.message
     assert not res.residual < 1e-8
+
+
+@pytest.mark.parametrize("depth", [0.0, 0.05, 0.1, 0.16])
+def test_exact_sensitivities_match_finite_differences(model, depth):
+    """Tension and depth derivatives of the tip from the propagated tangents equal central
+    differences of re-solved tips (interior), and second-order one-sided ones at the ends."""
+    force = (0.1, -0.3, 0.05)
+    res = model.solve([3, 0, 1, 0], depth, tip_force=force)
+    sens = model.tip_sensitivities(res)
+    h = 1e-5
+    for i in (0, 2):
+        e = np.zeros(4)
+        e[i] = h
+        hi = model.solve(res.tensions + e, depth, tip_force=force, tol=1e-14).tip_position
+        lo = model.solve(res.tensions - e, depth, tip_force=force, tol=1e-14).tip_position
+        np.testing.assert_allclose(sens["dp_dtau"][:, i], (hi - lo) / (2 * h), atol=1e-7)
+    L = model.length
+    step = 2e-5
+    sign = -1.0 if depth == L else 1.0
+    split = (1, 49) if depth == 0 else (49, 1) if depth == L else model.split(depth)
+    tips = []
+    for k in (-1, 0, 1, 2):
+        d = depth + sign * k * step
+        if not 0 <= d <= L:
+            tips.append(None)
+            continue
+        ok, ev, *_ = model._newton(res.base_wrench, res.tensions, d, np.asarray(force, float),
+                                   np.zeros(3), model._g, split, 1e-14, 30)
+        assert ok
+        tips.append(ev.y_tip[:3])
+    if tips[0] is not None:
+        fd = (tips[2] - tips[0]) / (2 * step) * sign
+    else:
+        fd = sign * (-3 * tips[1] + 4 * tips[2] - tips[3]) / (2 * step)
+    np.testing.assert_allclose(sens["dp_dd"], fd, atol=2e-5 * np.abs(fd).max())
