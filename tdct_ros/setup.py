@@ -51,6 +51,8 @@ if __name__ == "__main__":
                 f"share/{PACKAGE}/launch",
                 sorted(glob("launch/*.py") + glob("launch/*.xml") + glob("launch/*.yaml")),
             ),
+            # node parameter files (rig.yaml, sim.yaml) for launch/tdct.launch.py
+            (f"share/{PACKAGE}/config", sorted(glob("../config/*.yaml"))),
         ],
         install_requires=["setuptools"],
         zip_safe=True,

@@ -155,6 +155,10 @@ def test_colcon_build_with_venv_underlay(tmp_path: Path) -> None:
             assert (install / pkg / site / pkg / module).is_file(), f"{pkg}/{module} not installed"
         assert not (install / pkg / site / pkg / "setup.py").exists()
     assert (install / "tdct_model" / site / "tdct_model" / "__init__.py").is_file()
+    # the rig launch file and the node parameter files it uses
+    share = install / "tdct_ros" / "share" / "tdct_ros"
+    assert (share / "launch" / "tdct.launch.py").is_file()
+    assert (share / "config" / "rig.yaml").is_file()
 
     # the colcon-built interfaces import from the overlay with the venv python
     env_run = _clean_env()
