@@ -1,0 +1,423 @@
+"""Force sensor node: one Go Direct GDX-FOR per tendon -> geometry_msgs/WrenchStamped.
+
+A thin adapter over :mod:`hw_drivers` (backend ``hid`` or ``godirect``). Each sensor has a
+worker thread that owns its driver: it connects (exponential backoff), streams, publishes
+``force/tendon_<i>`` (tension in N on ``wrench.force.z``, positive = pulling, frame
+``tendon_<i>``) and keeps that sensor's status on ``/diagnostics`` (ERROR when disconnected,
+stale or a streak of garbled packets). The blocking driver reads never run in an executor
+callback, so parameters and the ``~/tare`` service always answer; a tare is handed to the
+worker that owns the driver and runs between two reads.
+
+``simulate: true`` starts one simulated GDX-FOR per tendon (the wire-level HID simulator of
+:mod:`hw_drivers.sim.gdx_sim`) and points the real driver at it. The simulated tension is a
+spring on the tendon axis position read from ``tendons/joint_states``:
+``k * max(0, x_i - slack)`` plus Gaussian noise. ``node.simulators[i]`` is the simulator of
+tendon ``i + 1`` (fault injection in tests).
+"""
+
+from __future__ import annotations
+
+import math
+import queue
+import threading
+import time
+from collections.abc import Callable, Sequence
+from concurrent.futures import Future
+from typing import Any
+
+from geometry_msgs.msg import WrenchStamped
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
+from rclpy.duration import Duration
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+from std_srvs.srv import Trigger
+
+from hw_drivers import registry
+from hw_drivers.errors import (
+    DeviceDisconnected,
+    DriverError,
+    DriverTimeout,
+    ProtocolError,
+)
+
+from .diagnostics import ERROR, OK, WARN, DiagnosticsUpdater
+from .node_support import Backoff, descriptor, run_node
+
+__all__ = ["BACKENDS", "ForceSensorNode", "main"]
+
+BACKENDS = ("hid", "godirect")
+# Latest-value-wins input (compatible with reliable and best-effort publishers).
+INPUT_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
+STALE_RECONNECT = 3  # consecutive read timeouts before the driver is reopened
+
+
+class _SensorWorker:
+    """One sensor: its driver, the thread that reads it, its publisher and diagnostics."""
+
+    def __init__(self, node: ForceSensorNode, index: int, driver: Any, serial: str) -> None:
+        self.node = node
+        self.index = index  # 0-based; tendon index + 1 in names
+        self.driver = driver
+        self.name = f"tendon_{index + 1}"
+        self.pub = node.create_publisher(WrenchStamped, f"force/{self.name}", 10)
+        self.diag = DiagnosticsUpdater(
+            node, f"tdct/force_sensor/{self.name}", serial or "gdx-for",
+            node.diagnostics_period, callback_group=node.diag_group)
+        self.backoff = Backoff(*node.reconnect_backoff)
+        self.requests: queue.SimpleQueue[Future] = queue.SimpleQueue()
+        self.wake = threading.Event()
+        self.live = False  # connected and streaming, as far as this worker knows
+        self.samples = 0
+        self.connections = 0
+        self.bad_streak = 0
+        self.timeouts = 0
+        self._level: bytes | None = None
+        self.thread = threading.Thread(target=self._run, name=f"force-{self.name}", daemon=True)
+
+    # ------------------------------------------------------------------ status
+    def _status(self, level: bytes, message: str, **values: object) -> None:
+        values.update(samples=self.samples, reconnects=max(0, self.connections - 1),
+                      protocol_errors=getattr(self.driver, "protocol_errors", 0),
+                      offset=float(getattr(self.driver, "offset", 0.0)))
+        self.diag.update(level, message, **values)
+        if level != self._level:  # publish transitions at once, not a period later
+            self._level = level
+            self.node.guarded(self.diag.publish)
+
+    # ------------------------------------------------------------------ thread
+    def _run(self) -> None:
+        stop = self.node.stopping
+        read = getattr(self.driver, "read_latest", self.driver.read)
+        self._status(WARN, "connecting")
+        while not stop.is_set():
+            self._serve_requests()
+            if not self.live:
+                self._connect()
+                continue
+            try:
+                sample = read(timeout=self.node.stale_timeout)
+            except DeviceDisconnected as exc:
+                self.live = False
+                self._status(ERROR, f"disconnected: {exc}")
+                continue
+            except DriverTimeout:
+                self.timeouts += 1
+                self._status(ERROR, f"stale: no sample for {self.node.stale_timeout:g} s")
+                if self.timeouts >= STALE_RECONNECT:  # a silent device: reopen it
+                    self.live = False
+                continue
+            except ProtocolError as exc:
+                self.bad_streak += 1
+                if self.bad_streak >= self.node.garbled_streak:
+                    self._status(ERROR, f"garbled: {self.bad_streak} bad packets in a row "
+                                 f"({exc})")
+                else:
+                    self._status(WARN, f"garbled packet: {exc}")
+                continue
+            except DriverError as exc:  # e.g. streaming lost: reopen
+                self.live = False
+                self._status(ERROR, f"driver error: {exc}")
+                continue
+            self.bad_streak = self.timeouts = 0
+            self.samples += 1
+            self.node.guarded(self.pub.publish, self.node.wrench(self.name, sample))
+            self._status(OK, "streaming", force=sample.force)
+        self._fail_requests("node shutting down")
+        try:
+            self.driver.close()
+        except DriverError as exc:
+            self.node.get_logger().warn(f"{self.name}: close failed: {exc}")
+
+    def _connect(self) -> None:
+        if not self.backoff.ready():  # woken early (tare request): wait out the backoff
+            self.wake.wait(0.05)
+            self.wake.clear()
+            return
+        drv = self.driver
+        try:
+            if hasattr(drv, "reconnect"):
+                drv.reconnect(attempts=1)  # drops a dead handle, keeps the tare offset
+            else:
+                drv.close()
+                drv.connect()
+            if not getattr(drv, "streaming", False):
+                drv.start(self.node.period)
+        except DriverError as exc:
+            delay = self.backoff.failed()
+            self._status(ERROR, f"disconnected: {exc} (retry in {delay:.2g} s)")
+            self.wake.wait(delay)
+            self.wake.clear()
+            return
+        self.backoff.succeeded()
+        self.connections += 1
+        self.live = True
+        self.timeouts = self.bad_streak = 0
+        self._status(WARN, "connected, waiting for samples")
+
+    # ------------------------------------------------------------------ tare
+    def request_tare(self) -> Future:
+        fut: Future = Future()
+        self.requests.put(fut)
+        self.wake.set()
+        return fut
+
+    def _serve_requests(self) -> None:
+        while True:
+            try:
+                fut = self.requests.get_nowait()
+            except queue.Empty:
+                return
+            if not fut.set_running_or_notify_cancel():
+                continue
+            try:
+                fut.set_result(float(self.driver.tare(samples=self.node.tare_samples,
+                                                      timeout=self.node.stale_timeout)))
+            except DriverError as exc:
+                fut.set_exception(exc)
+
+    def _fail_requests(self, why: str) -> None:
+        while True:
+            try:
+                fut = self.requests.get_nowait()
+            except queue.Empty:
+                return
+            if fut.set_running_or_notify_cancel():
+                fut.set_exception(DeviceDisconnected(why))
+
+
+class ForceSensorNode(Node):
+    """Node ``force_sensor`` (namespace /tdct): tendon tensions, tare service, diagnostics.
+
+    Args:
+        drivers: optional ready-made driver objects (``ForceSensor`` interface plus
+            ``connected``/``streaming``/``reconnect``), one per tendon; when given, no driver
+            or simulator is created from the parameters.
+        kwargs: passed to :class:`rclpy.node.Node` (``context``, ``parameter_overrides``...).
+    """
+
+    def __init__(self, *, drivers: Sequence[Any] | None = None, **kwargs: Any) -> None:
+        kwargs.setdefault("namespace", "/tdct")
+        super().__init__("force_sensor", **kwargs)
+        self._declare_parameters()
+        p = self._param
+        backend = str(p("backend"))
+        simulate = bool(p("simulate"))
+        n = int(p("tendon_count"))
+        serials = [str(s) for s in p("serials")]
+        sign = float(p("sign"))
+        self.period = float(p("period"))
+        self.stale_timeout = float(p("stale_timeout"))
+        self.garbled_streak = int(p("garbled_streak"))
+        self.tare_samples = int(p("tare_samples"))
+        self.diagnostics_period = float(p("diagnostics_period"))
+        backoff = [float(x) for x in p("reconnect_backoff")]
+        self._k = float(p("sim_spring_stiffness"))
+        self._slack = float(p("sim_slack"))
+        self._noise = float(p("sim_noise"))
+        several_real = drivers is None and not simulate and n > 1
+        for bad, msg in (
+            (backend not in BACKENDS,
+             f"backend must be one of {', '.join(BACKENDS)}, got {backend!r}"),
+            (len(serials) != n, f"serials lists {len(serials)} sensors but tendon_count is {n}"),
+            (sign not in (1.0, -1.0), f"sign must be +1 or -1, got {sign!r}"),
+            (len(backoff) != 2 or not 0 < backoff[0] <= backoff[-1],
+             f"reconnect_backoff must be [first, max] with 0 < first <= max, got {backoff}"),
+            (self.stale_timeout <= self.period,
+             f"stale_timeout {self.stale_timeout} s must exceed period {self.period} s"),
+            (several_real and ("" in serials or len(set(serials)) != n),
+             "serials must name every sensor, each once, when several are connected"),
+            (drivers is not None and len(drivers) != n,
+             f"{len(drivers or [])} drivers given but tendon_count is {n}"),
+        ):
+            if bad:
+                raise ValueError(msg)
+        self.reconnect_backoff = (backoff[0], backoff[1])
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+
+        # Positions of the tendon axes (simulation input), by tendon index.
+        self._positions = [0.0] * n
+        self._handles: list[registry.SimulatorHandle] = []
+        self.simulators: list[Any] = []
+        if drivers is None:
+            drivers = self._make_drivers(backend, simulate, serials, sign)
+        self.stopping = threading.Event()
+        self.diag_group = MutuallyExclusiveCallbackGroup()
+        self.workers = [_SensorWorker(self, i, d, serials[i]) for i, d in enumerate(drivers)]
+        if self.simulators:
+            self.create_subscription(JointState, "tendons/joint_states", self._on_joint_states,
+                                     INPUT_QOS)
+        self.create_service(Trigger, "~/tare", self._srv_tare,
+                            callback_group=MutuallyExclusiveCallbackGroup())
+        for w in self.workers:
+            w.thread.start()
+        self.get_logger().info(
+            f"force sensors: {n} x {backend}{' (simulated)' if simulate else ''}, "
+            f"period {self.period:g} s")
+
+    def _declare_parameters(self) -> None:
+        ro = {"read_only": True}
+        self.declare_parameter("backend", "hid", descriptor(
+            f"Driver backend: {' | '.join(BACKENDS)}", **ro))
+        self.declare_parameter("simulate", False, descriptor(
+            "Start one simulated GDX-FOR per tendon and point the driver at it", **ro))
+        self.declare_parameter("tendon_count", 4, descriptor(
+            "Number of tendons (one sensor each)", imin=1, imax=16, **ro))
+        self.declare_parameter("serials", ["", "", "", ""], descriptor(
+            "USB serial number of each tendon's sensor, in tendon order ('' = any device; "
+            "only allowed for a single real sensor)", **ro))
+        self.declare_parameter("period", 0.01, descriptor(
+            "Sampling period [s]", fmin=0.001, fmax=1.0, **ro))
+        self.declare_parameter("sign", 1.0, descriptor(
+            "+1 or -1 so that tendon tension reads positive for the way the sensors are "
+            "mounted", fmin=-1.0, fmax=1.0, **ro))
+        self.declare_parameter("stale_timeout", 0.5, descriptor(
+            "Watchdog: a sensor without a sample for this long is stale (ERROR) [s]",
+            fmin=0.01, fmax=60.0))
+        self.declare_parameter("garbled_streak", 5, descriptor(
+            "Consecutive garbled packets reported as ERROR (fewer: WARN)", imin=1, imax=10000))
+        self.declare_parameter("tare_samples", 20, descriptor(
+            "Samples averaged by ~/tare", imin=1, imax=10000))
+        self.declare_parameter("reconnect_backoff", [0.1, 2.0], descriptor(
+            "First and largest delay between reconnect attempts [s]", **ro))
+        self.declare_parameter("diagnostics_period", 1.0, descriptor(
+            "Period of /diagnostics [s]", fmin=0.01, fmax=60.0, **ro))
+        self.declare_parameter("sim_spring_stiffness", 2000.0, descriptor(
+            "simulate: tendon spring stiffness k [N/m]", fmin=0.0, fmax=1e7))
+        self.declare_parameter("sim_slack", 0.0, descriptor(
+            "simulate: axis position below which the tendon is slack [m]", fmin=-1.0, fmax=1.0))
+        self.declare_parameter("sim_noise", 0.005, descriptor(
+            "simulate: standard deviation of the force noise [N]", fmin=0.0, fmax=10.0))
+
+
+    def _param(self, name: str) -> Any:
+        return self.get_parameter(name).value
+
+    def _make_drivers(self, backend: str, simulate: bool, serials: list[str],
+                      sign: float) -> list[Any]:
+        drivers = []
+        try:
+            for i, serial in enumerate(serials):
+                cfg: dict[str, Any] = {"sign": sign, "period": self.period,
+                                       "timeout": self.stale_timeout,
+                                       "serial": serial or None}
+                if simulate:
+                    handle = registry.start_simulator(
+                        "force", backend, sim_options={
+                            "force_source": self._spring(i), "noise_std": self._noise,
+                            "seed": i + 1}, **cfg)
+                    self._handles.append(handle)
+                    self.simulators.append(handle.device)
+                    cfg = handle.config
+                elif backend == "hid":
+                    cfg["reconnect_backoff"] = self.reconnect_backoff
+                drivers.append(registry.create("force", backend, **cfg))
+        except BaseException:
+            self._close_simulators()
+            raise
+        return drivers
+
+    # ------------------------------------------------------------------ simulation
+    def _spring(self, i: int) -> Callable[[float], float]:
+        def force(_t: float) -> float:
+            return self._k * max(0.0, self._positions[i] - self._slack)
+        return force
+
+    def _on_joint_states(self, msg: JointState) -> None:
+        for name, x in zip(msg.name, msg.position, strict=False):
+            if name.startswith("tendon_") and name[7:].isdigit():
+                i = int(name[7:]) - 1
+                if 0 <= i < len(self._positions) and math.isfinite(x):
+                    self._positions[i] = float(x)
+
+    # ------------------------------------------------------------------ parameters
+    def _on_set_parameters(self, changes: list[Any]) -> SetParametersResult:
+        for c in changes:
+            if c.name == "stale_timeout" and c.value <= self.period:
+                return SetParametersResult(
+                    successful=False, reason=f"stale_timeout must exceed period {self.period}")
+        for c in changes:
+            if c.name == "stale_timeout":
+                self.stale_timeout = float(c.value)
+            elif c.name == "garbled_streak":
+                self.garbled_streak = int(c.value)
+            elif c.name == "tare_samples":
+                self.tare_samples = int(c.value)
+            elif c.name == "sim_spring_stiffness":
+                self._k = float(c.value)
+            elif c.name == "sim_slack":
+                self._slack = float(c.value)
+            elif c.name == "sim_noise":
+                self._noise = float(c.value)
+                for sim in self.simulators:
+                    sim.noise_std = self._noise
+        return SetParametersResult(successful=True)
+
+    # ------------------------------------------------------------------ output
+    def wrench(self, frame: str, sample: Any) -> WrenchStamped:
+        msg = WrenchStamped()
+        age = max(0.0, time.monotonic() - sample.stamp)
+        msg.header.stamp = (self.get_clock().now() - Duration(seconds=age)).to_msg()
+        msg.header.frame_id = frame
+        msg.wrench.force.z = float(sample.force)
+        return msg
+
+    def guarded(self, fn: Callable[..., Any], *args: Any) -> None:
+        """Call a publisher from a worker thread; stop quietly if the context went away
+        (Ctrl-C shuts the context down before destroy_node stops the workers)."""
+        if self.stopping.is_set():
+            return
+        try:
+            fn(*args)
+        except Exception:
+            if self.context.ok():
+                raise
+            self.stopping.set()
+
+    # ------------------------------------------------------------------ tare
+    def _srv_tare(self, _req: Trigger.Request, resp: Trigger.Response) -> Trigger.Response:
+        futures = [w.request_tare() for w in self.workers]
+        wait = self.tare_samples * self.period + 2 * self.stale_timeout + 1.0
+        offsets, failures = [], []
+        for w, fut in zip(self.workers, futures, strict=True):
+            try:
+                offsets.append(f"{w.name} {fut.result(timeout=wait):+.4f} N")
+            except TimeoutError:
+                fut.cancel()
+                failures.append(f"{w.name}: tare timed out")
+            except DriverError as exc:
+                failures.append(f"{w.name}: {exc}")
+        resp.success = not failures
+        resp.message = ("; ".join(failures) if failures
+                        else "tared, offsets: " + ", ".join(offsets))
+        if failures:  # rclpy wants one severity per call site
+            self.get_logger().warn(resp.message)
+        else:
+            self.get_logger().info(resp.message)
+        return resp
+
+    # ------------------------------------------------------------------ shutdown
+    def _close_simulators(self) -> None:
+        for h in self._handles:
+            h.close()
+        self._handles.clear()
+
+    def destroy_node(self) -> None:
+        self.stopping.set()
+        for w in self.workers:
+            w.wake.set()
+        for w in self.workers:
+            if w.thread.is_alive():
+                w.thread.join(self.stale_timeout + 3.0)
+        self._close_simulators()
+        super().destroy_node()
+
+
+def main(args: list[str] | None = None) -> None:
+    # 2 threads: the tare service may wait on the workers while diagnostics keep publishing
+    run_node(ForceSensorNode, args, threads=2, name="force_sensor_node")
+
+
+if __name__ == "__main__":
+    main()
