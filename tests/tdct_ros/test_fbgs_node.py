@@ -1,0 +1,300 @@
+"""The FBGS node over real DDS, against the loopback FBGS Shape Sensing simulator.
+
+The node runs its real TCP client against ``hw_drivers.sim.fbgs_sim``, whose true shape is the
+perturbed ``tdct_model`` at the actuation published on the joint-state topics. Faults are
+injected through ``node.simulator``. One test runs the console script in a subprocess.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+rclpy = pytest.importorskip("rclpy")
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus  # noqa: E402
+from nav_msgs.msg import Path as PathMsg  # noqa: E402
+from rclpy.node import Node  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
+from scipy.spatial.transform import Rotation  # noqa: E402
+from sensor_msgs.msg import JointState  # noqa: E402
+from tdct_msgs.msg import RobotShape  # noqa: E402
+
+from tdct_model import TDCTModel, load_params  # noqa: E402
+from tdct_ros.conversions import shape_arrays  # noqa: E402
+from tdct_ros.fbgs_node import (  # noqa: E402
+    FbgsNode,
+    apply_sim_overrides,
+    tangent_frames,
+    uniform_grid,
+)
+
+from .ros_helpers import Collector, Spinner  # noqa: E402
+
+pytestmark = pytest.mark.ros
+
+VENV_BIN = Path(sys.executable).parent
+CONFIG = Path(__file__).resolve().parents[2] / "config"
+PARAMS = load_params()
+GRID = uniform_grid(PARAMS.length, 0.002)
+TENSIONS = [2.0, math.nan, 0.0, 0.0]  # NaN: tension unknown, taken as 0
+DEPTH = 0.08
+NAME = "tdct/fbgs"
+
+
+class Probe:
+    def __init__(self, context) -> None:
+        self.node = Node("fbgs_probe", context=context)
+        self.shapes = Collector()
+        self.paths = Collector()
+        self.diag = Collector()
+        self.node.create_subscription(RobotShape, "/tdct/shape/measured", self.shapes, 50)
+        self.node.create_subscription(PathMsg, "/tdct/shape/measured_path", self.paths, 10)
+        self.node.create_subscription(DiagnosticArray, "/diagnostics", self.diag, 50)
+        self.tendons = self.node.create_publisher(JointState, "/tdct/tendons/joint_states", 10)
+        self.insertion = self.node.create_publisher(JointState,
+                                                    "/tdct/insertion/joint_states", 10)
+
+    def status(self) -> list[DiagnosticStatus]:
+        return [s for a in self.diag.messages for s in a.status if s.name == NAME]
+
+    def wait_status(self, level: bytes, text: str = "", after: int = 0) -> None:
+        self.diag.wait_for(lambda _m: any(
+            s.level == level and text in s.message for s in self.status()[after:]))
+
+    def next_shapes(self, count: int) -> list[RobotShape]:
+        start = len(self.shapes.messages)
+        return self.shapes.wait_for(lambda m: len(m) >= start + count)[start:start + count]
+
+    def actuate(self, node: FbgsNode, tensions, depth: float) -> None:
+        """Publish the actuation (as the axis drivers would, repeatedly) until the simulated
+        rig has taken it."""
+        want = np.nan_to_num(np.asarray(tensions, float), nan=0.0)
+        tmsg = JointState(name=[f"tendon_{i + 1}" for i in range(4)],
+                          position=[0.0] * 4, effort=[float(t) for t in tensions])
+        imsg = JointState(name=["insertion"], position=[float(depth)])
+
+        def taken() -> bool:
+            return (np.array_equal(node._sim_tensions, want) and node._sim_depth == depth)
+
+        def tick() -> None:
+            if not taken():
+                self.tendons.publish(tmsg)
+                self.insertion.publish(imsg)
+
+        timer = self.node.create_timer(0.02, tick)
+        try:
+            self.shapes.wait_for(lambda _m: taken())
+        finally:
+            self.node.destroy_timer(timer)
+
+
+def make_node(context, **params) -> FbgsNode:
+    overrides = {"simulate": True, "diagnostics_period": 0.1, "stale_timeout": 0.3,
+                 "reconnect_backoff": [0.05, 0.4], **params}
+    return FbgsNode(context=context, parameter_overrides=[
+        Parameter(k, value=v) for k, v in overrides.items()])
+
+
+@pytest.fixture
+def rig(ros_context, request):
+    node = make_node(ros_context, **getattr(request, "param", {}))
+    probe = Probe(ros_context)
+    with Spinner(ros_context, node, probe.node):
+        yield node, probe
+        node.destroy_node()
+    probe.node.destroy_node()
+
+
+def interp(s_model, pos_model, s):
+    return np.column_stack([np.interp(s, s_model, pos_model[:, k]) for k in range(3)])
+
+
+# A mounting that is not the identity, so the fiber -> base mapping is exercised end to end.
+MOUNT = {"arc_offset": 0.05, "rotation_rpy": [0.1, -0.2, 1.0], "translation": [0.01, 0.0, -0.02]}
+
+
+@pytest.mark.parametrize("rig", [MOUNT], indirect=True)
+def test_measured_shape_is_the_perturbed_model_within_noise_and_mm_from_the_nominal(rig):
+    node, probe = rig
+    probe.actuate(node, TENSIONS, DEPTH)
+    probe.next_shapes(5)  # frames in flight before the actuation reached the simulator
+    shapes = probe.next_shapes(10)
+    for msg in shapes:
+        assert msg.header.frame_id == "tdct_base"
+        assert np.allclose(msg.arc_length, GRID)
+    measured = np.mean([shape_arrays(m)[1] for m in shapes], axis=0)  # averages the noise
+
+    tau = np.nan_to_num(TENSIONS, nan=0.0)
+    nominal = TDCTModel(PARAMS).solve(tau, DEPTH)
+    true = TDCTModel(apply_sim_overrides(PARAMS, node.get_parameter(
+        "sim_param_overrides").value)).solve(tau, DEPTH)
+    assert nominal.converged and true.converged
+    err_nominal = np.linalg.norm(measured - interp(nominal.s, nominal.positions, GRID), axis=1)
+    err_true = np.linalg.norm(measured - interp(true.s, true.positions, GRID), axis=1)
+    # the noise (0.2 mm per coordinate, averaged over 10 frames) is all that separates the
+    # measurement from the perturbed robot; the perturbation shows as a sub-mm error that
+    # grows along the robot
+    assert err_true.max() < 0.35e-3, err_true.max()
+    assert err_nominal.max() < 1.2e-3, err_nominal.max()
+    assert err_nominal[-1] > 0.3e-3, err_nominal[-1]
+    assert err_nominal[-1] > 3 * err_true[-1]
+    # single frames carry the noise
+    one = shape_arrays(shapes[-1])[1]
+    assert 0.05e-3 < np.std(one - measured) < 0.5e-3
+
+    # orientations: z axis along the model tangent (estimated from the points, no twist)
+    quats = np.array([[p.orientation.x, p.orientation.y, p.orientation.z, p.orientation.w]
+                      for p in shapes[-1].poses])
+    z_meas = Rotation.from_quat(quats).apply([0.0, 0.0, 1.0])
+    z_true = true.rotations[:, :, 2]
+    s_true = true.s
+    z_true = interp(s_true, z_true, GRID)
+    z_true /= np.linalg.norm(z_true, axis=1, keepdims=True)
+    angle = np.degrees(np.arccos(np.clip(np.sum(z_meas * z_true, axis=1), -1, 1)))
+    assert np.median(angle) < 3.0, angle
+    path = probe.paths.wait_for(bool)[-1]
+    assert len(path.poses) == len(GRID) and path.header.frame_id == "tdct_base"
+
+
+def test_tangent_frames_of_an_arc_are_its_exact_tangents():
+    kappa = 8.0
+    s = np.linspace(0.0, 0.16, 81)
+    pts = np.column_stack([np.zeros_like(s), (1 - np.cos(kappa * s)) / kappa,
+                           np.sin(kappa * s) / kappa])
+    rot = tangent_frames(pts, half_window=3)
+    assert np.allclose(rot @ rot.transpose(0, 2, 1), np.eye(3), atol=1e-12)
+    assert np.allclose(np.linalg.det(rot), 1.0)
+    tangent = np.column_stack([np.zeros_like(s), np.sin(kappa * s), np.cos(kappa * s)])
+    assert np.allclose(rot[3:-3, :, 2], tangent[3:-3], atol=1e-12)  # symmetric chords: exact
+    assert np.allclose(rot[:, 0, :], [[1.0, 0.0, 0.0]] * len(s), atol=1e-12)  # no twist
+    assert np.allclose(tangent_frames(-pts)[5], np.diag([1.0, -1.0, -1.0]), atol=0.2)
+
+
+def test_sim_overrides_relative_and_absolute():
+    p = apply_sim_overrides(PARAMS, ["body_youngs_modulus*=1.05", "tendon_offset+=-0.0003",
+                                     "max_tension=12"])
+    assert p.body_youngs_modulus == pytest.approx(PARAMS.body_youngs_modulus * 1.05)
+    assert p.tendon_offset == pytest.approx(PARAMS.tendon_offset - 0.0003)
+    assert p.max_tension == 12.0
+    with pytest.raises(ValueError, match="no_such"):
+        apply_sim_overrides(PARAMS, ["no_such=1"])
+    with pytest.raises(ValueError, match="key=value"):
+        apply_sim_overrides(PARAMS, ["body_youngs_modulus"])
+
+
+def test_a_failed_simulated_solve_keeps_the_last_shape(rig):
+    node, probe = rig
+    probe.actuate(node, [1.0, 0.0, 0.0, 0.0], 0.02)
+    probe.shapes.wait_for(lambda _m: node.sim_solves >= 3)  # start, tensions, depth
+    before = node._true_shape()
+    solves, failures = node.sim_solves, node.sim_failures
+    real_solve = node._sim_model.solve
+
+    def diverging(*args, **kwargs):
+        return dataclasses.replace(real_solve(*args, **kwargs), converged=False,
+                                   message="diverged")
+
+    node._sim_model.solve = diverging
+    try:
+        probe.actuate(node, [3.0, 0.0, 0.0, 0.0], 0.02)
+        probe.shapes.wait_for(lambda _m: node.sim_solves > solves)
+    finally:
+        node._sim_model.solve = real_solve
+    assert node.sim_failures == failures + 1
+    after = node._true_shape()
+    assert after[1] is before[1]  # the very same arrays: the last good shape
+    probe.next_shapes(2)
+    assert node._thread.is_alive()
+
+
+def test_dropped_connection_and_stall_show_as_error_then_recover(rig):
+    node, probe = rig
+    sim = node.simulator
+    probe.wait_status(DiagnosticStatus.OK)
+
+    after = len(probe.status())
+    sim.drop_connections()
+    probe.wait_status(DiagnosticStatus.ERROR, "disconnected", after=after)
+    after = len(probe.status())
+    probe.wait_status(DiagnosticStatus.OK, after=after)
+    assert sim.wait_connections(2)
+    probe.next_shapes(3)
+
+    after = len(probe.status())
+    sim.stall(True)
+    probe.wait_status(DiagnosticStatus.ERROR, "stale", after=after)
+    after = len(probe.status())
+    sim.stall(False)
+    probe.wait_status(DiagnosticStatus.OK, after=after)
+    probe.next_shapes(3)
+    assert node._thread.is_alive()
+
+
+def test_garbled_frames_never_crash_the_node_nor_reach_the_topic(rig):
+    node, probe = rig
+    sim = node.simulator
+    probe.wait_status(DiagnosticStatus.OK)
+    start = len(probe.shapes.messages)
+    for kind in ("length", "huge", "fields", "nan", "binary", "count", "truncate"):
+        sim.garble(2, kind)
+        probe.next_shapes(3)
+    after = len(probe.status())
+    probe.wait_status(DiagnosticStatus.OK, after=after)
+    assert node._thread.is_alive()
+    straight = TDCTModel(PARAMS).solve([0.0] * 4, 0.0)
+    for msg in probe.shapes.messages[start:]:
+        s, pos = shape_arrays(msg)
+        assert np.allclose(s, GRID)
+        err = np.linalg.norm(pos - interp(straight.s, straight.positions, GRID), axis=1)
+        assert err.max() < 4e-3  # 1.8 mm of perturbation plus noise; never a garbled shape
+    assert node.driver.protocol_errors > 0
+
+
+def test_config_sections_are_valid_parameters_and_the_sim_section_runs(ros_context):
+    sections = {f: yaml.safe_load((CONFIG / f).read_text())["/tdct/fbgs"]["ros__parameters"]
+                for f in ("sim.yaml", "rig.yaml")}
+    node = FbgsNode(context=ros_context, parameter_overrides=[
+        Parameter(k, value=v) for k, v in sections["sim.yaml"].items()])
+    probe = Probe(ros_context)
+    try:
+        for f, section in sections.items():
+            for key, value in section.items():
+                assert node.has_parameter(key), (f, key)
+                assert Parameter(key, value=value).type_ == node.get_parameter(key).type_, (
+                    f, key)
+        assert sections["rig.yaml"]["simulate"] is False
+        with Spinner(ros_context, node, probe.node):
+            assert len(probe.shapes.wait_for(bool)[-1].poses) == len(GRID)
+            node.destroy_node()
+    finally:
+        probe.node.destroy_node()
+
+
+def test_console_script_publishes_and_exits_cleanly_on_sigint(ros_context, ros_env):
+    probe = Probe(ros_context)
+    proc = subprocess.Popen(
+        [str(VENV_BIN / "fbgs_node"), "--ros-args", "-p", "simulate:=true"],
+        env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        with Spinner(ros_context, probe.node):
+            msgs = probe.shapes.wait_for(lambda m: len(m) >= 3, timeout=30.0)
+            assert len(msgs[-1].poses) == len(GRID)
+        proc.send_signal(signal.SIGINT)
+        code = proc.wait(timeout=5.0)
+        out = proc.stdout.read() if proc.stdout else ""
+        assert code == 0, out
+        assert "Traceback" not in out, out
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        probe.node.destroy_node()
