@@ -703,13 +703,27 @@ class GdxForceSensor:
             Same as :meth:`read`.
         """
         with self._lock:
-            sample = self.read(timeout)
+            # A garbled packet ahead of good ones must not hide them (the FBGS reader skips
+            # garbled frames the same way): raise it only if no good sample follows.
+            sample: ForceSample | None = None
+            garbled: ProtocolError | None = None
+            try:
+                sample = self.read(timeout)
+            except ProtocolError as exc:
+                garbled = exc
             # Drain reports already waiting (1 ms polls: timeout_ms=0 would block forever).
-            while self._pump(time.monotonic() + 0.001):
-                pass
+            while True:
+                try:
+                    if not self._pump(time.monotonic() + 0.001):
+                        break
+                except ProtocolError as exc:
+                    garbled = garbled or exc
             if self._samples:
                 sample = self._samples[-1]
                 self._samples.clear()
+            if sample is None:
+                assert garbled is not None
+                raise garbled
             return sample
 
     def tare(self, samples: int = 20, timeout: float | None = None) -> float:

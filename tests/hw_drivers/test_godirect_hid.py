@@ -473,3 +473,20 @@ def test_registry_hook_points_real_driver_at_sim() -> None:
             ):
                 assert isinstance(d2, GdxForceSensor) and d2.connected
     assert not handle.device.plugged
+
+
+def test_read_latest_keeps_the_good_sample_when_a_garbled_packet_follows():
+    """A garbled packet met while draining is skipped, not raised over a good sample."""
+    import threading
+
+    from hw_drivers.godirect_hid import GdxForceSensor
+    from hw_drivers.sim.gdx_sim import GdxSimulator
+
+    sim = GdxSimulator(force_source=lambda t: 2.0)
+    with GdxForceSensor(device_factory=sim.device_factory) as drv:
+        drv.start(0.01)
+        drv.read()
+        threading.Event().wait(0.05)  # let good samples queue up behind the read
+        sim.garble(1, "nan")
+        threading.Event().wait(0.02)
+        assert drv.read_latest().force == pytest.approx(2.0, abs=1e-5)
