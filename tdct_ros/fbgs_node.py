@@ -32,6 +32,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from geometry_msgs.msg import WrenchStamped
 from nav_msgs.msg import Path as PathMsg
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
@@ -266,6 +267,8 @@ class FbgsNode(Node):
         self._sim_model = TDCTModel(self.sim_params)
         self._sim_tensions = np.zeros(self.sim_params.n_tendons)
         self._sim_depth = 0.0
+        self._sim_force = np.zeros(3)
+        self._sim_moment = np.zeros(3)
         self._sim_last: ForwardResult | None = None
         self._sim_insertion = str(self._param("insertion_joint"))
         self._sim_group = MutuallyExclusiveCallbackGroup()
@@ -281,7 +284,22 @@ class FbgsNode(Node):
                                  INPUT_QOS, callback_group=self._sim_group)
         self.create_subscription(JointState, "insertion/joint_states", self._on_insertion,
                                  INPUT_QOS, callback_group=self._sim_group)
+        # the load hung on the tip: the same wrench the model node is told about
+        self.create_subscription(WrenchStamped, "model/tip_wrench", self._on_tip_wrench,
+                                 INPUT_QOS, callback_group=self._sim_group)
         return dict(self._handle.config)
+
+    def _on_tip_wrench(self, msg: WrenchStamped) -> None:
+        f = msg.wrench.force
+        m = msg.wrench.torque
+        force = np.array([f.x, f.y, f.z], dtype=float)
+        moment = np.array([m.x, m.y, m.z], dtype=float)
+        if not (np.all(np.isfinite(force)) and np.all(np.isfinite(moment))):
+            return
+        if not (np.array_equal(force, self._sim_force) and np.array_equal(moment,
+                                                                          self._sim_moment)):
+            self._sim_force, self._sim_moment = force, moment
+            self._sim_solve()
 
     def _true_shape(self) -> tuple[np.ndarray, np.ndarray]:
         """shape_fn of the simulator (its server thread): the latest solved shape."""
@@ -319,6 +337,7 @@ class FbgsNode(Node):
     def _sim_solve(self) -> bool:
         try:
             res = self._sim_model.solve(self._sim_tensions, self._sim_depth,
+                                        tip_force=self._sim_force, tip_moment=self._sim_moment,
                                         guess=self._sim_last)
         except ValueError as exc:
             res = None
