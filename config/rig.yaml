@@ -2,6 +2,53 @@
 # ROS 2 params-file format; each engineer appends only the sections of their own nodes.
 # Units and wiring: docs/hardware.md.
 
+# Tendon driver: CiA 402 drives on SocketCAN can0, tendons 1-4 = node IDs 1-4.
+/tdct/tendon_driver:
+  ros__parameters:
+    backend: canopen402        # or tmcl (then set ports, baudrate, module_addresses)
+    simulate: false
+    tendon_count: 4
+    can_interface: socketcan
+    can_channel: can0
+    node_ids: [1, 2, 3, 4]
+    heartbeat_period: 0.1      # s
+    screw_lead: 0.002          # m/rev; check the lead screw
+    counts_per_rev: 4000       # encoder lines x 4
+    gear_ratio: 1.0
+    invert: false
+    min_position: 0.0          # m
+    max_position: 0.02         # m, pull travel available
+    max_velocity: 0.01         # m/s
+    acceleration: 0.1          # m/s^2
+    max_tension: 10.0          # N, tau_max cut-off
+    rate: 50.0                 # Hz
+    force_timeout: 0.3         # s
+    kp: 0.004                  # retune for the real tendon stiffness (docs/hardware.md)
+    ki: 0.0005
+    max_speed: 0.01
+    integral_band: 0.2
+    reconnect_delay: 0.2
+    reconnect_max_delay: 5.0
+
+# Insertion driver: CiA 402 drive, node ID 5 on can0 (or backend zaber on a serial port).
+/tdct/insertion_driver:
+  ros__parameters:
+    backend: canopen402        # or zaber (then set port, baudrate, device_number, axis_number)
+    simulate: false
+    robot_params_file: ""
+    can_interface: socketcan
+    can_channel: can0
+    node_id: 5
+    heartbeat_period: 0.1
+    screw_lead: 0.002
+    counts_per_rev: 4000
+    min_position: 0.0
+    max_position: 0.16         # m, clamped to L
+    max_velocity: 0.005        # m/s
+    acceleration: 0.05         # m/s^2
+    position_tolerance: 1.0e-5 # m
+    rate: 50.0
+
 # Force sensors: four Vernier GDX-FOR on USB (HID), one in series with each tendon.
 # serials: the USB serial of each tendon's sensor, in tendon order (printed on the sensor;
 # or `python -c "import hid; print([d['serial_number'] for d in hid.enumerate(0x08f7, 0x0010)])"`).

@@ -1,6 +1,43 @@
 # Node parameters for the simulated rig (every driver with simulate: true).
 # ROS 2 params-file format; each engineer appends only the sections of their own nodes.
 
+# Tendon driver (tdct_ros/tendon_driver_node.py): one CiA 402 drive per tendon, tension loop
+# closed through force/tendon_<i> (the force sensor node's spring simulation).
+/tdct/tendon_driver:
+  ros__parameters:
+    backend: canopen402
+    simulate: true
+    tendon_count: 4
+    screw_lead: 0.002          # m/rev
+    counts_per_rev: 4000
+    min_position: 0.0          # m, tendon released
+    max_position: 0.02         # m, tendon pulled
+    max_velocity: 0.02         # m/s
+    acceleration: 0.5          # m/s^2
+    node_ids: [1, 2, 3, 4]
+    max_tension: 10.0          # N, cut-off
+    rate: 50.0                 # Hz
+    force_timeout: 0.3         # s, force watchdog
+    kp: 0.004                  # m/s per N (about 2 kN/m tendons)
+    ki: 0.0005
+    max_speed: 0.01            # m/s
+    integral_band: 0.2         # N
+
+# Insertion driver (tdct_ros/insertion_driver_node.py): the Nitinol backbone axis, 0 <= d <= L.
+/tdct/insertion_driver:
+  ros__parameters:
+    backend: canopen402
+    simulate: true
+    robot_params_file: ""      # packaged tdct_model parameters (L = 0.16 m)
+    screw_lead: 0.002
+    counts_per_rev: 4000
+    min_position: 0.0
+    max_position: 0.16         # m, clamped to L
+    max_velocity: 0.02
+    acceleration: 0.2
+    node_id: 5
+    rate: 50.0
+
 # Force sensors (tdct_ros/force_sensor_node.py): one simulated GDX-FOR per tendon behind the
 # real HID driver; tension = sim_spring_stiffness * max(0, tendon position - sim_slack) + noise.
 /tdct/force_sensor:
