@@ -1,0 +1,710 @@
+"""Tendon driver node: one lead-screw axis per tendon, tension closed-loop from the force topics.
+
+Node ``tendon_driver`` (namespace /tdct). Each axis runs in an :class:`AxisWorker` thread of its
+own (connect + enable with :class:`~tdct_ros.node_support.Backoff`, state polling, fault latch,
+reconnect), so a slow or unplugged drive never blocks the executor or the other tendons.
+
+* publishes ``tendons/joint_states`` (sensor_msgs/JointState; names ``tendon_1``...; position m
+  and velocity m/s of the axis, NaN while it has no fresh state; effort = latest tension N read
+  on ``force/tendon_<i>``, NaN when none is newer than ``force_timeout``) and one /diagnostics
+  status per axis (``tdct/tendon_driver/tendon_<i>``);
+* subscribes ``tendons/tension_setpoint`` (tdct_msgs/TensionSetpoint, N, streaming): each tendon
+  is driven to its tension by a :class:`hw_drivers.tension_control.TensionController` reading
+  ``force/tendon_<i>`` (geometry_msgs/WrenchStamped, tension = ``wrench.force.z``) through a
+  :class:`TopicForceReader`. A setpoint outside [0, max_tension), NaN, or of the wrong length
+  is refused whole (log + WARN). A stale force (watchdog), the tension cut-off, a drive fault
+  or a lost link stops that axis, shows ERROR and drops its setpoint; the next setpoint message
+  re-arms it;
+* service ``~/enable`` (std_srvs/Trigger): clear latched drive faults and re-enable the axes.
+
+With ``simulate: true`` each tendon gets the simulator of its backend and the real driver is
+pointed at it; the tension then comes from the force sensor node's spring simulation, which
+reads the positions published here.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import threading
+import time
+from collections.abc import Callable
+from concurrent.futures import Future
+from typing import Any
+
+from geometry_msgs.msg import WrenchStamped
+from rcl_interfaces.msg import SetParametersResult
+from rclpy._rclpy_pybind11 import RCLError
+from rclpy.callback_groups import ReentrantCallbackGroup
+from rclpy.exceptions import ParameterException
+from rclpy.node import Node
+from rclpy.qos import qos_profile_sensor_data
+from sensor_msgs.msg import JointState
+from std_srvs.srv import Trigger
+from tdct_msgs.msg import TensionSetpoint
+
+from hw_drivers.errors import (
+    ConfigError,
+    DeviceDisconnected,
+    DeviceFault,
+    DriverError,
+    DriverTimeout,
+    LimitError,
+)
+from hw_drivers.interfaces import AxisState, ForceSample
+from hw_drivers.registry import SimulatorHandle, create, start_simulator
+from hw_drivers.tension_control import PIGains, TensionController, TensionCutoff
+
+from .diagnostics import ERROR, OK, WARN, DiagnosticsUpdater
+from .node_support import Backoff, descriptor, run_node
+
+__all__ = [
+    "BACKENDS",
+    "AxisWorker",
+    "ForceStale",
+    "TendonDriverNode",
+    "TopicForceReader",
+    "main",
+    "run_driver",
+]
+
+BACKENDS = ("canopen402", "tmcl")
+GAIN_PARAMS = ("kp", "ki", "max_speed", "integral_band")
+
+
+class ForceStale(DriverTimeout):
+    """No force sample newer than the watchdog time (``force_timeout``)."""
+
+
+class TopicForceReader:
+    """The latest tension from a force topic, read like a hw_drivers force sensor.
+
+    ``push()`` is fed by the subscription; ``read(timeout)`` returns the next sample not read
+    yet (waiting up to ``timeout``), or the last one again while it is younger than
+    ``max_age``. Stamps are ``time.monotonic()`` at arrival.
+    """
+
+    def __init__(self, max_age: float, clock: Callable[[], float] = time.monotonic) -> None:
+        self.max_age = max_age
+        self._clock = clock
+        self._cond = threading.Condition()
+        self._latest: ForceSample | None = None
+        self._served: ForceSample | None = None
+
+    def push(self, force: float) -> None:
+        with self._cond:
+            self._latest = ForceSample(force=float(force), stamp=self._clock())
+            self._cond.notify_all()
+
+    def latest(self) -> float:
+        """The newest tension (N), NaN when there is none younger than ``max_age``."""
+        sample = self._latest
+        if sample is None or self._clock() - sample.stamp > self.max_age:
+            return math.nan
+        return sample.force
+
+    def read(self, timeout: float | None = None) -> ForceSample:
+        """Raises: ForceStale when no sample is younger than ``max_age``."""
+        with self._cond:
+            self._cond.wait_for(lambda: self._latest is not self._served, timeout)
+            sample = self._latest
+            if sample is None:
+                msg = "no force sample received yet"
+                raise ForceStale(msg)
+            age = self._clock() - sample.stamp
+            if age > self.max_age:
+                msg = f"last force sample {age:.2f} s old (force_timeout {self.max_age} s)"
+                raise ForceStale(msg)
+            self._served = sample
+            return sample
+
+
+class AxisWorker:
+    """One axis driven from a thread of its own; the only code that talks to the driver.
+
+    Every ``period``: when disconnected, ``connect()`` + ``enable()`` paced by ``backoff``;
+    otherwise ``read_state()``, latch a drive fault (stop motion), and call
+    ``control(axis, state)`` while healthy. A lost link, a latched fault or a state older than
+    ``state_timeout`` calls ``on_failure(reason)`` (from this thread) and shows ERROR.
+    The node adds its own conditions (``set_condition``) to the axis' diagnostics status; the
+    worst level wins.
+    """
+
+    def __init__(self, *, axis: Any, name: str, diag: DiagnosticsUpdater, logger: Any,
+                 period: float, state_timeout: float, backoff: Backoff,
+                 control: Callable[[Any, AxisState], None] | None = None,
+                 on_failure: Callable[[str], None] | None = None) -> None:
+        self.axis = axis
+        self.name = name
+        self.period = period
+        self.state_timeout = state_timeout
+        self._diag = diag
+        self.log = logger
+        self._backoff = backoff
+        self._control = control
+        self._on_failure = on_failure
+        self._lock = threading.Lock()
+        self._hw: tuple[bytes, str] = (ERROR, "connecting")
+        self._conditions: dict[str, tuple[bytes, str]] = {}
+        self._values: dict[str, object] = {}
+        self._state: AxisState | None = None
+        self._last_ok = -math.inf
+        self._fault: str | None = None
+        self._failed = False
+        self._enable_request: Future[tuple[bool, str]] | None = None
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name=f"axis-{name}", daemon=True)
+
+    # -- node side -------------------------------------------------------------------------
+    def start(self) -> None:
+        self._publish_status()
+        self._thread.start()
+
+    def signal_stop(self) -> None:
+        self._stop.set()
+
+    def shutdown(self, timeout: float = 3.0) -> None:
+        """Stop the thread; it stops motion and closes the driver on its way out."""
+        self._stop.set()
+        if self._thread.is_alive():
+            self._thread.join(timeout)
+            if self._thread.is_alive():
+                self.log.error(f"worker did not stop within {timeout} s")
+
+    def snapshot(self) -> AxisState | None:
+        """The last state if younger than ``state_timeout``, else None."""
+        state = self._state
+        if state is None or time.monotonic() - state.stamp > self.state_timeout:
+            return None
+        return state
+
+    @property
+    def healthy(self) -> bool:
+        return (self._fault is None and bool(getattr(self.axis, "connected", True))
+                and self.snapshot() is not None)
+
+    def set_condition(self, key: str, level: bytes, message: str) -> None:
+        with self._lock:
+            self._conditions[key] = (level, message)
+        self._publish_status()
+
+    def clear_condition(self, key: str) -> None:
+        with self._lock:
+            changed = self._conditions.pop(key, None) is not None
+        if changed:
+            self._publish_status()
+
+    def set_values(self, **values: object) -> None:
+        with self._lock:
+            self._values.update(values)
+
+    def request_enable(self) -> Future[tuple[bool, str]]:
+        """Ask the worker to clear a fault and re-enable; the future gives (ok, message)."""
+        future: Future[tuple[bool, str]] = Future()
+        if not getattr(self.axis, "connected", True):
+            future.set_result((False, f"{self.name}: not connected (reconnecting)"))
+            return future
+        with self._lock:
+            old, self._enable_request = self._enable_request, future
+        if old is not None:
+            old.set_result((False, "superseded"))
+        return future
+
+    # -- worker thread ---------------------------------------------------------------------
+    def _publish_status(self) -> None:
+        with self._lock:
+            items = [self._hw, *self._conditions.values()]
+            values = dict(self._values)
+        level = max(lvl for lvl, _ in items)
+        message = "; ".join(m for lvl, m in items if lvl == level)
+        state = self._state
+        values.update(
+            connected=bool(getattr(self.axis, "connected", True)),
+            fault=self._fault or "none",
+            position=state.position if state is not None else math.nan,
+            velocity=state.velocity if state is not None else math.nan,
+            reconnect_attempts=self._backoff.attempts,
+        )
+        self._diag.update(level, message, **values)
+
+    def _set_hw(self, level: bytes, message: str) -> None:
+        with self._lock:
+            self._hw = (level, message)
+
+    def _fail(self, reason: str) -> None:
+        if self._on_failure is not None:
+            self._on_failure(reason)
+
+    def _safe_stop(self) -> None:
+        with contextlib.suppress(DriverError):
+            self.axis.stop()
+
+    def _run(self) -> None:
+        next_time = time.monotonic()
+        try:
+            while not self._stop.is_set():
+                if getattr(self.axis, "connected", True):
+                    self._cycle()
+                elif self._backoff.ready():
+                    self._connect()
+                self._publish_status()
+                now = time.monotonic()
+                next_time = max(next_time + self.period, now)
+                self._stop.wait(next_time - now)
+        finally:
+            self._fail("driver shutting down")
+            with contextlib.suppress(DriverError):
+                self.axis.close()  # stops motion first (best effort)
+
+    def _connect(self) -> None:
+        try:
+            self.axis.connect()
+            self.axis.enable()
+        except DriverError as exc:
+            with contextlib.suppress(DriverError):
+                self.axis.close()
+            delay = self._backoff.failed()
+            self._set_hw(ERROR, f"disconnected: {exc}; retry in {delay:.2g} s")
+            self.log.warning(f"connect failed: {exc}; retry in {delay:.2g} s",
+                              throttle_duration_sec=5.0)
+            return
+        self._backoff.succeeded()
+        self._fault = None
+        self._failed = False
+        self._last_ok = time.monotonic()
+        self._set_hw(OK, "connected")
+        self.log.info("connected and enabled")
+
+    def _latch_fault(self, reason: str) -> None:
+        self._fault = reason
+        self._safe_stop()
+        self._set_hw(ERROR, f"fault: {reason}; motion stopped, call ~/enable to clear")
+        self.log.error(f"fault: {reason}; motion stopped")
+        self._fail(f"fault: {reason}")
+
+    def _lost(self, exc: DriverError) -> None:
+        self._state = None
+        self._set_hw(ERROR, f"disconnected: {exc}")
+        self.log.error(f"link lost: {exc}; reconnecting")
+        with contextlib.suppress(DriverError):
+            self.axis.close()
+        self._fail(f"disconnected: {exc}")
+
+    def _handle_enable_request(self) -> None:
+        with self._lock:
+            future, self._enable_request = self._enable_request, None
+        if future is None:
+            return
+        try:
+            self.axis.enable()
+        except DeviceDisconnected as exc:
+            future.set_result((False, str(exc)))
+            raise
+        except DriverError as exc:
+            future.set_result((False, f"{self.name}: enable failed: {exc}"))
+            return
+        self._fault = None
+        self._set_hw(OK, "enabled")
+        self.log.info("re-enabled")
+        future.set_result((True, f"{self.name}: enabled"))
+
+    def _cycle(self) -> None:
+        try:
+            self._handle_enable_request()
+            state = self.axis.read_state()
+        except DeviceDisconnected as exc:
+            self._lost(exc)
+            return
+        except DriverError as exc:  # timeout, garbled reply: the link is still there
+            age = time.monotonic() - self._last_ok
+            if age > self.state_timeout:
+                self._set_hw(ERROR, f"no state for {age:.2f} s: {exc}")
+                if not self._failed:
+                    self._failed = True
+                    self._safe_stop()
+                    self._fail(f"not answering: {exc}")
+            else:
+                self._set_hw(WARN, f"read failed: {exc}")
+            return
+        self._state = state
+        self._last_ok = state.stamp
+        self._failed = False
+        if state.fault and self._fault is None:
+            self._latch_fault("drive reports a fault")
+        if self._fault is not None:
+            return
+        with self._lock:
+            if self._hw[0] != OK:
+                self._hw = (OK, "running")
+        if self._control is None:
+            return
+        try:
+            self._control(self.axis, state)
+        except DeviceDisconnected as exc:
+            self._lost(exc)
+        except DeviceFault as exc:
+            self._latch_fault(str(exc))
+        except DriverError as exc:
+            self._set_hw(WARN, f"command failed: {exc}")
+            self.log.warning(f"command failed: {exc}", throttle_duration_sec=2.0)
+            self._fail(f"command failed: {exc}")
+
+
+class TendonDriverNode(Node):
+    """Node ``tendon_driver``: tendon axes, tension loops, joint states, diagnostics."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        kwargs.setdefault("namespace", "/tdct")
+        super().__init__("tendon_driver", **kwargs)
+        try:
+            p = {q.name: q.value for q in self._declare_parameters()}
+        except ParameterException as exc:
+            raise ValueError(str(exc)) from exc
+        self.backend: str = p["backend"]
+        self.count: int = p["tendon_count"]
+        self.names = [f"tendon_{i + 1}" for i in range(self.count)]
+        configs = self._axis_configs(p)
+        gains = PIGains(**{k: p[k] for k in GAIN_PARAMS})
+        if not (math.isfinite(p["max_tension"]) and p["max_tension"] > 0):
+            msg = f"max_tension must be > 0, got {p['max_tension']}"
+            raise ValueError(msg)
+        self.max_tension = float(p["max_tension"])
+        period = 1.0 / p["rate"]
+
+        self.simulators: list[SimulatorHandle] = []
+        self.axes: list[Any] = []
+        self.workers: list[AxisWorker] = []
+        self._closed = False
+        try:
+            for cfg in configs:
+                if p["simulate"]:
+                    sim = start_simulator("axis", self.backend, **cfg)
+                    self.simulators.append(sim)
+                    cfg = sim.config  # noqa: PLW2901 - the real driver, pointed at the sim
+                self.axes.append(create("axis", self.backend, **cfg))
+            self._setup(p, gains, period)
+        except BaseException:  # e.g. SIGINT during start-up: stop what was started
+            self.close()
+            raise
+        self.get_logger().info(
+            f"{self.count} tendon axes, backend {self.backend}"
+            + (" (simulated)" if p["simulate"] else ""))
+
+    def _setup(self, p: dict[str, Any], gains: PIGains, period: float) -> None:
+        """Controllers, workers and ROS entities; starts the workers."""
+        self.readers = [TopicForceReader(p["force_timeout"]) for _ in self.names]
+        self.controllers = [
+            TensionController(axis, reader, max_tension=self.max_tension, gains=gains,
+                              read_timeout=period)
+            for axis, reader in zip(self.axes, self.readers, strict=True)
+        ]
+        self._lock = threading.Lock()
+        self._desired: list[float] | None = None
+        self._generation = 0
+        self._applied = [0] * self.count
+        self._active = [False] * self.count
+
+        for i, (name, axis) in enumerate(zip(self.names, self.axes, strict=True)):
+            diag = DiagnosticsUpdater(self, f"tdct/tendon_driver/{name}",
+                                      hardware_id=self._hardware_id(i, p),
+                                      period=p["diagnostics_period"])
+            self.workers.append(AxisWorker(
+                axis=axis, name=name, diag=diag, logger=self.get_logger().get_child(name),
+                period=period, state_timeout=p["state_timeout"],
+                backoff=Backoff(p["reconnect_delay"], p["reconnect_max_delay"]),
+                control=lambda ax, st, i=i: self._control(i, ax, st),
+                on_failure=lambda reason, i=i: self._on_axis_failure(i, reason)))
+
+        self._pub = self.create_publisher(JointState, "tendons/joint_states", 10)
+        self.create_subscription(TensionSetpoint, "tendons/tension_setpoint",
+                                 self._on_setpoint, 10)
+        for i in range(self.count):
+            self.create_subscription(WrenchStamped, f"force/tendon_{i + 1}",
+                                     lambda msg, i=i: self._on_force(i, msg),
+                                     qos_profile_sensor_data)
+        group = ReentrantCallbackGroup()
+        self.create_service(Trigger, "~/enable", self._on_enable, callback_group=group)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        for worker in self.workers:
+            worker.start()
+        self._timer = self.create_timer(period, self._publish_state)
+
+    # -- parameters ------------------------------------------------------------------------
+    def _declare_parameters(self) -> list[Any]:
+        ro = {"read_only": True}
+        declared: list[Any] = []
+
+        def declare(name: str, default: Any, desc: Any) -> None:
+            declared.append(self.declare_parameter(name, default, desc))
+
+        declare("backend", "canopen402", descriptor(
+            f"Axis backend: {' | '.join(BACKENDS)}", **ro))
+        declare("simulate", False, descriptor(
+            "Start one simulator per tendon and point the real driver at it", **ro))
+        declare("tendon_count", 4, descriptor(
+            "Number of tendons", imin=1, imax=8, **ro))
+        declare("screw_lead", 0.002, descriptor(
+            "Lead-screw travel per revolution [m]", fmin=1e-6, fmax=0.1, **ro))
+        declare("counts_per_rev", 4000, descriptor(
+            "Device counts per motor revolution", imin=1, imax=2**31 - 1, **ro))
+        declare("gear_ratio", 1.0, descriptor(
+            "Motor revolutions per screw revolution", fmin=1e-3, fmax=1e3, **ro))
+        declare("invert", False, descriptor(
+            "Device counts run opposite to the pull direction", **ro))
+        declare("min_position", 0.0, descriptor(
+            "Soft limit, tendon released [m]", fmin=-1.0, fmax=1.0, **ro))
+        declare("max_position", 0.02, descriptor(
+            "Soft limit, tendon pulled [m]", fmin=-1.0, fmax=1.0, **ro))
+        declare("max_velocity", 0.01, descriptor(
+            "Axis profile velocity [m/s]", fmin=1e-6, fmax=1.0, **ro))
+        declare("acceleration", 0.1, descriptor(
+            "Axis profile acceleration [m/s^2]", fmin=1e-6, fmax=100.0, **ro))
+        declare("timeout", 0.5, descriptor(
+            "One device request/reply [s]", fmin=0.01, fmax=10.0, **ro))
+        declare("can_interface", "socketcan", descriptor(
+            "python-can interface (canopen402)", **ro))
+        declare("can_channel", "can0", descriptor(
+            "python-can channel (canopen402)", **ro))
+        declare("node_ids", [1, 2, 3, 4], descriptor(
+            "CANopen node ID per tendon (canopen402)", **ro))
+        declare("heartbeat_period", 0.1, descriptor(
+            "CANopen heartbeat producer time [s], 0 = off (canopen402)", fmin=0.0, fmax=10.0,
+            **ro))
+        declare("ports", [f"/dev/ttyACM{i}" for i in range(4)], descriptor(
+            "Serial port per tendon (tmcl; prefer /dev/serial/by-id/...)", **ro))
+        declare("baudrate", 9600, descriptor(
+            "Serial baud rate (tmcl)", imin=300, imax=4_000_000, **ro))
+        declare("module_addresses", [1, 1, 1, 1], descriptor(
+            "TMCL module address per tendon (tmcl)", **ro))
+        declare("max_tension", 10.0, descriptor(
+            "Tension cut-off tau_max [N]; setpoints must lie in [0, max_tension)",
+            fmin=0.01, fmax=200.0))
+        declare("rate", 50.0, descriptor(
+            "State publish and control rate [Hz]", fmin=1.0, fmax=500.0, **ro))
+        declare("force_timeout", 0.3, descriptor(
+            "Force watchdog: a tension sample older than this stops the axis [s]",
+            fmin=0.01, fmax=10.0))
+        declare("state_timeout", 0.5, descriptor(
+            "Axis state watchdog: no state for this long is an ERROR [s]", fmin=0.01,
+            fmax=10.0, **ro))
+        declare("kp", 0.004, descriptor(
+            "Tension PI proportional gain [m/s per N]", fmin=0.0, fmax=1.0))
+        declare("ki", 0.0005, descriptor(
+            "Tension PI integral gain [m/s per N s]", fmin=0.0, fmax=1.0))
+        declare("max_speed", 0.01, descriptor(
+            "Tension loop pull speed limit [m/s]", fmin=1e-6, fmax=1.0))
+        declare("integral_band", 0.2, descriptor(
+            "Integrate only while |tension error| is below this [N]", fmin=0.0, fmax=100.0))
+        declare("reconnect_delay", 0.2, descriptor(
+            "First reconnect backoff delay [s]", fmin=0.01, fmax=60.0, **ro))
+        declare("reconnect_max_delay", 5.0, descriptor(
+            "Largest reconnect backoff delay [s]", fmin=0.01, fmax=600.0, **ro))
+        declare("diagnostics_period", 1.0, descriptor(
+            "/diagnostics publish period [s]", fmin=0.01, fmax=60.0, **ro))
+        return declared
+
+    def _axis_configs(self, p: dict[str, Any]) -> list[dict[str, Any]]:
+        """Driver config per tendon. Raises: ValueError naming the bad parameter."""
+        if p["backend"] not in BACKENDS:
+            msg = f"backend must be one of {', '.join(BACKENDS)}, got {p['backend']!r}"
+            raise ValueError(msg)
+        if not p["min_position"] < p["max_position"]:
+            msg = f"min_position must be < max_position, got {p['min_position']}, " \
+                  f"{p['max_position']}"
+            raise ValueError(msg)
+        if p["reconnect_delay"] > p["reconnect_max_delay"]:
+            msg = "reconnect_delay must be <= reconnect_max_delay"
+            raise ValueError(msg)
+        common = {k: p[k] for k in ("screw_lead", "counts_per_rev", "gear_ratio", "invert",
+                                     "min_position", "max_position", "max_velocity",
+                                     "acceleration", "timeout")}
+        n = self.count
+
+        def per_axis(key: str) -> list[Any]:
+            values = list(p[key])
+            if len(values) < n:
+                msg = f"{key} needs {n} entries (tendon_count), got {len(values)}"
+                raise ValueError(msg)
+            return values[:n]
+
+        configs = []
+        if p["backend"] == "canopen402":
+            ids = per_axis("node_ids")
+            if len(set(ids)) != n:
+                msg = f"node_ids must be distinct, got {ids}"
+                raise ValueError(msg)
+            for i, node_id in enumerate(ids):
+                configs.append({**common, "name": self.names[i], "interface": p["can_interface"],
+                                "channel": p["can_channel"], "node_id": node_id,
+                                "heartbeat_period": p["heartbeat_period"]})
+        else:
+            ports = ["sim"] * n if p["simulate"] else per_axis("ports")
+            addresses = per_axis("module_addresses")
+            for i in range(n):
+                configs.append({**common, "name": self.names[i], "port": ports[i],
+                                "baudrate": p["baudrate"], "module_address": addresses[i]})
+        return configs
+
+    def _hardware_id(self, i: int, p: dict[str, Any]) -> str:
+        if self.backend == "canopen402":
+            return f"canopen402 {p['can_interface']}:{p['can_channel']} node {p['node_ids'][i]}"
+        return f"tmcl {self.axes[i].config.port} address {p['module_addresses'][i]}"
+
+    def _on_set_parameters(self, params: list[Any]) -> SetParametersResult:
+        values = {k: self.get_parameter(k).value for k in (*GAIN_PARAMS, "max_tension",
+                                                            "force_timeout")}
+        values.update({q.name: q.value for q in params if q.name in values})
+        try:
+            gains = PIGains(**{k: float(values[k]) for k in GAIN_PARAMS})
+        except ConfigError as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        if not values["max_tension"] > 0 or not values["force_timeout"] > 0:
+            return SetParametersResult(successful=False,
+                                       reason="max_tension and force_timeout must be > 0")
+        self.max_tension = float(values["max_tension"])
+        for ctl, reader in zip(self.controllers, self.readers, strict=True):
+            ctl.gains = gains
+            ctl.max_tension = self.max_tension
+            reader.max_age = float(values["force_timeout"])
+        return SetParametersResult(successful=True)
+
+    # -- ROS callbacks (executor threads; never touch a driver) ------------------------------
+    def _on_force(self, i: int, msg: WrenchStamped) -> None:
+        force = msg.wrench.force.z
+        if math.isfinite(force):
+            self.readers[i].push(force)
+        else:
+            self.get_logger().warning(f"force/tendon_{i + 1}: non-finite tension ignored",
+                                      throttle_duration_sec=5.0)
+
+    def _on_setpoint(self, msg: TensionSetpoint) -> None:
+        tensions = [float(t) for t in msg.tensions]
+        reason = None
+        if len(tensions) != self.count:
+            reason = f"expected {self.count} tensions, got {len(tensions)}"
+        else:
+            bad = [f"{self.names[i]} = {t!r} N" for i, t in enumerate(tensions)
+                   if not (math.isfinite(t) and 0.0 <= t < self.max_tension)]
+            if bad:
+                reason = f"{', '.join(bad)} outside [0, {self.max_tension}) N"
+        if reason is not None:
+            self.get_logger().warning(f"refused tension setpoint: {reason}",
+                                      throttle_duration_sec=2.0)
+            for worker in self.workers:
+                worker.set_condition("setpoint", WARN, f"refused tension setpoint: {reason}")
+            return
+        with self._lock:
+            self._desired = tensions
+            self._generation += 1
+        for worker, t in zip(self.workers, tensions, strict=True):
+            worker.clear_condition("setpoint")
+            worker.set_values(setpoint=t)
+
+    def _on_enable(self, _request: Trigger.Request, response: Trigger.Response
+                   ) -> Trigger.Response:
+        futures = [w.request_enable() for w in self.workers]
+        results = []
+        for future in futures:
+            try:
+                results.append(future.result(timeout=5.0))
+            except TimeoutError:
+                results.append((False, "no answer from the axis worker within 5 s"))
+        response.success = all(ok for ok, _ in results)
+        response.message = "; ".join(m for _, m in results)
+        return response
+
+    def _publish_state(self) -> None:
+        msg = JointState()
+        msg.header.stamp = self.get_clock().now().to_msg()
+        msg.name = list(self.names)
+        for worker, reader in zip(self.workers, self.readers, strict=True):
+            state = worker.snapshot()
+            msg.position.append(state.position if state is not None else math.nan)
+            msg.velocity.append(state.velocity if state is not None else math.nan)
+            msg.effort.append(reader.latest())
+        self._pub.publish(msg)
+
+    # -- worker threads --------------------------------------------------------------------
+    def _control(self, i: int, axis: Any, state: AxisState) -> None:
+        """One tension-loop step for tendon ``i`` (in its worker thread)."""
+        ctl, worker = self.controllers[i], self.workers[i]
+        with self._lock:
+            generation, desired = self._generation, self._desired
+        if generation != self._applied[i] and desired is not None:
+            self._applied[i] = generation
+            if not self._active[i]:
+                ctl.reset()
+                self._active[i] = True
+            try:
+                ctl.set_setpoint(desired[i])
+            except LimitError as exc:  # max_tension lowered since the setpoint was accepted
+                self._active[i] = False
+                worker.set_condition("setpoint", WARN, f"refused tension setpoint: {exc}")
+        if not self._active[i]:
+            return
+        try:
+            force = ctl.step()
+        except ForceStale as exc:
+            self._active[i] = False
+            axis.stop()
+            worker.set_condition("tension", ERROR, f"force watchdog: {exc}; axis stopped")
+            worker.log.error(f"force watchdog: {exc}; axis stopped",
+                              throttle_duration_sec=2.0)
+            return
+        except TensionCutoff as exc:
+            self._active[i] = False
+            worker.set_condition("tension", ERROR, str(exc))
+            worker.log.error(str(exc), throttle_duration_sec=2.0)
+            return
+        worker.clear_condition("tension")
+        worker.set_values(tension=force)
+
+    def _on_axis_failure(self, i: int, _reason: str) -> None:
+        self._active[i] = False  # the next setpoint message re-arms the loop
+
+    # -- shutdown --------------------------------------------------------------------------
+    def _close_simulators(self) -> None:
+        for sim in self.simulators:
+            sim.close()
+
+    def close(self) -> None:
+        """Stop the loops and the axes, close the drivers and simulators. Safe twice."""
+        if getattr(self, "_closed", True):
+            return
+        self._closed = True
+        for worker in self.workers:
+            worker.signal_stop()
+        for worker in self.workers:
+            worker.shutdown()
+        self._close_simulators()
+
+    def destroy_node(self) -> None:
+        self.close()
+        super().destroy_node()
+
+
+def run_driver(factory: Callable[[], Node], args: list[str] | None, *, threads: int,
+               name: str) -> None:
+    """:func:`~tdct_ros.node_support.run_node`, treating the signal shutdown race as the
+    shutdown it is (exit 0).
+
+    rclpy's deferred signal handler shuts the context down from its own thread; when that lands
+    while the executor builds its wait set (or while the node is being built), rclpy raises
+    ``RCLError: ... context is not valid`` instead of ExternalShutdownException
+    (ros2/rclpy#1166, ros2/ros2cli#854). run_node has already destroyed the node by then.
+    To be folded into run_node.
+    """
+    try:
+        run_node(factory, args, threads=threads, name=name)
+    except RCLError as exc:
+        text = str(exc)
+        if "context is not valid" not in text and "context is invalid" not in text:
+            raise
+
+
+def main(args: list[str] | None = None) -> None:
+    run_driver(TendonDriverNode, args, threads=3, name="tendon_driver_node")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,243 @@
+"""tendon_driver_node against its simulators, in process (own Context, real DDS on loopback).
+
+The tension loop is closed across the ROS graph as on the simulated rig: this test plays the
+force sensor node, publishing ``force/tendon_<i>`` from a spring model of the positions the
+driver publishes on ``tendons/joint_states`` (the axis positions come from the real driver
+talking to the simulated drives).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from typing import Any
+
+import pytest
+
+rclpy = pytest.importorskip("rclpy")
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus  # noqa: E402
+from geometry_msgs.msg import WrenchStamped  # noqa: E402
+from rclpy.executors import MultiThreadedExecutor  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
+from sensor_msgs.msg import JointState  # noqa: E402
+from std_srvs.srv import Trigger  # noqa: E402
+from tdct_msgs.msg import TensionSetpoint  # noqa: E402
+
+from hw_drivers.errors import DriverTimeout  # noqa: E402
+from tdct_ros.tendon_driver_node import ForceStale, TendonDriverNode, TopicForceReader  # noqa: E402
+
+STIFFNESS = 2000.0  # N/m, the force sensor node's documented default spring
+FAST = {
+    "simulate": True,
+    "max_velocity": 0.02,
+    "acceleration": 0.5,
+    "timeout": 0.5,  # generous: CI machines are loaded, the in-process simulator shares the GIL
+    "state_timeout": 1.0,
+    "heartbeat_period": 0.05,
+    "diagnostics_period": 0.1,
+    "reconnect_delay": 0.05,
+    "reconnect_max_delay": 0.4,
+}
+
+
+def diag_name(i: int) -> str:
+    return f"tdct/tendon_driver/tendon_{i}"
+
+
+class Graph:
+    """The node under test, a helper node playing the force sensor, a multi-threaded executor."""
+
+    def __init__(self, context: Any) -> None:
+        self.context = context
+        self.executor = MultiThreadedExecutor(num_threads=4, context=context)
+        self.helper = rclpy.create_node("tendon_test", namespace="/tdct", context=context)
+        self.executor.add_node(self.helper)
+        self.nodes: list[Any] = []
+        self.states: list[JointState] = []
+        self.diagnostics: dict[str, DiagnosticStatus] = {}
+        self.spring = False  # publish spring forces from the joint states
+        self.setpoint: list[float] | None = None
+        self.helper.create_subscription(JointState, "tendons/joint_states", self._on_state, 10)
+        self.helper.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, 50)
+        self._force_pubs = [self.helper.create_publisher(WrenchStamped, f"force/tendon_{i}", 10)
+                            for i in range(1, 5)]
+        self._setpoint_pub = self.helper.create_publisher(
+            TensionSetpoint, "tendons/tension_setpoint", 10)
+        self.helper.create_timer(0.05, self._stream_setpoint)
+
+    def _on_state(self, msg: JointState) -> None:
+        self.states.append(msg)
+        if not self.spring:
+            return
+        for pub, x in zip(self._force_pubs, msg.position, strict=False):
+            if math.isfinite(x):
+                out = WrenchStamped()
+                out.header.stamp = msg.header.stamp
+                out.wrench.force.z = STIFFNESS * max(0.0, x)
+                pub.publish(out)
+
+    def _on_diag(self, msg: DiagnosticArray) -> None:
+        for status in msg.status:
+            self.diagnostics[status.name] = status
+
+    def _stream_setpoint(self) -> None:
+        if self.setpoint is not None:
+            self._setpoint_pub.publish(TensionSetpoint(tensions=self.setpoint))
+
+    def start(self, **params: Any) -> TendonDriverNode:
+        """The node, once every axis is connected (diagnostics OK) and states arrive."""
+        overrides = [Parameter(k, value=v) for k, v in {**FAST, **params}.items()]
+        node = TendonDriverNode(context=self.context, parameter_overrides=overrides)
+        self.nodes.append(node)
+        self.executor.add_node(node)
+        assert self.spin_until(lambda: all(self.level(i) == DiagnosticStatus.OK
+                                           for i in range(1, node.count + 1))
+                               and bool(self.states)
+                               and all(math.isfinite(x) for x in self.states[-1].position))
+        return node
+
+    def spin_until(self, predicate: Callable[[], bool], timeout: float = 10.0) -> bool:
+        deadline = time.monotonic() + timeout
+        while not predicate():
+            if time.monotonic() > deadline:
+                return False
+            self.executor.spin_once(timeout_sec=0.02)
+        return True
+
+    def level(self, i: int) -> bytes | None:
+        status = self.diagnostics.get(diag_name(i))
+        return status.level if status is not None else None
+
+    def message(self, i: int) -> str:
+        return self.diagnostics[diag_name(i)].message
+
+    def close(self) -> None:
+        for node in self.nodes:
+            node.destroy_node()
+        self.helper.destroy_node()
+        self.executor.shutdown()
+
+
+@pytest.fixture
+def graph(ros_context: Any) -> Any:
+    g = Graph(ros_context)
+    yield g
+    g.close()
+
+
+def sim_position(node: TendonDriverNode, i: int) -> float:
+    """Tendon ``i``'s (1-based) simulated drive position in m, from the simulator itself."""
+    return node.simulators[i - 1].device.position_counts / node.axes[i - 1].config.counts_per_m
+
+
+@pytest.mark.parametrize("backend", ["canopen402", "tmcl"])
+def test_publishes_positions_even_without_force(graph: Graph, backend: str) -> None:
+    graph.start(backend=backend)
+    msg = graph.states[-1]
+    assert msg.name == ["tendon_1", "tendon_2", "tendon_3", "tendon_4"]
+    assert msg.position == pytest.approx([0.0] * 4, abs=1e-6)
+    assert msg.velocity == pytest.approx([0.0] * 4, abs=1e-6)
+    assert all(math.isnan(e) for e in msg.effort)  # no force topic yet
+
+
+def test_tension_loop_settles_through_the_ros_graph(graph: Graph) -> None:
+    # cut-off above the highest setpoint by more than the loop's overshoot on a loaded machine
+    node = graph.start(max_tension=12.0)
+    graph.spring = True
+    target = [1.0, 3.0, 6.0, 9.5]
+    graph.setpoint = target
+    window = 10
+
+    def settled() -> bool:
+        recent = graph.states[-window:]
+        return len(recent) == window and all(
+            abs(STIFFNESS * max(0.0, x) - t) < 0.05
+            for msg in recent for x, t in zip(msg.position, target, strict=True))
+
+    assert graph.spin_until(settled, timeout=15.0)
+    effort = graph.states[-1].effort
+    assert effort == pytest.approx(target, abs=0.1)  # the forces it reads, one sample late
+    for i, t in enumerate(target, start=1):
+        assert STIFFNESS * sim_position(node, i) == pytest.approx(t, abs=0.05)
+        assert graph.level(i) == DiagnosticStatus.OK
+
+
+def test_bad_setpoints_are_refused_with_a_warning(graph: Graph) -> None:
+    node = graph.start()
+    graph.spring = True
+    for bad, reason in (([11.0, 0.0, 0.0, 0.0], "outside [0, 10.0) N"),
+                        ([math.nan, 0.0, 0.0, 0.0], "outside"),
+                        ([-1.0, 0.0, 0.0, 0.0], "outside"),
+                        ([1.0], "expected 4 tensions, got 1")):
+        graph.setpoint = bad
+        assert graph.spin_until(lambda r=reason: graph.level(1) == DiagnosticStatus.WARN
+                                and r in graph.message(1)), graph.message(1)
+        assert "refused tension setpoint" in graph.message(1)
+    assert [sim_position(node, i) for i in range(1, 5)] == pytest.approx([0.0] * 4, abs=1e-6)
+    graph.setpoint = [0.5, 0.5, 0.5, 0.5]  # a good setpoint clears the warning
+    assert graph.spin_until(lambda: all(graph.level(i) == DiagnosticStatus.OK
+                                        for i in range(1, 5)))
+
+
+def test_stale_force_stops_the_axis(graph: Graph) -> None:
+    node = graph.start(force_timeout=0.2)
+    graph.spring = True
+    graph.setpoint = [8.0, 0.0, 0.0, 0.0]  # 4 mm of pull
+    assert graph.spin_until(lambda: sim_position(node, 1) > 0.001)
+    graph.spring = False  # the force sensor goes silent mid-pull
+    assert graph.spin_until(lambda: graph.level(1) == DiagnosticStatus.ERROR)
+    assert "force watchdog" in graph.message(1)
+    assert graph.spin_until(lambda: not node.simulators[0].device.moving)
+    assert sim_position(node, 1) < 0.0035
+    assert math.isnan(graph.states[-1].effort[0])
+
+
+def test_fault_and_unplug_show_error_per_axis_then_recover(graph: Graph) -> None:
+    node = graph.start()
+    node.simulators[0].device.inject_fault()
+    assert graph.spin_until(lambda: graph.level(1) == DiagnosticStatus.ERROR)
+    assert "fault" in graph.message(1)
+    assert graph.level(2) == DiagnosticStatus.OK
+
+    client = graph.helper.create_client(Trigger, "tendon_driver/enable")
+    assert graph.spin_until(client.service_is_ready)
+    future = client.call_async(Trigger.Request())
+    assert graph.spin_until(future.done)
+    assert future.result().success, future.result().message
+    assert graph.spin_until(lambda: graph.level(1) == DiagnosticStatus.OK)
+
+    node.simulators[1].device.unplug()
+    assert graph.spin_until(lambda: graph.level(2) == DiagnosticStatus.ERROR)
+    assert "disconnected" in graph.message(2)
+    assert graph.spin_until(lambda: math.isnan(graph.states[-1].position[1]))
+    node.simulators[1].device.replug()
+    assert graph.spin_until(lambda: graph.level(2) == DiagnosticStatus.OK)
+    assert graph.spin_until(lambda: math.isfinite(graph.states[-1].position[1]))
+
+
+def test_bad_parameters_raise_value_error(ros_context: Any) -> None:
+    for params, match in (({"node_ids": [1, 2]}, "node_ids needs 4 entries"),
+                          ({"node_ids": [1, 1, 2, 3]}, "distinct"),
+                          ({"backend": "zaber"}, "backend must be one of"),
+                          ({"min_position": 0.03}, "min_position must be < max_position")):
+        overrides = [Parameter(k, value=v) for k, v in {**FAST, **params}.items()]
+        with pytest.raises(ValueError, match=match):
+            TendonDriverNode(context=ros_context, parameter_overrides=overrides)
+
+
+def test_force_reader_watchdog() -> None:
+    now = [0.0]
+    reader = TopicForceReader(0.2, clock=lambda: now[0])
+    with pytest.raises(ForceStale, match="no force sample"):
+        reader.read(0.0)
+    reader.push(1.5)
+    assert reader.read(0.0).force == 1.5
+    now[0] = 0.1
+    assert reader.read(0.0).force == 1.5  # no newer sample, the last is still fresh
+    assert reader.latest() == 1.5
+    now[0] = 0.3
+    with pytest.raises(DriverTimeout, match="force_timeout"):
+        reader.read(0.0)
+    assert math.isnan(reader.latest())
