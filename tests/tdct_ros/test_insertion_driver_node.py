@@ -1,0 +1,250 @@
+"""insertion_driver_node against its simulators, in process (own Context, real DDS on loopback)
+and once as a console script."""
+
+from __future__ import annotations
+
+import math
+import signal
+import subprocess
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+rclpy = pytest.importorskip("rclpy")
+
+from action_msgs.msg import GoalStatus  # noqa: E402
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus  # noqa: E402
+from rclpy.action import ActionClient  # noqa: E402
+from rclpy.executors import MultiThreadedExecutor  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
+from sensor_msgs.msg import JointState  # noqa: E402
+from std_msgs.msg import Float64  # noqa: E402
+from std_srvs.srv import Trigger  # noqa: E402
+from tdct_msgs.action import MoveAxis  # noqa: E402
+
+from tdct_ros.insertion_driver_node import InsertionDriverNode  # noqa: E402
+
+DIAG = "tdct/insertion_driver/insertion"
+FAST = {
+    "simulate": True,
+    "max_velocity": 0.05,
+    "acceleration": 1.0,
+    "timeout": 0.5,  # generous: CI machines are loaded, the in-process simulator shares the GIL
+    "state_timeout": 1.0,
+    "heartbeat_period": 0.05,
+    "diagnostics_period": 0.1,
+    "reconnect_delay": 0.05,
+    "reconnect_max_delay": 0.4,
+}
+SCRIPT = Path(__file__).resolve().parents[2] / ".venv" / "bin" / "insertion_driver_node"
+
+
+class Graph:
+    """The node under test, a helper node, and a multi-threaded executor spun by the test."""
+
+    def __init__(self, context: Any) -> None:
+        self.context = context
+        self.executor = MultiThreadedExecutor(num_threads=4, context=context)
+        self.helper = rclpy.create_node("insertion_test", namespace="/tdct", context=context)
+        self.executor.add_node(self.helper)
+        self.nodes: list[Any] = []
+        self.states: list[JointState] = []
+        self.diagnostics: dict[str, DiagnosticStatus] = {}
+        self.helper.create_subscription(JointState, "insertion/joint_states",
+                                        self.states.append, 10)
+        self.helper.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, 50)
+        self.setpoint: float | None = None
+        self._setpoint_pub = self.helper.create_publisher(Float64, "insertion/setpoint", 10)
+        self.helper.create_timer(0.05, self._stream_setpoint)
+
+    def _on_diag(self, msg: DiagnosticArray) -> None:
+        for status in msg.status:
+            self.diagnostics[status.name] = status
+
+    def _stream_setpoint(self) -> None:
+        if self.setpoint is not None:
+            self._setpoint_pub.publish(Float64(data=self.setpoint))
+
+    def start(self, **params: Any) -> InsertionDriverNode:
+        """The node, once its axis is connected (diagnostics OK) and its state arrives."""
+        overrides = [Parameter(k, value=v) for k, v in {**FAST, **params}.items()]
+        node = InsertionDriverNode(context=self.context, parameter_overrides=overrides)
+        self.nodes.append(node)
+        self.executor.add_node(node)
+        assert self.spin_until(lambda: self.level() == DiagnosticStatus.OK
+                               and math.isfinite(self.position()))
+        return node
+
+    def spin_until(self, predicate: Callable[[], bool], timeout: float = 10.0) -> bool:
+        deadline = time.monotonic() + timeout
+        while not predicate():
+            if time.monotonic() > deadline:
+                return False
+            self.executor.spin_once(timeout_sec=0.02)
+        return True
+
+    def position(self) -> float:
+        return self.states[-1].position[0] if self.states else math.nan
+
+    def level(self, name: str = DIAG) -> bytes | None:
+        status = self.diagnostics.get(name)
+        return status.level if status is not None else None
+
+    def close(self) -> None:
+        for node in self.nodes:
+            node.destroy_node()
+        self.helper.destroy_node()
+        self.executor.shutdown()
+
+
+@pytest.fixture
+def graph(ros_context: Any) -> Any:
+    g = Graph(ros_context)
+    yield g
+    g.close()
+
+
+def sim_position(node: InsertionDriverNode) -> float:
+    """The simulated device's own position in m (not the driver's view)."""
+    assert node.simulator is not None
+    return node.simulator.device.position_counts / node.axis.config.counts_per_m
+
+
+def send_goal(graph: Graph, position: float, max_velocity: float = 0.0,
+              feedback: list[Any] | None = None) -> Any:
+    client = ActionClient(graph.helper, MoveAxis, "insertion_driver/move")
+    assert graph.spin_until(client.server_is_ready)
+    goal = MoveAxis.Goal(position=position, max_velocity=max_velocity)
+    future = client.send_goal_async(goal, feedback_callback=(
+        None if feedback is None else (lambda fb: feedback.append(fb.feedback.position))))
+    assert graph.spin_until(future.done)
+    handle = future.result()
+    assert handle.accepted
+    return handle
+
+
+def wait_result(graph: Graph, handle: Any, timeout: float = 10.0) -> Any:
+    future = handle.get_result_async()
+    assert graph.spin_until(future.done, timeout)
+    return future.result()
+
+
+@pytest.mark.parametrize("backend", ["canopen402", "zaber"])
+def test_publishes_state_and_follows_setpoint(graph: Graph, backend: str) -> None:
+    node = graph.start(backend=backend)
+    assert graph.states[-1].name == ["insertion"]
+    assert graph.position() == pytest.approx(0.0, abs=1e-6)
+
+    graph.setpoint = 0.03
+    assert graph.spin_until(lambda: abs(graph.position() - 0.03) < 1e-4
+                            and graph.states[-1].velocity[0] == 0.0)
+    assert sim_position(node) == pytest.approx(0.03, abs=1e-4)
+
+
+def test_move_action_succeeds_with_feedback_and_ramps_slow_moves(graph: Graph) -> None:
+    node = graph.start()
+    feedback: list[float] = []
+    result = wait_result(graph, send_goal(graph, 0.04, feedback=feedback))
+    assert result.status == GoalStatus.STATUS_SUCCEEDED
+    assert result.result.success, result.result.message
+    assert result.result.final_position == pytest.approx(0.04, abs=1e-4)
+    assert sim_position(node) == pytest.approx(0.04, abs=1e-4)
+    assert feedback and all(0.0 <= x <= 0.04 + 1e-4 for x in feedback)
+
+    # slower than the profile velocity: the node streams a ramp of set-points, each at most
+    # 2 cycles x 0.02 m/s = 0.8 mm on, so a 10 mm move takes more than 12
+    before = node.simulator.device.set_points
+    result = wait_result(graph, send_goal(graph, 0.03, max_velocity=0.02))
+    assert result.result.success, result.result.message
+    assert result.result.final_position == pytest.approx(0.03, abs=1e-4)
+    assert node.simulator.device.set_points - before > 12
+
+
+def test_out_of_limit_targets_are_refused_with_a_reason(graph: Graph) -> None:
+    node = graph.start(max_position=1.0)  # clamped to L of the packaged robot
+    assert node.max_position == pytest.approx(0.16)
+    set_points = node.simulator.device.set_points
+
+    result = wait_result(graph, send_goal(graph, 0.17))
+    assert result.status == GoalStatus.STATUS_ABORTED
+    assert not result.result.success
+    assert "outside soft limits" in result.result.message
+    assert result.result.final_position == pytest.approx(0.0, abs=1e-6)
+
+    result = wait_result(graph, send_goal(graph, 0.05, max_velocity=-1.0))
+    assert not result.result.success
+    assert "max_velocity" in result.result.message
+
+    graph.setpoint = -0.01
+    assert graph.spin_until(lambda: graph.level() == DiagnosticStatus.WARN)
+    assert "refused setpoint" in graph.diagnostics[DIAG].message
+    assert node.simulator.device.set_points == set_points  # nothing was sent
+
+    graph.setpoint = 0.01  # an accepted setpoint clears the warning
+    assert graph.spin_until(lambda: graph.level() == DiagnosticStatus.OK
+                            and abs(graph.position() - 0.01) < 1e-4)
+
+
+def test_cancel_stops_the_axis(graph: Graph) -> None:
+    node = graph.start()
+    feedback: list[float] = []
+    handle = send_goal(graph, 0.15, feedback=feedback)
+    assert graph.spin_until(lambda: bool(feedback) and feedback[-1] > 0.005)
+    cancel = handle.cancel_goal_async()
+    assert graph.spin_until(cancel.done)
+    result = wait_result(graph, handle)
+    assert result.status == GoalStatus.STATUS_CANCELED
+    assert not result.result.success
+    assert "canceled" in result.result.message
+    assert graph.spin_until(lambda: not node.simulator.device.moving)
+    assert 0.005 < sim_position(node) < 0.1
+
+
+@pytest.mark.parametrize("backend", ["canopen402", "zaber"])
+def test_fault_shows_error_and_enable_clears_it(graph: Graph, backend: str) -> None:
+    node = graph.start(backend=backend)
+    node.simulator.device.inject_fault()
+    assert graph.spin_until(lambda: graph.level() == DiagnosticStatus.ERROR)
+    assert "fault" in graph.diagnostics[DIAG].message
+
+    result = wait_result(graph, send_goal(graph, 0.02))  # refused while faulted
+    assert not result.result.success
+    assert "not ready" in result.result.message
+
+    client = graph.helper.create_client(Trigger, "insertion_driver/enable")
+    assert graph.spin_until(client.service_is_ready)
+    future = client.call_async(Trigger.Request())
+    assert graph.spin_until(future.done)
+    assert future.result().success, future.result().message
+    assert graph.spin_until(lambda: graph.level() == DiagnosticStatus.OK)
+    result = wait_result(graph, send_goal(graph, 0.02))
+    assert result.result.success, result.result.message
+
+
+def test_unplug_shows_error_then_reconnects(graph: Graph) -> None:
+    node = graph.start(backend="zaber")
+    node.simulator.device.unplug()
+    assert graph.spin_until(lambda: graph.level() == DiagnosticStatus.ERROR)
+    assert "disconnected" in graph.diagnostics[DIAG].message
+    assert graph.spin_until(lambda: math.isnan(graph.position()))
+    node.simulator.device.replug()
+    assert graph.spin_until(lambda: graph.level() == DiagnosticStatus.OK)
+    assert graph.spin_until(lambda: math.isfinite(graph.position()))
+
+
+def test_console_script_exits_cleanly_on_sigint(graph: Graph, ros_env: dict[str, str]) -> None:
+    proc = subprocess.Popen([str(SCRIPT), "--ros-args", "-p", "simulate:=true"], env=ros_env,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        assert graph.spin_until(lambda: bool(graph.states)
+                                and math.isfinite(graph.position()), timeout=20.0)
+        proc.send_signal(signal.SIGINT)
+        out, _ = proc.communicate(timeout=5.0)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    assert proc.returncode == 0, out
