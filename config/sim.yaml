@@ -17,7 +17,7 @@
     node_ids: [1, 2, 3, 4]
     max_tension: 10.0          # N, cut-off
     rate: 50.0                 # Hz
-    force_timeout: 0.3         # s, force watchdog
+    force_timeout: 0.5         # s, force watchdog (simulators share the CPU)
     kp: 0.004                  # m/s per N (about 2 kN/m tendons)
     ki: 0.0005
     max_speed: 0.01            # m/s

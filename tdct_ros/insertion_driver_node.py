@@ -296,7 +296,8 @@ class InsertionDriverNode(Node):
                          position=state.position, canceled=True)
             return
         if move.commanded is None:
-            move.commanded = state.position
+            at_target = not state.moving and abs(state.position - move.target) <= self.tolerance
+            move.commanded = move.target if at_target else state.position  # nothing to send
             move.last_command = now - self.worker.period
             distance = move.target - state.position
             move.deadline = now + 2.0 * move_time(distance, move.speed, self.acceleration) + 1.0

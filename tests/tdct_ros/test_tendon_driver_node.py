@@ -227,6 +227,21 @@ def test_bad_parameters_raise_value_error(ros_context: Any) -> None:
             TendonDriverNode(context=ros_context, parameter_overrides=overrides)
 
 
+def test_gains_and_cut_off_change_at_run_time(ros_context: Any) -> None:
+    overrides = [Parameter(k, value=v) for k, v in FAST.items()]
+    node = TendonDriverNode(context=ros_context, parameter_overrides=overrides)
+    try:
+        assert node.set_parameters([Parameter("kp", value=0.01),
+                                    Parameter("max_tension", value=5.0)])[0].successful
+        assert all(c.gains.kp == 0.01 and c.max_tension == 5.0 for c in node.controllers)
+        assert not node.set_parameters([Parameter("max_speed", value=0.0)])[0].successful
+        assert not node.set_parameters([Parameter("backend", value="tmcl")])[0].successful
+        node._on_setpoint(TensionSetpoint(tensions=[6.0, 0.0, 0.0, 0.0]))
+        assert node._desired is None  # above the new cut-off: refused
+    finally:
+        node.destroy_node()
+
+
 def test_force_reader_watchdog() -> None:
     now = [0.0]
     reader = TopicForceReader(0.2, clock=lambda: now[0])
