@@ -65,6 +65,9 @@ class ModelNode(Node):
                                descriptor("JointState names of the tendons, in tendon order"))
         self.declare_parameter("insertion_joint", "insertion", descriptor(
             "JointState name of the insertion axis"))
+        self.declare_parameter("tension_noise_floor", 0.2, descriptor(
+            "Measured tensions down to minus this [N] are sensor noise around a slack tendon "
+            "and count as 0; more negative ones are rejected", fmin=0.0, fmax=5.0))
         self.declare_parameter("diagnostics_period", 1.0, descriptor(
             "Period of /diagnostics [s]", fmin=0.05, fmax=60.0, read_only=True))
         self.add_on_set_parameters_callback(self._on_set_parameters)
@@ -188,8 +191,12 @@ class ModelNode(Node):
     def _predict(self, header: Header) -> None:
         if self._tensions is None or self._depth is None:
             return
+        tensions = self._tensions
+        floor = float(self.get_parameter("tension_noise_floor").value)
+        if tensions.size and np.all(tensions >= -floor):  # NaN fails this and is rejected
+            tensions = np.maximum(tensions, 0.0)
         try:
-            res = self.model.solve(self._tensions, self._depth, tip_force=self._tip_force,
+            res = self.model.solve(tensions, self._depth, tip_force=self._tip_force,
                                    tip_moment=self._tip_moment, guess=self._last)
         except ValueError as exc:
             self._reject(str(exc))

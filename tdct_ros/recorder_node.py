@@ -65,6 +65,9 @@ class RecorderNode(Node):
             read_only=True))
         self.declare_parameter("bag_name", "", ParameterDescriptor(
             description="Bag directory name ('' = tdct_<UTC time>)", read_only=True))
+        self.declare_parameter("max_prediction_age", 0.5, ParameterDescriptor(
+            description="Compare a measured shape only with a prediction received less than "
+                        "this long before it [s]"))
         self.declare_parameter("topics", list(DEFAULT_TOPICS), ParameterDescriptor(
             description="Topics to record (known tdct topics only)", read_only=True))
         out = Path(self.get_parameter("output_dir").value)
@@ -81,6 +84,7 @@ class RecorderNode(Node):
         self._writer = BagWriter(self.bag_path)
         self._counts: dict[str, int] = {}
         self._latest_prediction: RobotShape | None = None
+        self._prediction_time = 0.0
         self._pub_error = self.create_publisher(ShapeError, "shape/error", 10)
         self._diag = DiagnosticsUpdater(self, "tdct/recorder", str(self.bag_path))
         for topic in topics:
@@ -111,10 +115,17 @@ class RecorderNode(Node):
 
     def _on_predicted(self, msg: RobotShape) -> None:
         self._latest_prediction = msg
+        self._prediction_time = time.monotonic()
 
     def _on_measured(self, msg: RobotShape) -> None:
         pred = self._latest_prediction
         if pred is None:
+            return
+        age = time.monotonic() - self._prediction_time
+        if age > float(self.get_parameter("max_prediction_age").value):
+            # the model stopped predicting (rejected input, failed solve): a stale prediction
+            # would give a wrong error
+            self._diag.update(WARN, f"no fresh prediction ({age:.1f} s old): shape error skipped")
             return
         try:
             s_m, p_m = conv.shape_arrays(msg)

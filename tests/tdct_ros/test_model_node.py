@@ -149,7 +149,7 @@ def test_stream_publishes_shape_path_markers_and_diagnostics(graph):
     pub_t = client.create_publisher(JointState, "/tdct/tendons/joint_states", 10)
     pub_d = client.create_publisher(JointState, "/tdct/insertion/joint_states", 10)
     tendons = JointState(name=["tendon_1", "tendon_2", "tendon_3", "tendon_4"],
-                         position=[0.0] * 4, effort=[4.0, 0.0, 0.0, 0.0])
+                         position=[0.0] * 4, effort=[4.0, -0.01, 0.0, 0.0])  # noise: slack
     insertion = JointState(name=["insertion"], position=[0.05])
     expected = TDCTModel(load_params()).solve([4, 0, 0, 0], 0.05)
 

@@ -1,0 +1,218 @@
+"""tdct-bringup: start the whole suite as separate processes, without ROS launch.
+
+ROS launch is not on PyPI, so on a laptop or in CI this is how the suite comes up: every node
+runs through its own console script (as ``ros2 run`` would), talks over real DDS on loopback,
+and, with the default ``config/sim.yaml``, each driver starts its simulator. With
+``--experiment table3`` the paper's Table 3 cases run on that rig while the recorder writes an
+MCAP bag, and the per-case shape-vs-model error is printed when it ends. Ctrl-C (or SIGTERM)
+stops everything cleanly; node logs go to ``<out>/logs``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import random
+import shutil
+import signal
+import subprocess
+import sys
+import threading
+import time
+from datetime import datetime, timezone
+from pathlib import Path
+
+__all__ = ["NODES", "main"]
+
+ROOT = Path(__file__).resolve().parent.parent
+DEFAULT_PARAMS = ROOT / "config" / "sim.yaml"
+# (executable, takes simulate)
+NODES: tuple[tuple[str, bool], ...] = (
+    ("model_node", False),
+    ("tendon_driver_node", True),
+    ("insertion_driver_node", True),
+    ("force_sensor_node", True),
+    ("fbgs_node", True),
+    ("recorder_node", False),
+)
+
+
+def _exe(name: str) -> str:
+    here = Path(sys.executable).parent / name
+    found = shutil.which(name)
+    if here.exists():
+        return str(here)
+    if found:
+        return found
+    msg = f"console script {name!r} not found (run scripts/bootstrap)"
+    raise SystemExit(msg)
+
+
+class Suite:
+    """The child processes of one bringup, started and stopped together."""
+
+    def __init__(self, params: Path, out: Path, simulate: bool, env: dict[str, str]) -> None:
+        self.params = params
+        self.out = out
+        self.simulate = simulate
+        self.env = env
+        self.procs: dict[str, subprocess.Popen] = {}
+        self.logs = out / "logs"
+        self.logs.mkdir(parents=True, exist_ok=True)
+
+    def start(self, bag_name: str) -> None:
+        for name, takes_sim in NODES:
+            cmd = [_exe(name), "--ros-args", "--params-file", str(self.params)]
+            if takes_sim:
+                cmd += ["-p", f"simulate:={'true' if self.simulate else 'false'}"]
+            if name == "recorder_node":
+                cmd += ["-p", f"output_dir:={self.out}", "-p", f"bag_name:={bag_name}"]
+            log = (self.logs / f"{name}.log").open("w")
+            self.procs[name] = subprocess.Popen(cmd, env=self.env, stdout=log,
+                                                stderr=subprocess.STDOUT)
+
+    def dead(self) -> list[str]:
+        return [n for n, p in self.procs.items() if p.poll() is not None]
+
+    def tail(self, name: str, lines: int = 15) -> str:
+        text = (self.logs / f"{name}.log").read_text(errors="replace").splitlines()
+        return "\n".join(text[-lines:])
+
+    def stop(self, timeout: float = 10.0) -> dict[str, int]:
+        """SIGINT every node, the recorder last so it records the others' final messages."""
+        others = [n for n in self.procs if n != "recorder_node"]
+        codes = self._interrupt(others, timeout)
+        codes.update(self._interrupt(["recorder_node"], timeout))
+        return codes
+
+    def _interrupt(self, names: list[str], timeout: float) -> dict[str, int]:
+        procs = {n: self.procs[n] for n in names if n in self.procs}
+        for p in procs.values():
+            if p.poll() is None:
+                p.send_signal(signal.SIGINT)
+        deadline = time.monotonic() + timeout
+        codes = {}
+        for name, p in procs.items():
+            try:
+                codes[name] = p.wait(timeout=max(0.1, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                p.kill()
+                codes[name] = p.wait()
+        return codes
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="tdct-bringup", description=__doc__.split("\n\n")[0])
+    p.add_argument("--params", type=Path, default=DEFAULT_PARAMS,
+                   help="ROS 2 params file for every node (default config/sim.yaml)")
+    p.add_argument("--no-simulate", action="store_true",
+                   help="drive real hardware (drivers with simulate:=false)")
+    p.add_argument("--experiment", choices=("table3", "none"), default="table3",
+                   help="run the paper's Table 3 cases, or just bring the suite up")
+    p.add_argument("--max-cases", type=int, default=0, help="run only the first N cases")
+    p.add_argument("--out", type=Path, default=None,
+                   help="output directory (bag, logs, summary CSV); default out/<time>")
+    p.add_argument("--domain-id", type=int, default=None,
+                   help="ROS_DOMAIN_ID (default: a random one in 1..100, isolating this run)")
+    p.add_argument("--duration", type=float, default=0.0,
+                   help="with --experiment none: stop after this many seconds (0 = Ctrl-C)")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:  # noqa: PLR0915 - a linear script
+    args = _parser().parse_args(argv)
+    if not args.params.exists():
+        print(f"tdct-bringup: params file {args.params} not found", file=sys.stderr)
+        return 2
+    stamp = datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%S")  # noqa: UP017
+    out = (args.out or ROOT / "out" / stamp).resolve()
+    out.mkdir(parents=True, exist_ok=True)
+    env = dict(os.environ)
+    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    domain = args.domain_id if args.domain_id is not None else random.randint(1, 100)
+    env["ROS_DOMAIN_ID"] = str(domain)
+    os.environ.update({"ROS_DOMAIN_ID": env["ROS_DOMAIN_ID"],
+                       "ROS_AUTOMATIC_DISCOVERY_RANGE": env["ROS_AUTOMATIC_DISCOVERY_RANGE"]})
+    suite = Suite(args.params, out, not args.no_simulate, env)
+    interrupted = threading.Event()
+
+    def on_signal(_sig, _frm) -> None:
+        interrupted.set()
+
+    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    print(f"tdct-bringup: domain {domain}, output {out}", flush=True)
+    suite.start(bag_name="bag")
+    status = 0
+    try:
+        if args.experiment == "table3":
+            status = _run_experiment(suite, args, out, interrupted)
+        else:
+            deadline = time.monotonic() + args.duration if args.duration else None
+            while not interrupted.wait(0.5):
+                if suite.dead():
+                    break
+                if deadline and time.monotonic() > deadline:
+                    break
+        dead = suite.dead()
+        if dead:
+            for name in dead:
+                print(f"tdct-bringup: {name} exited early:\n{suite.tail(name)}", file=sys.stderr)
+            status = status or 1
+    finally:
+        codes = suite.stop()
+        for s, h in old.items():
+            signal.signal(s, h)
+    bad = {n: c for n, c in codes.items() if c not in (0, -signal.SIGINT)}
+    if bad:
+        print(f"tdct-bringup: nodes exited with errors: {bad} (logs in {suite.logs})",
+              file=sys.stderr)
+        status = status or 1
+    bag = out / "bag"
+    if bag.exists():
+        print(f"tdct-bringup: bag {bag}")
+    return status
+
+
+def _run_experiment(suite: Suite, args, out: Path, interrupted: threading.Event) -> int:
+    import rclpy  # noqa: PLC0415 - only this path needs ROS in-process
+    from rclpy.executors import MultiThreadedExecutor  # noqa: PLC0415
+    from rclpy.parameter import Parameter  # noqa: PLC0415
+
+    from .experiment_runner import ExperimentRunner, format_table  # noqa: PLC0415
+
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, signal_handler_options=rclpy.SignalHandlerOptions.NO)
+    summary = out / "summary.csv"
+    runner = ExperimentRunner(context=ctx, parameter_overrides=[
+        Parameter("output", value=str(summary)),
+        Parameter("max_cases", value=int(args.max_cases))])
+    executor = MultiThreadedExecutor(num_threads=3, context=ctx)
+    executor.add_node(runner)
+    spin = threading.Thread(target=executor.spin, daemon=True)
+    spin.start()
+    try:
+        while not runner.finished.wait(0.5):
+            if interrupted.is_set():
+                print("tdct-bringup: interrupted", file=sys.stderr)
+                break
+            dead = suite.dead()
+            if dead:
+                print(f"tdct-bringup: {dead} died during the experiment", file=sys.stderr)
+                break
+    finally:
+        runner.stop()
+        executor.shutdown(timeout_sec=5.0)
+        spin.join(timeout=5.0)
+        runner.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+    results = list(runner.results)
+    print(format_table(results), flush=True)
+    if results:
+        print(f"tdct-bringup: summary {summary}")
+    failed = [r for r in results if not r.ok]
+    complete = len(results) == len(runner.cases)
+    return 0 if results and complete and not failed else 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
