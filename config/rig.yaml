@@ -20,7 +20,7 @@
     max_position: 0.02         # m, pull travel available
     max_velocity: 0.01         # m/s
     acceleration: 0.1          # m/s^2
-    max_tension: 10.0          # N, tau_max cut-off
+    max_tension: 12.0          # N, cut-off above the 10 N working range (setpoints < 12 N)
     rate: 50.0                 # Hz
     force_timeout: 0.3         # s
     kp: 0.004                  # retune for the real tendon stiffness (docs/hardware.md)

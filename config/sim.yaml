@@ -15,7 +15,7 @@
     max_velocity: 0.02         # m/s
     acceleration: 0.5          # m/s^2
     node_ids: [1, 2, 3, 4]
-    max_tension: 10.0          # N, cut-off
+    max_tension: 12.0          # N, cut-off (the experiments go to 10 N; setpoints < 12 N)
     rate: 50.0                 # Hz
     force_timeout: 0.5         # s, force watchdog (simulators share the CPU)
     kp: 0.004                  # m/s per N (about 2 kN/m tendons)

@@ -116,6 +116,7 @@ class TensionController:
         self.read_timeout = read_timeout
         self.setpoint = 0.0
         self.tripped = False
+        self._releasing = False
         self.last_force: float | None = None
         self._integral = 0.0
         self._target: float | None = None
@@ -129,8 +130,13 @@ class TensionController:
         self.setpoint = float(tension)
 
     def reset(self) -> None:
-        """Clear a cut-off trip and the integrator (re-reads the axis position next step)."""
+        """Clear a cut-off trip and the integrator (re-reads the axis position next step).
+
+        While the tension is still above the cut-off after a reset, :meth:`step` only
+        releases the tendon (backs the axis off at the speed limit) instead of tripping
+        again, so an over-tensioned tendon can always be let go."""
         self.tripped = False
+        self._releasing = True
         self._integral = 0.0
         self._target = None
         self._last_stamp = None
@@ -148,7 +154,7 @@ class TensionController:
         sample = self.sensor.read(self.read_timeout)
         force = sample.force
         self.last_force = force
-        if force > self.max_tension:
+        if force > self.max_tension and not self._releasing:
             self.tripped = True
             self.axis.stop()
             msg = f"tension {force:.3f} N above cut-off {self.max_tension} N; axis stopped"
@@ -158,6 +164,13 @@ class TensionController:
         dt = 0.0 if self._last_stamp is None else max(0.0, sample.stamp - self._last_stamp)
         dt = min(dt, 0.1)  # a stalled sensor must not produce one huge step
         self._last_stamp = sample.stamp
+        if force > self.max_tension:  # released after a reset: only let the tendon go
+            target = max(self._target - self.gains.max_speed * max(dt, 0.01), self.min_position)
+            if target != self._target:
+                self._target = target
+                self.axis.move_to(target)
+            return force
+        self._releasing = False
         error = self.setpoint - force
         at_limit = (self._target <= self.min_position and error < 0) or (
             self._target >= self.max_position and error > 0)

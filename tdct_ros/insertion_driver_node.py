@@ -42,9 +42,9 @@ from hw_drivers.interfaces import AxisState
 from hw_drivers.registry import SimulatorHandle, create, start_simulator
 from tdct_model import load_params
 
+from .axis_worker import AxisWorker
 from .diagnostics import WARN, DiagnosticsUpdater
-from .node_support import Backoff, descriptor
-from .tendon_driver_node import AxisWorker, run_driver
+from .node_support import Backoff, descriptor, run_node
 
 __all__ = ["BACKENDS", "InsertionDriverNode", "main"]
 
@@ -311,6 +311,9 @@ class InsertionDriverNode(Node):
                                                                                         error)
             axis.move_to(nxt)
             move.commanded, move.last_command = nxt, now
+            if nxt == move.target:  # ramp done (late cycles make it slower): time from here
+                move.deadline = now + 2.0 * move_time(move.target - state.position, move.speed,
+                                                      self.acceleration) + 1.0
             return
         if not state.moving and abs(state.position - move.target) <= self.tolerance:
             self._finish(move, success=True, message="target reached", position=state.position)
@@ -412,7 +415,7 @@ class InsertionDriverNode(Node):
 
 
 def main(args: list[str] | None = None) -> None:
-    run_driver(InsertionDriverNode, args, threads=4, name="insertion_driver_node")
+    run_node(InsertionDriverNode, args, threads=4, name="insertion_driver_node")
 
 
 if __name__ == "__main__":

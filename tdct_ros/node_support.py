@@ -11,6 +11,7 @@ from collections.abc import Callable
 
 import rclpy
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy._rclpy_pybind11 import RCLError
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
 
@@ -75,6 +76,12 @@ def run_node(factory: Callable[[], Node], args: list[str] | None = None, *,
         executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except RCLError as exc:
+        # rclpy's signal handler can shut the context down while the executor builds its
+        # wait set; that surfaces as "context is not valid" instead of
+        # ExternalShutdownException (ros2/rclpy#1166). It is the shutdown we asked for.
+        if rclpy.ok() or "context" not in str(exc):
+            raise
     except ValueError as exc:
         print(f"{name}: {exc}", file=sys.stderr, flush=True)
         code = 2

@@ -24,17 +24,14 @@ reads the positions published here.
 
 from __future__ import annotations
 
-import contextlib
 import math
 import threading
 import time
 from collections.abc import Callable
-from concurrent.futures import Future
 from typing import Any
 
 from geometry_msgs.msg import WrenchStamped
 from rcl_interfaces.msg import SetParametersResult
-from rclpy._rclpy_pybind11 import RCLError
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.exceptions import ParameterException
 from rclpy.node import Node
@@ -45,9 +42,6 @@ from tdct_msgs.msg import TensionSetpoint
 
 from hw_drivers.errors import (
     ConfigError,
-    DeviceDisconnected,
-    DeviceFault,
-    DriverError,
     DriverTimeout,
     LimitError,
 )
@@ -55,17 +49,16 @@ from hw_drivers.interfaces import AxisState, ForceSample
 from hw_drivers.registry import SimulatorHandle, create, start_simulator
 from hw_drivers.tension_control import PIGains, TensionController, TensionCutoff
 
-from .diagnostics import ERROR, OK, WARN, DiagnosticsUpdater
+from .axis_worker import AxisWorker
+from .diagnostics import ERROR, WARN, DiagnosticsUpdater
 from .node_support import Backoff, descriptor, run_node
 
 __all__ = [
     "BACKENDS",
-    "AxisWorker",
     "ForceStale",
     "TendonDriverNode",
     "TopicForceReader",
     "main",
-    "run_driver",
 ]
 
 BACKENDS = ("canopen402", "tmcl")
@@ -117,237 +110,6 @@ class TopicForceReader:
                 raise ForceStale(msg)
             self._served = sample
             return sample
-
-
-class AxisWorker:
-    """One axis driven from a thread of its own; the only code that talks to the driver.
-
-    Every ``period``: when disconnected, ``connect()`` + ``enable()`` paced by ``backoff``;
-    otherwise ``read_state()``, latch a drive fault (stop motion), and call
-    ``control(axis, state)`` while healthy. A lost link, a latched fault or a state older than
-    ``state_timeout`` calls ``on_failure(reason)`` (from this thread) and shows ERROR.
-    The node adds its own conditions (``set_condition``) to the axis' diagnostics status; the
-    worst level wins.
-    """
-
-    def __init__(self, *, axis: Any, name: str, diag: DiagnosticsUpdater, logger: Any,
-                 period: float, state_timeout: float, backoff: Backoff,
-                 control: Callable[[Any, AxisState], None] | None = None,
-                 on_failure: Callable[[str], None] | None = None) -> None:
-        self.axis = axis
-        self.name = name
-        self.period = period
-        self.state_timeout = state_timeout
-        self._diag = diag
-        self.log = logger
-        self._backoff = backoff
-        self._control = control
-        self._on_failure = on_failure
-        self._lock = threading.Lock()
-        self._hw: tuple[bytes, str] = (ERROR, "connecting")
-        self._conditions: dict[str, tuple[bytes, str]] = {}
-        self._values: dict[str, object] = {}
-        self._state: AxisState | None = None
-        self._last_ok = -math.inf
-        self._fault: str | None = None
-        self._failed = False
-        self._enable_request: Future[tuple[bool, str]] | None = None
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, name=f"axis-{name}", daemon=True)
-
-    # -- node side -------------------------------------------------------------------------
-    def start(self) -> None:
-        self._publish_status()
-        self._thread.start()
-
-    def signal_stop(self) -> None:
-        self._stop.set()
-
-    def shutdown(self, timeout: float = 3.0) -> None:
-        """Stop the thread; it stops motion and closes the driver on its way out."""
-        self._stop.set()
-        if self._thread.is_alive():
-            self._thread.join(timeout)
-            if self._thread.is_alive():
-                self.log.error(f"worker did not stop within {timeout} s")
-
-    def snapshot(self) -> AxisState | None:
-        """The last state if younger than ``state_timeout``, else None."""
-        state = self._state
-        if state is None or time.monotonic() - state.stamp > self.state_timeout:
-            return None
-        return state
-
-    @property
-    def healthy(self) -> bool:
-        return (self._fault is None and bool(getattr(self.axis, "connected", True))
-                and self.snapshot() is not None)
-
-    def set_condition(self, key: str, level: bytes, message: str) -> None:
-        with self._lock:
-            self._conditions[key] = (level, message)
-        self._publish_status()
-
-    def clear_condition(self, key: str) -> None:
-        with self._lock:
-            changed = self._conditions.pop(key, None) is not None
-        if changed:
-            self._publish_status()
-
-    def set_values(self, **values: object) -> None:
-        with self._lock:
-            self._values.update(values)
-
-    def request_enable(self) -> Future[tuple[bool, str]]:
-        """Ask the worker to clear a fault and re-enable; the future gives (ok, message)."""
-        future: Future[tuple[bool, str]] = Future()
-        if not getattr(self.axis, "connected", True):
-            future.set_result((False, f"{self.name}: not connected (reconnecting)"))
-            return future
-        with self._lock:
-            old, self._enable_request = self._enable_request, future
-        if old is not None:
-            old.set_result((False, "superseded"))
-        return future
-
-    # -- worker thread ---------------------------------------------------------------------
-    def _publish_status(self) -> None:
-        with self._lock:
-            items = [self._hw, *self._conditions.values()]
-            values = dict(self._values)
-        level = max(lvl for lvl, _ in items)
-        message = "; ".join(m for lvl, m in items if lvl == level)
-        state = self._state
-        values.update(
-            connected=bool(getattr(self.axis, "connected", True)),
-            fault=self._fault or "none",
-            position=state.position if state is not None else math.nan,
-            velocity=state.velocity if state is not None else math.nan,
-            reconnect_attempts=self._backoff.attempts,
-        )
-        self._diag.update(level, message, **values)
-
-    def _set_hw(self, level: bytes, message: str) -> None:
-        with self._lock:
-            self._hw = (level, message)
-
-    def _fail(self, reason: str) -> None:
-        if self._on_failure is not None:
-            self._on_failure(reason)
-
-    def _safe_stop(self) -> None:
-        with contextlib.suppress(DriverError):
-            self.axis.stop()
-
-    def _run(self) -> None:
-        next_time = time.monotonic()
-        try:
-            while not self._stop.is_set():
-                if getattr(self.axis, "connected", True):
-                    self._cycle()
-                elif self._backoff.ready():
-                    self._connect()
-                self._publish_status()
-                now = time.monotonic()
-                next_time = max(next_time + self.period, now)
-                self._stop.wait(next_time - now)
-        finally:
-            self._fail("driver shutting down")
-            with contextlib.suppress(DriverError):
-                self.axis.close()  # stops motion first (best effort)
-
-    def _connect(self) -> None:
-        try:
-            self.axis.connect()
-            self.axis.enable()
-        except DriverError as exc:
-            with contextlib.suppress(DriverError):
-                self.axis.close()
-            delay = self._backoff.failed()
-            self._set_hw(ERROR, f"disconnected: {exc}; retry in {delay:.2g} s")
-            self.log.warning(f"connect failed: {exc}; retry in {delay:.2g} s",
-                              throttle_duration_sec=5.0)
-            return
-        self._backoff.succeeded()
-        self._fault = None
-        self._failed = False
-        self._last_ok = time.monotonic()
-        self._set_hw(OK, "connected")
-        self.log.info("connected and enabled")
-
-    def _latch_fault(self, reason: str) -> None:
-        self._fault = reason
-        self._safe_stop()
-        self._set_hw(ERROR, f"fault: {reason}; motion stopped, call ~/enable to clear")
-        self.log.error(f"fault: {reason}; motion stopped")
-        self._fail(f"fault: {reason}")
-
-    def _lost(self, exc: DriverError) -> None:
-        self._state = None
-        self._set_hw(ERROR, f"disconnected: {exc}")
-        self.log.error(f"link lost: {exc}; reconnecting")
-        with contextlib.suppress(DriverError):
-            self.axis.close()
-        self._fail(f"disconnected: {exc}")
-
-    def _handle_enable_request(self) -> None:
-        with self._lock:
-            future, self._enable_request = self._enable_request, None
-        if future is None:
-            return
-        try:
-            self.axis.enable()
-        except DeviceDisconnected as exc:
-            future.set_result((False, str(exc)))
-            raise
-        except DriverError as exc:
-            future.set_result((False, f"{self.name}: enable failed: {exc}"))
-            return
-        self._fault = None
-        self._set_hw(OK, "enabled")
-        self.log.info("re-enabled")
-        future.set_result((True, f"{self.name}: enabled"))
-
-    def _cycle(self) -> None:
-        try:
-            self._handle_enable_request()
-            state = self.axis.read_state()
-        except DeviceDisconnected as exc:
-            self._lost(exc)
-            return
-        except DriverError as exc:  # timeout, garbled reply: the link is still there
-            age = time.monotonic() - self._last_ok
-            if age > self.state_timeout:
-                self._set_hw(ERROR, f"no state for {age:.2f} s: {exc}")
-                if not self._failed:
-                    self._failed = True
-                    self._safe_stop()
-                    self._fail(f"not answering: {exc}")
-            else:
-                self._set_hw(WARN, f"read failed: {exc}")
-            return
-        self._state = state
-        self._last_ok = state.stamp
-        self._failed = False
-        if state.fault and self._fault is None:
-            self._latch_fault("drive reports a fault")
-        if self._fault is not None:
-            return
-        with self._lock:
-            if self._hw[0] != OK:
-                self._hw = (OK, "running")
-        if self._control is None:
-            return
-        try:
-            self._control(self.axis, state)
-        except DeviceDisconnected as exc:
-            self._lost(exc)
-        except DeviceFault as exc:
-            self._latch_fault(str(exc))
-        except DriverError as exc:
-            self._set_hw(WARN, f"command failed: {exc}")
-            self.log.warning(f"command failed: {exc}", throttle_duration_sec=2.0)
-            self._fail(f"command failed: {exc}")
 
 
 class TendonDriverNode(Node):
@@ -683,27 +445,8 @@ class TendonDriverNode(Node):
         super().destroy_node()
 
 
-def run_driver(factory: Callable[[], Node], args: list[str] | None, *, threads: int,
-               name: str) -> None:
-    """:func:`~tdct_ros.node_support.run_node`, treating the signal shutdown race as the
-    shutdown it is (exit 0).
-
-    rclpy's deferred signal handler shuts the context down from its own thread; when that lands
-    while the executor builds its wait set (or while the node is being built), rclpy raises
-    ``RCLError: ... context is not valid`` instead of ExternalShutdownException
-    (ros2/rclpy#1166, ros2/ros2cli#854). run_node has already destroyed the node by then.
-    To be folded into run_node.
-    """
-    try:
-        run_node(factory, args, threads=threads, name=name)
-    except RCLError as exc:
-        text = str(exc)
-        if "context is not valid" not in text and "context is invalid" not in text:
-            raise
-
-
 def main(args: list[str] | None = None) -> None:
-    run_driver(TendonDriverNode, args, threads=3, name="tendon_driver_node")
+    run_node(TendonDriverNode, args, threads=3, name="tendon_driver_node")
 
 
 if __name__ == "__main__":

@@ -48,6 +48,24 @@ def test_cutoff_stops_axis_and_latches(make_rig):
     assert ctl.run_until_settled(1.0) == pytest.approx(1.0, abs=0.05)
 
 
+def test_reset_while_over_the_cutoff_releases_the_tendon(make_rig):
+    """After a trip the tension may still be above the cut-off (the jam persists); a reset
+    must then let the tendon go instead of tripping again, until it is back in range."""
+    rig = make_rig("tmcl", max_position=0.01)
+    sensor, ctl = _loop(rig)
+    ctl.run_until_settled(2.0)
+    sensor.stiffness *= 10  # 2 N becomes 20 N and stays so while the axis holds
+    with pytest.raises(TensionCutoff):
+        for _ in range(5):
+            ctl.step()
+    ctl.reset()
+    ctl.set_setpoint(1.0)
+    forces = [ctl.step() for _ in range(400)]
+    assert forces[0] > ctl.max_tension  # started above the cut-off ...
+    assert not ctl.tripped  # ... and was released, not tripped again
+    assert ctl.run_until_settled(1.0) == pytest.approx(1.0, abs=0.05)
+
+
 def test_setpoint_limits(make_rig):
     rig = make_rig("tmcl")
     _, ctl = _loop(rig)
