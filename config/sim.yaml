@@ -73,7 +73,7 @@
     stale_timeout: 1.0         # s, watchdog
     reconnect_backoff: [0.1, 2.0]
     diagnostics_period: 1.0
-    sim_param_overrides: ["body_youngs_modulus*=1.05", "tendon_offset+=-0.0003"]
+    sim_param_overrides: ["body_youngs_modulus*=1.02", "tendon_offset+=-0.0001"]  # the simulated robot differs from the model
     sim_noise: 0.0002          # m per coordinate
     sim_rate: 50.0             # Hz
     insertion_joint: insertion

@@ -119,7 +119,7 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
-def main(argv: list[str] | None = None) -> int:  # noqa: PLR0915 - a linear script
+def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     if not args.params.exists():
         print(f"tdct-bringup: params file {args.params} not found", file=sys.stderr)
@@ -188,7 +188,16 @@ def _run_experiment(suite: Suite, args, out: Path, interrupted: threading.Event)
         Parameter("max_cases", value=int(args.max_cases))])
     executor = MultiThreadedExecutor(num_threads=3, context=ctx)
     executor.add_node(runner)
-    spin = threading.Thread(target=executor.spin, daemon=True)
+    stopping = threading.Event()
+
+    def spin_until_stopped() -> None:
+        try:
+            executor.spin()
+        except Exception:  # rclpy can raise from a wait set torn down at shutdown
+            if not stopping.is_set():
+                raise
+
+    spin = threading.Thread(target=spin_until_stopped, daemon=True)
     spin.start()
     try:
         while not runner.finished.wait(0.5):
@@ -200,6 +209,7 @@ def _run_experiment(suite: Suite, args, out: Path, interrupted: threading.Event)
                 print(f"tdct-bringup: {dead} died during the experiment", file=sys.stderr)
                 break
     finally:
+        stopping.set()
         runner.stop()
         executor.shutdown(timeout_sec=5.0)
         spin.join(timeout=5.0)

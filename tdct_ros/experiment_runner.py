@@ -24,10 +24,10 @@ from rclpy.action import ActionClient
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
-
-from tdct_model.analyses import TABLE3_DEPTHS, TABLE3_TENSIONS, TABLE3_TIP_MASSES
 from tdct_msgs.action import MoveAxis
 from tdct_msgs.msg import ExperimentCase, ShapeError, TensionSetpoint
+
+from tdct_model.analyses import TABLE3_DEPTHS, TABLE3_TENSIONS, TABLE3_TIP_MASSES
 
 from .diagnostics import ERROR, OK, WARN, DiagnosticsUpdater
 from .node_support import descriptor, run_node
@@ -93,6 +93,9 @@ class ExperimentRunner(Node):
             "shape/error messages averaged per case", imin=1, imax=1000))
         self.declare_parameter("case_timeout", 30.0, descriptor(
             "Give up a case after this long [s]", fmin=1.0, fmax=3600.0))
+        self.declare_parameter("ready_timeout", 60.0, descriptor(
+            "Wait this long for the rig to report states before the first case [s]",
+            fmin=0.1, fmax=3600.0))
         self.declare_parameter("output", "", descriptor(
             "CSV file for the per-case summary ('' = none)", read_only=True))
         self.declare_parameter("n_tendons", 4, descriptor("Tendons on the robot", imin=1,
@@ -113,6 +116,7 @@ class ExperimentRunner(Node):
         self.finished = threading.Event()
         self._cond = threading.Condition()
         self._tensions: np.ndarray | None = None
+        self._depth = math.nan
         self._errors: list[ShapeError] = []
         self._stop = threading.Event()
         group = ReentrantCallbackGroup()
@@ -122,6 +126,8 @@ class ExperimentRunner(Node):
         self.create_subscription(JointState, "tendons/joint_states", self._on_tendons, 10,
                                  callback_group=group)
         self.create_subscription(ShapeError, "shape/error", self._on_error, 10,
+                                 callback_group=group)
+        self.create_subscription(JointState, "insertion/joint_states", self._on_insertion, 10,
                                  callback_group=group)
         self._move = ActionClient(self, MoveAxis, "insertion_driver/move", callback_group=group)
         self._diag = DiagnosticsUpdater(self, "tdct/experiment_runner")
@@ -145,24 +151,34 @@ class ExperimentRunner(Node):
 
     # -------------------------------------------------------------- sequence
     def _move_insertion(self, depth: float, timeout: float) -> tuple[bool, str]:
+        """Move-and-wait through the insertion action, retrying a goal whose response was
+        lost to rclpy's action-client race (ros2/rclpy#1123: "Ignoring unexpected goal
+        response"). Re-sending is safe: a new goal replaces the running move."""
         if not self._move.wait_for_server(timeout_sec=timeout):
             return False, "insertion_driver/move action server not available"
-        goal = MoveAxis.Goal(position=float(depth), max_velocity=0.0)
-        done = threading.Event()
-        fut = self._move.send_goal_async(goal)
-        fut.add_done_callback(lambda _f: done.set())
-        if not done.wait(timeout):
-            return False, "insertion goal not acknowledged"
-        handle = fut.result()
-        if not handle.accepted:
-            return False, "insertion goal rejected"
-        done.clear()
-        rfut = handle.get_result_async()
-        rfut.add_done_callback(lambda _f: done.set())
-        if not done.wait(timeout):
-            return False, "insertion move timed out"
-        result = rfut.result().result
-        return bool(result.success), result.message
+        why = "insertion goal not acknowledged"
+        for _attempt in range(3):
+            goal = MoveAxis.Goal(position=float(depth), max_velocity=0.0)
+            done = threading.Event()
+            fut = self._move.send_goal_async(goal)
+            fut.add_done_callback(lambda _f: done.set())
+            if not done.wait(3.0):
+                continue
+            handle = fut.result()
+            if not handle.accepted:
+                return False, "insertion goal rejected"
+            done.clear()
+            rfut = handle.get_result_async()
+            rfut.add_done_callback(lambda _f: done.set())
+            t_end = time.monotonic() + timeout
+            while not done.wait(0.1):
+                if self._stop.is_set() or time.monotonic() > t_end:
+                    break
+            if done.is_set():
+                result = rfut.result().result
+                return bool(result.success), result.message
+            why = "insertion result not received"
+        return False, why
 
     def _settled(self, target: np.ndarray, tol: float, hold: float, timeout: float) -> bool:
         t_end = time.monotonic() + timeout
@@ -218,8 +234,29 @@ class ExperimentRunner(Node):
                           float(np.mean([e.tip_error for e in errs])),
                           float(np.max([e.max_error for e in errs])), len(errs), True, "ok")
 
+    def _on_insertion(self, msg: JointState) -> None:
+        with self._cond:
+            self._depth = float(msg.position[0]) if msg.position else math.nan
+            self._cond.notify_all()
+
+    def _wait_ready(self, timeout: float) -> bool:
+        """The rig is ready when every tendon reports a tension and the insertion axis a
+        position (drivers connected, sensors streaming)."""
+        def ready() -> bool:
+            return (self._tensions is not None and self._tensions.size > 0
+                    and bool(np.all(np.isfinite(self._tensions)))
+                    and math.isfinite(self._depth))
+        return self._wait(ready, timeout)
+
     def _run(self) -> None:
         try:
+            self._diag.update(WARN, "waiting for the rig (tension and insertion states)")
+            if not self._wait_ready(float(self.get_parameter("ready_timeout").value)):
+                self._diag.update(ERROR, "rig not ready: no finite tendon tensions and "
+                                  "insertion position")
+                self.get_logger().error("rig not ready: no finite tendon tensions and "
+                                        "insertion position within ready_timeout")
+                return
             for i, case in enumerate(self.cases):
                 if self._stop.is_set() or not rclpy.ok(context=self.context):
                     break

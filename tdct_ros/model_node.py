@@ -189,8 +189,8 @@ class ModelNode(Node):
         self._diag.update(WARN, f"input rejected: {why}", rejected=self._rejected)
 
     def _predict(self, header: Header) -> None:
-        if self._tensions is None or self._depth is None:
-            return
+        if self._tensions is None or self._depth is None or not self.context.ok():
+            return  # (no publishing into a context that is shutting down)
         tensions = self._tensions
         floor = float(self.get_parameter("tension_noise_floor").value)
         if tensions.size and np.all(tensions >= -floor):  # NaN fails this and is rejected

@@ -1,0 +1,38 @@
+"""The whole suite as separate processes on simulated hardware (the README's main job)."""
+
+from __future__ import annotations
+
+import csv
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+pytest.importorskip("rclpy")
+
+from tdct_ros.bag_io import BagReader  # noqa: E402
+
+
+def test_bringup_runs_cases_records_a_bag_and_exits_cleanly(ros_env, ros_domain_id, tmp_path):
+    exe = Path(sys.executable).parent / "tdct-bringup"
+    out = tmp_path / "run"
+    proc = subprocess.run(
+        [str(exe), "--max-cases", "3", "--out", str(out), "--domain-id", str(ros_domain_id)],
+        env=ros_env, capture_output=True, text=True, timeout=240, check=False)
+    (tmp_path / "stderr.txt").write_text(proc.stderr)
+    logs = "\n".join(f"--- {p.name}\n{p.read_text()[-2000:]}" for p in (out / "logs").glob("*"))
+    assert proc.returncode == 0, proc.stdout + proc.stderr + logs
+    rows = list(csv.DictReader((out / "summary.csv").open()))
+    assert [r["case_id"] for r in rows] == ["d0_m0_t0", "d0_m0_t3", "d0_m0_t6"]
+    assert all(r["ok"] == "True" for r in rows)
+    # shape vs model errors are real (perturbed simulated robot) but small
+    for r in rows:
+        assert 0.0 < float(r["rmse"]) < 0.01
+    assert "mean over 3 cases" in proc.stdout
+    topics = BagReader(out / "bag").topics()
+    for topic in ("/tdct/shape/measured", "/tdct/shape/predicted", "/tdct/shape/error",
+                  "/tdct/tendons/joint_states", "/tdct/insertion/joint_states",
+                  "/tdct/force/tendon_1", "/tdct/experiment/case", "/diagnostics"):
+        assert topics.get(topic, 0) > 0, (topic, topics)
+    assert "Traceback" not in logs, logs
