@@ -30,7 +30,7 @@ from tdct_msgs.msg import ExperimentCase, ShapeError, TensionSetpoint
 from tdct_model.analyses import TABLE3_DEPTHS, TABLE3_TENSIONS, TABLE3_TIP_MASSES
 
 from .diagnostics import ERROR, OK, WARN, DiagnosticsUpdater
-from .node_support import descriptor, run_node
+from .node_support import LATCHED_QOS, descriptor, run_node
 
 __all__ = ["Case", "CaseResult", "ExperimentRunner", "main", "table3_cases"]
 
@@ -122,7 +122,7 @@ class ExperimentRunner(Node):
         group = ReentrantCallbackGroup()
         self._pub_case = self.create_publisher(ExperimentCase, "experiment/case", 10)
         self._pub_setpoint = self.create_publisher(TensionSetpoint, "tendons/tension_setpoint", 10)
-        self._pub_wrench = self.create_publisher(WrenchStamped, "model/tip_wrench", 10)
+        self._pub_wrench = self.create_publisher(WrenchStamped, "model/tip_wrench", LATCHED_QOS)
         self.create_subscription(JointState, "tendons/joint_states", self._on_tendons, 10,
                                  callback_group=group)
         self.create_subscription(ShapeError, "shape/error", self._on_error, 10,

@@ -54,7 +54,7 @@ from tdct_model import DEFAULT_PARAMS_FILE, ForwardResult, RobotParams, TDCTMode
 
 from . import conversions as conv
 from .diagnostics import ERROR, OK, WARN, DiagnosticsUpdater
-from .node_support import Backoff, descriptor, run_node
+from .node_support import LATCHED_QOS, Backoff, descriptor, run_node
 
 __all__ = ["FbgsNode", "apply_sim_overrides", "main", "tangent_frames", "uniform_grid"]
 
@@ -286,7 +286,7 @@ class FbgsNode(Node):
                                  INPUT_QOS, callback_group=self._sim_group)
         # the load hung on the tip: the same wrench the model node is told about
         self.create_subscription(WrenchStamped, "model/tip_wrench", self._on_tip_wrench,
-                                 INPUT_QOS, callback_group=self._sim_group)
+                                 LATCHED_QOS, callback_group=self._sim_group)
         return dict(self._handle.config)
 
     def _on_tip_wrench(self, msg: WrenchStamped) -> None:

@@ -31,7 +31,7 @@ from tdct_model.inverse import InverseSolver
 
 from . import conversions as conv
 from .diagnostics import ERROR, OK, WARN, DiagnosticsUpdater
-from .node_support import descriptor, run_node
+from .node_support import LATCHED_QOS, descriptor, run_node
 
 __all__ = ["ModelNode", "main"]
 
@@ -118,7 +118,7 @@ class ModelNode(Node):
         self.create_subscription(Actuation, "actuation", self._on_actuation, INPUT_QOS,
                                  callback_group=g)
         self.create_subscription(WrenchStamped, "model/tip_wrench", self._on_tip_wrench,
-                                 INPUT_QOS, callback_group=g)
+                                 LATCHED_QOS, callback_group=g)
         s = self._service_group
         self.create_service(SolveForward, "~/solve_forward", self._srv_forward, callback_group=s)
         self.create_service(SolveInverse, "~/solve_inverse", self._srv_inverse, callback_group=s)

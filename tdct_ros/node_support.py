@@ -14,8 +14,14 @@ from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescri
 from rclpy._rclpy_pybind11 import RCLError
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
-__all__ = ["Backoff", "descriptor", "run_node"]
+__all__ = ["LATCHED_QOS", "Backoff", "descriptor", "run_node"]
+
+# A state that changes rarely and must not be missed (the known tip load): reliable, and
+# transient local so a node that starts later still receives the current value.
+LATCHED_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
 def descriptor(description: str, *, fmin: float | None = None, fmax: float | None = None,

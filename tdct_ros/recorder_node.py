@@ -44,6 +44,7 @@ DEFAULT_TOPICS: dict[str, type] = {
     "insertion/setpoint": Float64,
     "actuation": Actuation,
     "experiment/case": ExperimentCase,
+    "model/tip_wrench": WrenchStamped,
     "force/tendon_1": WrenchStamped,
     "force/tendon_2": WrenchStamped,
     "force/tendon_3": WrenchStamped,
