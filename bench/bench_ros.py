@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 import rclpy
-from rclpy.executors import MultiThreadedExecutor
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 
 from tdct_msgs.msg import Actuation, RobotShape
@@ -37,7 +37,7 @@ def main() -> None:
                             stderr=subprocess.DEVNULL)
     rclpy.init()
     node = Node("bench_client")
-    ex = MultiThreadedExecutor(num_threads=2)
+    ex = SingleThreadedExecutor()
     ex.add_node(node)
     threading.Thread(target=ex.spin, daemon=True).start()
     try:
@@ -62,8 +62,9 @@ def main() -> None:
               f"p99 {np.percentile(t, 99):.2f} ms (n={t.size}; target p99 <= 5 ms)")
 
         count = [0]
+        # raw: count without deserialising 51 poses per message in this process
         node.create_subscription(RobotShape, "/tdct/shape/predicted",
-                                 lambda _m: count.__setitem__(0, count[0] + 1), 100)
+                                 lambda _m: count.__setitem__(0, count[0] + 1), 100, raw=True)
         pub = node.create_publisher(Actuation, "/tdct/actuation", 10)
         period = 1.0 / 500
         sent = 0

@@ -175,7 +175,7 @@ def main(argv: list[str] | None = None) -> int:
 
 def _run_experiment(suite: Suite, args, out: Path, interrupted: threading.Event) -> int:
     import rclpy  # noqa: PLC0415 - only this path needs ROS in-process
-    from rclpy.executors import MultiThreadedExecutor  # noqa: PLC0415
+    from rclpy.executors import SingleThreadedExecutor  # noqa: PLC0415
     from rclpy.parameter import Parameter  # noqa: PLC0415
 
     from .experiment_runner import ExperimentRunner, format_table  # noqa: PLC0415
@@ -186,7 +186,7 @@ def _run_experiment(suite: Suite, args, out: Path, interrupted: threading.Event)
     runner = ExperimentRunner(context=ctx, parameter_overrides=[
         Parameter("output", value=str(summary)),
         Parameter("max_cases", value=int(args.max_cases))])
-    executor = MultiThreadedExecutor(num_threads=3, context=ctx)
+    executor = SingleThreadedExecutor(context=ctx)
     executor.add_node(runner)
     stopping = threading.Event()
 

@@ -318,7 +318,7 @@ def format_table(results: list[CaseResult]) -> str:
 
 
 def main(args: list[str] | None = None) -> None:
-    run_node(ExperimentRunner, args, threads=3, name="experiment_runner")
+    run_node(ExperimentRunner, args, threads=1, name="experiment_runner")
 
 
 if __name__ == "__main__":

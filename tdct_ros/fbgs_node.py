@@ -461,7 +461,7 @@ class FbgsNode(Node):
 
 
 def main(args: list[str] | None = None) -> None:
-    run_node(FbgsNode, args, threads=2, name="fbgs_node")
+    run_node(FbgsNode, args, threads=1, name="fbgs_node")
 
 
 if __name__ == "__main__":

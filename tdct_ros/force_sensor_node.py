@@ -416,7 +416,7 @@ class ForceSensorNode(Node):
 
 def main(args: list[str] | None = None) -> None:
     # 2 threads: the tare service may wait on the workers while diagnostics keep publishing
-    run_node(ForceSensorNode, args, threads=2, name="force_sensor_node")
+    run_node(ForceSensorNode, args, threads=1, name="force_sensor_node")
 
 
 if __name__ == "__main__":

@@ -415,6 +415,7 @@ class InsertionDriverNode(Node):
 
 
 def main(args: list[str] | None = None) -> None:
+    # the MoveAxis execute callback blocks until the move ends: it needs its own threads
     run_node(InsertionDriverNode, args, threads=4, name="insertion_driver_node")
 
 

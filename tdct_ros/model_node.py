@@ -1,9 +1,10 @@
 """Model node: streams the predicted shape for the measured actuation and serves solves.
 
-A thin adapter over :mod:`tdct_model`: parameters in, messages out. Streaming solves run in
-one mutually exclusive callback group (warm-started from the previous prediction); services
-run in a reentrant group on other executor threads, so a long inverse solve never blocks the
-stream and the stream never blocks a service (the numba kernels release the GIL).
+A thin adapter over :mod:`tdct_model`: parameters in, messages out. Input callbacks only
+store the latest actuation; one solver thread outside the executor predicts from it
+(warm-started, latest value wins). Services run in a reentrant group on the executor's
+threads, so a long inverse solve never blocks the stream and the stream never blocks a
+service (the numba kernels release the GIL).
 """
 
 from __future__ import annotations
@@ -104,6 +105,12 @@ class ModelNode(Node):
                    f"{nt} tendons")
             raise ValueError(msg)
 
+        self._stream_shape = RobotShape()  # reused by the stream (see conversions.fill_shape)
+        self._tip_msg = PoseStamped()
+        self._noise_floor = float(self.get_parameter("tension_noise_floor").value)
+        self._work = threading.Condition()
+        self._pending: Header | None = None
+        self._stopping = False
         self._stream_group = MutuallyExclusiveCallbackGroup()
         self._service_group = ReentrantCallbackGroup()
         self._pub_shape = self.create_publisher(RobotShape, "shape/predicted", OUTPUT_QOS)
@@ -131,6 +138,9 @@ class ModelNode(Node):
         self._diag.update(WARN, "waiting for actuation (tendons/joint_states + "
                           "insertion/joint_states, or actuation)", tendons=nt,
                           steps=params.steps)
+        self._solver = threading.Thread(target=self._solver_loop, name="model-stream",
+                                        daemon=True)
+        self._solver.start()
         self.get_logger().info(f"model ready: {path} (steps {params.steps})")
 
     # ------------------------------------------------------------------ parameters
@@ -149,6 +159,8 @@ class ModelNode(Node):
                 self._viz_period = 1.0 / p.value
             elif p.name == "ellipsoid_scale":
                 self._ellipsoid_scale = p.value
+            elif p.name == "tension_noise_floor":
+                self._noise_floor = p.value
             elif p.name == "tendon_joints":
                 self._tendon_joints = list(p.value)
             elif p.name == "insertion_joint":
@@ -163,7 +175,7 @@ class ModelNode(Node):
             self._reject(f"tendons/joint_states lacks effort for {missing or 'some joints'}")
             return
         self._tensions = np.array([msg.effort[index[n]] for n in self._tendon_joints])
-        self._predict(msg.header)
+        self._request(msg.header)
 
     def _on_insertion(self, msg: JointState) -> None:
         try:
@@ -172,15 +184,47 @@ class ModelNode(Node):
         except (ValueError, IndexError):
             self._reject(f"insertion/joint_states lacks position of {self._insertion_joint!r}")
             return
-        self._predict(msg.header)
+        self._request(msg.header)
 
     def _on_actuation(self, msg: Actuation) -> None:
         self._tensions = np.asarray(msg.tendon_tensions, dtype=float)
         self._depth = float(msg.insertion_depth)
-        self._predict(msg.header)
+        self._request(msg.header)
 
     def _on_tip_wrench(self, msg: WrenchStamped) -> None:
         self._tip_force, self._tip_moment = conv.wrench_to_arrays(msg.wrench)
+
+    def _request(self, header: Header) -> None:
+        """Hand the new input to the solver thread (latest wins; never solve in a callback)."""
+        with self._work:
+            self._pending = header
+            self._work.notify()
+
+    def _solver_loop(self) -> None:
+        """The stream's solver: one thread outside the executor, so a solve never holds an
+        executor thread (rclpy's multi-threaded executor spins hot while a mutually
+        exclusive callback runs, starving it of the GIL) and stale inputs coalesce."""
+        while True:
+            with self._work:
+                self._work.wait_for(lambda: self._pending is not None or self._stopping)
+                if self._stopping:
+                    return
+                header, self._pending = self._pending, None
+            try:
+                self._predict(header)
+            except Exception as exc:  # keep the stream alive; say what happened
+                if not self.context.ok():
+                    return
+                self._diag.update(ERROR, f"prediction failed: {exc!r}")
+                self.get_logger().error(f"prediction failed: {exc!r}",
+                                        throttle_duration_sec=2.0)
+
+    def destroy_node(self) -> None:
+        with self._work:
+            self._stopping = True
+            self._work.notify_all()
+        self._solver.join(timeout=5.0)
+        super().destroy_node()
 
     def _reject(self, why: str) -> None:
         with self._stats_lock:
@@ -192,7 +236,7 @@ class ModelNode(Node):
         if self._tensions is None or self._depth is None or not self.context.ok():
             return  # (no publishing into a context that is shutting down)
         tensions = self._tensions
-        floor = float(self.get_parameter("tension_noise_floor").value)
+        floor = self._noise_floor
         if tensions.size and np.all(tensions >= -floor):  # NaN fails this and is rejected
             tensions = np.maximum(tensions, 0.0)
         try:
@@ -215,18 +259,21 @@ class ModelNode(Node):
         out_header = Header(stamp=header.stamp, frame_id=self._frame)
         if out_header.stamp.sec == 0 and out_header.stamp.nanosec == 0:
             out_header.stamp = self.get_clock().now().to_msg()
-        shape = conv.shape_from_arrays(out_header, res.s, res.positions, res.rotations)
+        shape = conv.fill_shape(self._stream_shape, out_header, res.s, res.positions,
+                                res.rotations)
         self._pub_shape.publish(shape)
-        self._pub_tip.publish(PoseStamped(header=out_header, pose=shape.poses[-1]))
+        self._tip_msg.header = out_header
+        self._tip_msg.pose = shape.poses[-1]
+        self._pub_tip.publish(self._tip_msg)
         now = time.monotonic()
-        if now - self._last_viz >= self._viz_period:
+        if now - self._last_viz >= self._viz_period:  # display and status at viz_rate
             self._last_viz = now
             self._pub_path.publish(conv.path_from_shape(shape))
             self._publish_markers(out_header, res)
-        self._diag.update(OK, "predicting", solves=self._solves, failures=self._failures,
-                          rejected=self._rejected, solve_time=res.solve_time,
-                          residual=res.residual, iterations=res.iterations,
-                          depth=res.depth, tensions=res.tensions.round(4).tolist())
+            self._diag.update(OK, "predicting", solves=self._solves, failures=self._failures,
+                              rejected=self._rejected, solve_time=res.solve_time,
+                              residual=res.residual, iterations=res.iterations,
+                              depth=res.depth, tensions=res.tensions.round(4).tolist())
 
     def _publish_markers(self, header: Header, res: ForwardResult) -> None:
         markers = [conv.tube_marker(header, res.positions, self.params.body_diameter)]
@@ -313,8 +360,8 @@ class ModelNode(Node):
 
 
 def main(args: list[str] | None = None) -> None:
-    # 4 threads: the stream, diagnostics and two concurrent service calls
-    run_node(ModelNode, args, threads=4, name="model_node")
+    # single-threaded executor: input callbacks only store, the solver thread streams
+    run_node(ModelNode, args, threads=1, name="model_node")
 
 
 if __name__ == "__main__":

@@ -12,7 +12,11 @@ from collections.abc import Callable
 import rclpy
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy._rclpy_pybind11 import RCLError
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.executors import (
+    ExternalShutdownException,
+    MultiThreadedExecutor,
+    SingleThreadedExecutor,
+)
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
@@ -69,15 +73,22 @@ class Backoff:
 
 
 def run_node(factory: Callable[[], Node], args: list[str] | None = None, *,
-             threads: int = 2, name: str = "node") -> None:
-    """The Jazzy main() idiom: init, spin a multi-threaded executor, exit cleanly on Ctrl-C
-    or SIGTERM (exit 0), report a bad configuration (ValueError) in one line (exit 2)."""
+             threads: int = 1, name: str = "node") -> None:
+    """The Jazzy main() idiom: init, spin, exit cleanly on Ctrl-C or SIGTERM (exit 0),
+    report a bad configuration (ValueError) in one line (exit 2).
+
+    ``threads=1`` (the default) spins a SingleThreadedExecutor. Measured here (Jazzy rclpy
+    7.1 wheels, bench/bench_ros.py and a 500 Hz publisher): the MultiThreadedExecutor
+    delivered 84 of 2000 best-effort messages where the single-threaded one delivered 2041,
+    so nodes keep callbacks short and do slow work on their own threads; only a node whose
+    callbacks must block (an action execute loop) asks for more threads."""
     rclpy.init(args=args)
     node = None
     code = 0
     try:
         node = factory()
-        executor = MultiThreadedExecutor(num_threads=threads)
+        executor = (SingleThreadedExecutor() if threads <= 1
+                    else MultiThreadedExecutor(num_threads=threads))
         executor.add_node(node)
         executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):

@@ -165,7 +165,7 @@ class RecorderNode(Node):
 
 
 def main(args: list[str] | None = None) -> None:
-    run_node(RecorderNode, args, threads=2, name="recorder_node")  # destroy_node closes the bag
+    run_node(RecorderNode, args, threads=1, name="recorder_node")  # destroy_node closes the bag
 
 
 if __name__ == "__main__":

@@ -446,7 +446,7 @@ class TendonDriverNode(Node):
 
 
 def main(args: list[str] | None = None) -> None:
-    run_node(TendonDriverNode, args, threads=3, name="tendon_driver_node")
+    run_node(TendonDriverNode, args, threads=1, name="tendon_driver_node")
 
 
 if __name__ == "__main__":

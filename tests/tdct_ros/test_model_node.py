@@ -269,3 +269,14 @@ def test_bad_parameter_file_exits_2_with_one_line(ros_env, tmp_path):
     assert "length must be > 0" in proc.stderr + proc.stdout
     assert "Traceback" not in proc.stderr
     assert os.path.exists(bad)
+
+
+def test_quaternions_match_an_independent_implementation():
+    from scipy.spatial.transform import Rotation
+
+    from tdct_ros.conversions import quaternions
+
+    mats = Rotation.random(500, random_state=3).as_matrix()
+    ref = Rotation.from_matrix(mats).as_quat()
+    ref[ref[:, 3] < 0] *= -1
+    np.testing.assert_allclose(quaternions(mats), ref, atol=1e-12)
