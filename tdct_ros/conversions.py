@@ -12,7 +12,7 @@ from collections.abc import Sequence
 import numpy as np
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
-from geometry_msgs.msg import Point, Pose, PoseStamped, Quaternion, Vector3, Wrench
+from geometry_msgs.msg import Point, Pose, PoseStamped, Vector3, Wrench
 from nav_msgs.msg import Path
 from std_msgs.msg import ColorRGBA, Header
 from tdct_msgs.msg import RobotShape
@@ -20,8 +20,8 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 __all__ = [
     "diagnostic_status",
-    "fill_shape",
     "ellipsoid_marker",
+    "fill_shape",
     "path_from_shape",
     "pose_from_matrix",
     "poses_from_arrays",
