@@ -13,16 +13,17 @@ from __future__ import annotations
 import argparse
 import csv
 import io
-import json
 import math
 import os
 import re
 import sys
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, NoReturn
+from typing import NoReturn
 
 import numpy as np
+
+from .jsonout import dump_json
 
 __all__ = ["main", "parse_numbers", "parse_vector"]
 
@@ -194,29 +195,6 @@ def _progress(args: argparse.Namespace) -> bool:
     return not args.quiet and sys.stderr.isatty()
 
 
-def _jsonable(obj: Any) -> Any:
-    """Plain JSON: numpy scalars/arrays to Python, NaN/inf to null (strict JSON)."""
-    if isinstance(obj, dict):
-        return {str(k): _jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_jsonable(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return _jsonable(obj.tolist())
-    if isinstance(obj, (bool, np.bool_)):
-        return bool(obj)
-    if isinstance(obj, (int, np.integer)):
-        return int(obj)
-    if isinstance(obj, (float, np.floating)):
-        x = float(obj)
-        return x if math.isfinite(x) else None
-    return obj
-
-
-def _dump_json(obj: Any, out: io.TextIOBase) -> None:
-    json.dump(_jsonable(obj), out, allow_nan=False)
-    out.write("\n")
-
-
 def _mm(v: float, nd: int = 3) -> float:
     """m -> mm rounded to ``nd`` decimals, without printing -0.000 for round-off."""
     return round(float(v) * 1e3, nd) + 0.0
@@ -246,7 +224,7 @@ def _solve(args: argparse.Namespace, out: io.TextIOBase):
 def cmd_solve(args: argparse.Namespace, out: io.TextIOBase) -> int:
     model, res = _solve(args, out)
     if args.json:
-        _dump_json(res.to_dict(), out)
+        dump_json(res.to_dict(), out)
     else:
         p = res.tip_position
         out.write(f"converged   {res.converged}  ({res.message})\n"
@@ -296,7 +274,7 @@ def cmd_compliance(args: argparse.Namespace, out: io.TextIOBase) -> int:
 
     model, res = _solve(args, out)
     if not res.converged:
-        _dump_json({"converged": False, "message": res.message, "residual": res.residual,
+        dump_json({"converged": False, "message": res.message, "residual": res.residual,
                     "iterations": res.iterations, "tip_position": res.tip_position.tolist()},
                    out)
         return EXIT_NOT_CONVERGED
@@ -307,7 +285,7 @@ def cmd_compliance(args: argparse.Namespace, out: io.TextIOBase) -> int:
               "iterations": res.iterations, "tensions": res.tensions.tolist(),
               "depth": res.depth})
     if args.json:
-        _dump_json(d, out)
+        dump_json(d, out)
     else:
         out.write(f"compliance ({args.method}) at depth {res.depth * 1e3:g} mm, tensions "
                   f"{', '.join(f'{t:g}' for t in res.tensions)} N  [mm/N]\n")
@@ -383,7 +361,7 @@ def _rows_output(rows, nt: int, args: argparse.Namespace, out: io.TextIOBase,
                         f"{r.tip_z:.12g}", f"{r.tip_angle:.12g}", int(r.converged),
                         f"{r.residual:.3e}", r.iterations])
     elif args.json:
-        _dump_json([r.as_dict() for r in rows], out)
+        dump_json([r.as_dict() for r in rows], out)
     else:
         human(rows, out)
 
@@ -509,7 +487,7 @@ def cmd_capacity(args: argparse.Namespace, out: io.TextIOBase) -> int:
                     "target_y": target, "message": _one_line(str(exc))}
         items.append(item)
     if args.json:
-        _dump_json(items, out)
+        dump_json(items, out)
     else:
         out.write(f"load capacity: largest tip mass lifted to y = {target * 1e3:g} mm "
                   f"(tendon {args.tendon})\n tension(N)  depth(mm)  mass(g)  note\n")
@@ -577,7 +555,7 @@ def cmd_optimal_depth(args: argparse.Namespace, out: io.TextIOBase) -> int:
                             "depth": None, "delta_y_max": None, "converged": False,
                             "message": _one_line(str(exc))})
     if args.json:
-        _dump_json(results[0] if len(results) == 1 else results, out)
+        dump_json(results[0] if len(results) == 1 else results, out)
     else:
         out.write(f"optimal insertion depth (tension {tension:g} N on tendon {args.tendon})\n"
                   " mass(g)  depth(mm)  y_tip(mm)  y_tip(d=0)(mm)  delta_y_max(mm)\n")

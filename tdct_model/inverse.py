@@ -38,8 +38,6 @@ derivative. :class:`InverseSolver` keeps the last solution to warm start from;
 from __future__ import annotations
 
 import argparse
-import io
-import json
 import math
 import sys
 import time
@@ -50,6 +48,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .compliance import ellipsoid
+from .jsonout import dump_json
 from .params import RobotParams
 from .solver import ForwardResult, TDCTModel
 
@@ -1044,28 +1043,6 @@ def _load_model_args(args: argparse.Namespace) -> RobotParams:
 def _cli_error(prog: str, exc: Exception) -> int:
     sys.stderr.write(f"{prog}: error: {' '.join(str(exc).split())}\n")
     return EXIT_BAD_INPUT
-
-
-def _jsonable(obj: Any) -> Any:
-    if isinstance(obj, dict):
-        return {str(k): _jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_jsonable(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return _jsonable(obj.tolist())
-    if isinstance(obj, (bool, np.bool_)):
-        return bool(obj)
-    if isinstance(obj, (int, np.integer)):
-        return int(obj)
-    if isinstance(obj, (float, np.floating)):
-        x = float(obj)
-        return x if math.isfinite(x) else None
-    return obj
-
-
-def dump_json(obj: Any, out: io.TextIOBase | Any) -> None:
-    json.dump(_jsonable(obj), out, allow_nan=False)
-    out.write("\n")
 
 
 def run_inverse(args: argparse.Namespace, out: Any = None) -> int:
