@@ -96,6 +96,9 @@ class ExperimentRunner(Node):
         self.declare_parameter("ready_timeout", 60.0, descriptor(
             "Wait this long for the rig to report states before the first case [s]",
             fmin=0.1, fmax=3600.0))
+        self.declare_parameter("wait_for_recorder", True, descriptor(
+            "Start only when something subscribes to experiment/case (the recorder)",
+            read_only=True))
         self.declare_parameter("output", "", descriptor(
             "CSV file for the per-case summary ('' = none)", read_only=True))
         self.declare_parameter("n_tendons", 4, descriptor("Tendons on the robot", imin=1,
@@ -117,6 +120,7 @@ class ExperimentRunner(Node):
         self._cond = threading.Condition()
         self._tensions: np.ndarray | None = None
         self._depth = math.nan
+        self._wait_recorder = bool(self.get_parameter("wait_for_recorder").value)
         self._errors: list[ShapeError] = []
         self._stop = threading.Event()
         group = ReentrantCallbackGroup()
@@ -243,6 +247,8 @@ class ExperimentRunner(Node):
         """The rig is ready when every tendon reports a tension and the insertion axis a
         position (drivers connected, sensors streaming)."""
         def ready() -> bool:
+            if self._wait_recorder and self._pub_case.get_subscription_count() == 0:
+                return False  # nobody records the case boundaries yet
             return (self._tensions is not None and self._tensions.size > 0
                     and bool(np.all(np.isfinite(self._tensions)))
                     and math.isfinite(self._depth))

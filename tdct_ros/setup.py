@@ -59,6 +59,6 @@ if __name__ == "__main__":
         cmdclass={"build_py": BuildPy},
         entry_points={
             "console_scripts": [f"{n}={PACKAGE}.{n}:main" for n in NODES]
-            + [f"tdct-bringup={PACKAGE}.bringup:main"],
+            + [f"tdct-bringup={PACKAGE}.bringup:main", f"tdct-analyze={PACKAGE}.analyze:main"],
         },
     )

@@ -11,7 +11,7 @@ import pytest
 
 pytest.importorskip("rclpy")
 
-from tdct_ros.bag_io import BagReader  # noqa: E402
+from tdct_ros.bag_io import BagReader
 
 
 def test_bringup_runs_cases_records_a_bag_and_exits_cleanly(ros_env, ros_domain_id, tmp_path):
@@ -36,3 +36,18 @@ def test_bringup_runs_cases_records_a_bag_and_exits_cleanly(ros_env, ros_domain_
                   "/tdct/force/tendon_1", "/tdct/experiment/case", "/diagnostics"):
         assert topics.get(topic, 0) > 0, (topic, topics)
     assert "Traceback" not in logs, logs
+
+    # tdct-analyze finds the same cases and errors in the bag as the runner measured live
+    import io
+    import json
+    from contextlib import redirect_stdout
+
+    from tdct_ros.analyze import main as analyze
+
+    buf = io.StringIO()
+    with redirect_stdout(buf):
+        assert analyze([str(out / "bag"), "--json"]) == 0
+    table = json.loads(buf.getvalue())["cases"]
+    assert [r["case_id"] for r in table] == [r["case_id"] for r in rows]
+    for live, recorded in zip(rows, table, strict=True):
+        assert recorded["rmse"] == pytest.approx(float(live["rmse"]), abs=3e-4)
