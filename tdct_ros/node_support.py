@@ -93,6 +93,11 @@ def run_node(factory: Callable[[], Node], args: list[str] | None = None, *,
         executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except SystemError as exc:
+        # Ctrl-C landing inside a compiled (numba) call surfaces as a SystemError whose
+        # cause is the KeyboardInterrupt: the same interrupt, so the same clean exit.
+        if not _caused_by_interrupt(exc):
+            raise
     except RCLError as exc:
         # rclpy's signal handler can shut the context down while the executor builds its
         # wait set; that surfaces as "context is not valid" instead of
@@ -108,3 +113,14 @@ def run_node(factory: Callable[[], Node], args: list[str] | None = None, *,
         rclpy.try_shutdown()
     if code:
         raise SystemExit(code)
+
+
+def _caused_by_interrupt(exc: BaseException) -> bool:
+    seen = set()
+    cur: BaseException | None = exc
+    while cur is not None and id(cur) not in seen:
+        seen.add(id(cur))
+        if isinstance(cur, (KeyboardInterrupt, ExternalShutdownException)):
+            return True
+        cur = cur.__cause__ or cur.__context__
+    return False

@@ -280,3 +280,17 @@ def test_quaternions_match_an_independent_implementation():
     ref = Rotation.from_matrix(mats).as_quat()
     ref[ref[:, 3] < 0] *= -1
     np.testing.assert_allclose(quaternions(mats), ref, atol=1e-12)
+
+
+def test_an_interrupt_inside_compiled_code_counts_as_an_interrupt():
+    """Ctrl-C during a numba call arrives as SystemError caused by KeyboardInterrupt."""
+    from tdct_ros.node_support import _caused_by_interrupt
+
+    try:
+        try:
+            raise KeyboardInterrupt
+        except KeyboardInterrupt as inner:
+            raise SystemError("returned a result with an exception set") from inner
+    except SystemError as exc:
+        assert _caused_by_interrupt(exc)
+    assert not _caused_by_interrupt(SystemError("something else"))
