@@ -5,7 +5,9 @@ Kept here so each node file stays a thin adapter (parameters in, messages out).
 
 from __future__ import annotations
 
+import signal
 import sys
+import threading
 import time
 from collections.abc import Callable
 
@@ -82,6 +84,16 @@ def run_node(factory: Callable[[], Node], args: list[str] | None = None, *,
     delivered 84 of 2000 best-effort messages where the single-threaded one delivered 2041,
     so nodes keep callbacks short and do slow work on their own threads; only a node whose
     callbacks must block (an action execute loop) asks for more threads."""
+    signalled = threading.Event()
+
+    def on_signal(_signum, _frame) -> None:
+        signalled.set()
+        raise KeyboardInterrupt
+
+    # rclpy chains its own handlers to these; the flag tells an interrupt that surfaced as
+    # some other error (inside numba, or inside a pybind11 message conversion) from a fault
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
     rclpy.init(args=args)
     node = None
     code = 0
@@ -93,20 +105,19 @@ def run_node(factory: Callable[[], Node], args: list[str] | None = None, *,
         executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except SystemError as exc:
-        # Ctrl-C landing inside a compiled (numba) call surfaces as a SystemError whose
-        # cause is the KeyboardInterrupt: the same interrupt, so the same clean exit.
-        if not _caused_by_interrupt(exc):
-            raise
-    except RCLError as exc:
-        # rclpy's signal handler can shut the context down while the executor builds its
-        # wait set; that surfaces as "context is not valid" instead of
-        # ExternalShutdownException (ros2/rclpy#1166). It is the shutdown we asked for.
-        if rclpy.ok() or "context" not in str(exc):
-            raise
     except ValueError as exc:
-        print(f"{name}: {exc}", file=sys.stderr, flush=True)
-        code = 2
+        if not (signalled.is_set() or _caused_by_interrupt(exc)):
+            print(f"{name}: {exc}", file=sys.stderr, flush=True)
+            code = 2
+    except Exception as exc:
+        # Ctrl-C/SIGTERM landing inside compiled code surfaces as another error: a
+        # SystemError caused by the KeyboardInterrupt (numba), a RuntimeError from a pybind11
+        # conversion, or RCLError "context is not valid" when rclpy's handler shut the
+        # context down while the executor built its wait set (ros2/rclpy#1166). Those are
+        # the shutdown we asked for; anything else is a real fault.
+        if not (signalled.is_set() or _caused_by_interrupt(exc)
+                or (isinstance(exc, RCLError) and not rclpy.ok())):
+            raise
     finally:
         if node is not None:
             node.destroy_node()
