@@ -5,15 +5,19 @@ from __future__ import annotations
 import threading
 from collections.abc import Callable
 
-from rclpy.executors import MultiThreadedExecutor
+from rclpy.executors import MultiThreadedExecutor, SingleThreadedExecutor
 from rclpy.node import Node
 
 
 class Spinner:
-    """A multi-threaded executor spinning the given nodes on a background thread."""
+    """An executor spinning the given nodes on a background thread.
 
-    def __init__(self, context, *nodes: Node, threads: int = 4) -> None:
-        self.executor = MultiThreadedExecutor(num_threads=threads, context=context)
+    Single-threaded by default: rclpy's MultiThreadedExecutor drops most of a fast stream
+    here (see tdct_ros/node_support.py), which made test probes miss messages."""
+
+    def __init__(self, context, *nodes: Node, threads: int = 1) -> None:
+        self.executor = (SingleThreadedExecutor(context=context) if threads <= 1
+                         else MultiThreadedExecutor(num_threads=threads, context=context))
         for n in nodes:
             self.executor.add_node(n)
         self._thread = threading.Thread(target=self.executor.spin, daemon=True)

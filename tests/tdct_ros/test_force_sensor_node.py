@@ -196,6 +196,8 @@ def test_garbled_packets_never_crash_the_node_nor_reach_the_topic(rig):
     node, probe = rig
     drive(node, probe, [0.001] * N)
     probe.wait_status(4, DiagnosticStatus.OK)
+    # samples taken before the spring saw the new position may still be in flight
+    probe.forces[3].wait_for(lambda m: bool(m) and abs(m[-1].wrench.force.z - 2.0) < 6 * NOISE)
     sim = node.simulators[3]
     start = len(probe.forces[3].messages)
     after = probe.n_status(4)

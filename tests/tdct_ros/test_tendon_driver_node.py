@@ -19,7 +19,7 @@ rclpy = pytest.importorskip("rclpy")
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus  # noqa: E402
 from geometry_msgs.msg import WrenchStamped  # noqa: E402
-from rclpy.executors import MultiThreadedExecutor  # noqa: E402
+from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
@@ -47,11 +47,12 @@ def diag_name(i: int) -> str:
 
 
 class Graph:
-    """The node under test, a helper node playing the force sensor, a multi-threaded executor."""
+    """The node under test, a helper node playing the force sensor, one executor (single-
+    threaded, as the node runs in production: see tdct_ros/node_support.py)."""
 
     def __init__(self, context: Any) -> None:
         self.context = context
-        self.executor = MultiThreadedExecutor(num_threads=4, context=context)
+        self.executor = SingleThreadedExecutor(context=context)
         self.helper = rclpy.create_node("tendon_test", namespace="/tdct", context=context)
         self.executor.add_node(self.helper)
         self.nodes: list[Any] = []
