@@ -102,6 +102,13 @@ def drive(node: ForceSensorNode, probe: Probe, positions) -> None:
     timer = probe.node.create_timer(0.02, tick)
     assert done.wait(20.0), "the node never received tendons/joint_states"
     probe.node.destroy_timer(timer)
+    # samples taken before the spring saw the positions may still be in flight: wait until
+    # every tendon's newest reading is the new spring force
+    k = node.get_parameter("sim_spring_stiffness").value
+    slack = node.get_parameter("sim_slack").value
+    for col, x in zip(probe.forces, positions, strict=True):
+        want = k * max(0.0, x - slack)
+        col.wait_for(lambda m, want=want: bool(m) and abs(m[-1].wrench.force.z - want) < 6 * NOISE)
 
 
 def fresh(probe: Probe, i: int, count: int) -> list[float]:
@@ -152,6 +159,9 @@ def test_tare_zeroes_a_constant_force_and_fails_with_a_reason_on_an_unplugged_se
     offsets = dict(re.findall(r"(tendon_\d) ([-+][\d.]+) N", resp.message))
     assert sorted(offsets) == [f"tendon_{i + 1}" for i in range(N)]
     assert all(abs(float(v) - 3.0) < 6 * NOISE for v in offsets.values()), offsets
+    # a sample published just before the tare may still arrive after the service response
+    for col in probe.forces:
+        col.wait_for(lambda m: bool(m) and abs(m[-1].wrench.force.z) < 6 * NOISE)
     for values in fresh_all(probe, 30):
         assert np.all(np.abs(values) < 6 * NOISE), values
     # the offset survives a reconnect of the driver
@@ -196,8 +206,6 @@ def test_garbled_packets_never_crash_the_node_nor_reach_the_topic(rig):
     node, probe = rig
     drive(node, probe, [0.001] * N)
     probe.wait_status(4, DiagnosticStatus.OK)
-    # samples taken before the spring saw the new position may still be in flight
-    probe.forces[3].wait_for(lambda m: bool(m) and abs(m[-1].wrench.force.z - 2.0) < 6 * NOISE)
     sim = node.simulators[3]
     start = len(probe.forces[3].messages)
     after = probe.n_status(4)
