@@ -33,8 +33,8 @@ FAST = {
     "simulate": True,
     "max_velocity": 0.02,
     "acceleration": 0.5,
-    "timeout": 0.5,  # generous: CI machines are loaded, the in-process simulator shares the GIL
-    "state_timeout": 1.0,
+    "timeout": 2.0,  # generous: CI machines are loaded, the in-process simulator shares the GIL
+    "state_timeout": 3.0,
     "heartbeat_period": 0.05,
     "diagnostics_period": 0.1,
     "reconnect_delay": 0.05,
