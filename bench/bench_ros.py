@@ -52,7 +52,7 @@ def main() -> None:
             done = threading.Event()
             t0 = time.perf_counter()
             fut = cli.call_async(req)
-            fut.add_done_callback(lambda _f: done.set())
+            fut.add_done_callback(lambda _f, ev=done: ev.set())
             done.wait(10)
             if i >= 20:  # warm-up
                 times.append(time.perf_counter() - t0)

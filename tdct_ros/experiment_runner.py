@@ -165,7 +165,7 @@ class ExperimentRunner(Node):
             goal = MoveAxis.Goal(position=float(depth), max_velocity=0.0)
             done = threading.Event()
             fut = self._move.send_goal_async(goal)
-            fut.add_done_callback(lambda _f: done.set())
+            fut.add_done_callback(lambda _f, ev=done: ev.set())
             if not done.wait(3.0):
                 continue
             handle = fut.result()
@@ -173,7 +173,7 @@ class ExperimentRunner(Node):
                 return False, "insertion goal rejected"
             done.clear()
             rfut = handle.get_result_async()
-            rfut.add_done_callback(lambda _f: done.set())
+            rfut.add_done_callback(lambda _f, ev=done: ev.set())
             t_end = time.monotonic() + timeout
             while not done.wait(0.1):
                 if self._stop.is_set() or time.monotonic() > t_end:

@@ -415,7 +415,8 @@ class ForceSensorNode(Node):
 
 
 def main(args: list[str] | None = None) -> None:
-    # 2 threads: the tare service may wait on the workers while diagnostics keep publishing
+    # single-threaded: readings are published from the sensor threads; a tare request waits
+    # on them (~0.2 s) and only holds up the executor, never the readings
     run_node(ForceSensorNode, args, threads=1, name="force_sensor_node")
 
 
