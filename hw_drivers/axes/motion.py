@@ -112,6 +112,12 @@ class TrapezoidAxisModel:
             self.advance()
             return self._vel != 0.0 or self._pos != self._target
 
+    def snapshot(self) -> tuple[float, bool]:
+        """``(position, moving)`` at one instant, as a device reports them in one reply."""
+        with self._lock:
+            self.advance()
+            return self._pos, self._vel != 0.0 or self._pos != self._target
+
     def advance(self) -> None:
         """Integrate up to now."""
         with self._lock:

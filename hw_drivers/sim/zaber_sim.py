@@ -71,8 +71,10 @@ class ZaberSimulator(SerialDeviceSim):
             body = f"{body}:{lrc(body.encode('ascii')):02X}"
         return f"{kind}{body}\r\n".encode("ascii")
 
-    def _reply(self, mid: str | None, ok: bool, data: str) -> bytes:
-        status = "BUSY" if self.motor.moving else "IDLE"
+    def _reply(self, mid: str | None, ok: bool, data: str, *, busy: bool | None = None) -> bytes:
+        if busy is None:
+            busy = self.motor.moving
+        status = "BUSY" if busy else "IDLE"
         mid_s = f" {mid}" if mid is not None else ""
         body = f"{self.device:02d} {self.axis}{mid_s} {'OK' if ok else 'RJ'} {status} " \
                f"{self._warning()} {data}"
@@ -114,7 +116,10 @@ class ZaberSimulator(SerialDeviceSim):
         if not tokens:
             return self._reply(mid, ok=True, data="0")
         if cmd == ["get", "pos"]:
-            return self._reply(mid, ok=True, data=str(round(m.position)))
+            # one instant for both fields: a position read mid-approach must not be paired
+            # with the IDLE of a later instant (the driver would see a motion end short)
+            pos, busy = m.snapshot()
+            return self._reply(mid, ok=True, data=str(round(pos)), busy=busy)
         if cmd == ["get", "maxspeed"]:
             return self._reply(mid, ok=True, data=str(round(m.max_velocity * SPEED_FACTOR)))
         if cmd == ["get", "accel"]:
