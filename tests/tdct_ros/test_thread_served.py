@@ -1,0 +1,104 @@
+"""ThreadServedGroup: a worker thread serves its subscriptions, the executor never does."""
+
+from __future__ import annotations
+
+import threading
+
+import pytest
+
+rclpy = pytest.importorskip("rclpy")
+
+from rclpy.event_handler import SubscriptionEventCallbacks  # noqa: E402
+from rclpy.node import Node  # noqa: E402
+from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
+from std_msgs.msg import Float64  # noqa: E402
+
+from tdct_ros.thread_served import ThreadServedGroup  # noqa: E402
+
+from .ros_helpers import Spinner  # noqa: E402
+
+
+class Worker:
+    """Calls ``group.spin_once`` until stopped, as the model node's stream thread does."""
+
+    def __init__(self, group: ThreadServedGroup) -> None:
+        self.group = group
+        self.stop = False
+        self.taken = 0
+        self.thread = threading.Thread(target=self._run, daemon=True)
+        self.thread.start()
+
+    def _run(self) -> None:
+        while not self.stop:
+            self.taken += self.group.spin_once(5.0)
+
+    def close(self) -> None:
+        self.stop = True
+        self.group.wake()
+        self.thread.join(timeout=5.0)
+        assert not self.thread.is_alive(), "wake() did not end a 5 s spin_once"
+
+
+@pytest.fixture
+def node(ros_context):
+    n = Node("served", context=ros_context)
+    yield n
+    n.destroy_node()
+
+
+def test_messages_are_served_by_the_worker_and_never_by_the_executor(node, ros_context):
+    group = ThreadServedGroup(ros_context)
+    seen, threads = [], set()
+    done = threading.Event()
+
+    def on_msg(msg):
+        seen.append(msg.data)
+        threads.add(threading.get_ident())
+        if len(seen) == 200:
+            done.set()
+
+    sub = group.subscribe(node, Float64, "x", on_msg, QoSProfile(depth=500))
+    pub = node.create_publisher(Float64, "x", QoSProfile(depth=500))
+    spinner = Spinner(ros_context, node)  # an executor spins the same node meanwhile
+    worker = Worker(group)
+    try:
+        assert not spinner.executor.can_execute(sub)
+        assert all(not spinner.executor.can_execute(h) for h in sub.event_handlers)
+        while pub.get_subscription_count() == 0:
+            threading.Event().wait(0.01)
+        for i in range(200):
+            pub.publish(Float64(data=float(i)))
+        assert done.wait(10), f"only {len(seen)} of 200 messages served"
+    finally:
+        worker.close()
+        spinner.close()
+        group.destroy()
+    assert seen == [float(i) for i in range(200)]  # reliable: all, in order
+    assert threads == {worker.thread.ident}
+
+
+def test_qos_events_of_the_subscriptions_reach_the_worker(node, ros_context):
+    """An incompatible publisher (best effort to a reliable subscription) raises the
+    subscription's QoS event; the worker runs its callback."""
+    group = ThreadServedGroup(ros_context)
+    events, threads = [], set()
+    got = threading.Event()
+
+    def on_incompatible(event):
+        events.append(event)
+        threads.add(threading.get_ident())
+        got.set()
+
+    group.subscribe(node, Float64, "y", lambda _m: None,
+                    QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE),
+                    event_callbacks=SubscriptionEventCallbacks(incompatible_qos=on_incompatible))
+    worker = Worker(group)
+    try:
+        node.create_publisher(Float64, "y",
+                              QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT))
+        assert got.wait(10), "no incompatible-QoS event served"
+    finally:
+        worker.close()
+        group.destroy()
+    assert events[0].total_count >= 1
+    assert threads == {worker.thread.ident}
