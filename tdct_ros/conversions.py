@@ -5,7 +5,6 @@ Kept apart from the nodes so they can be tested, and reused by the FBGS node and
 
 from __future__ import annotations
 
-import array
 import math
 from collections.abc import Sequence
 
@@ -18,14 +17,16 @@ from std_msgs.msg import ColorRGBA, Header
 from tdct_msgs.msg import RobotShape
 from visualization_msgs.msg import Marker, MarkerArray
 
+from tdct_model.rotations import quaternions_xyzw
+
 __all__ = [
     "diagnostic_status",
     "ellipsoid_marker",
-    "fill_shape",
     "path_from_shape",
     "pose_from_matrix",
     "poses_from_arrays",
     "shape_arrays",
+    "fill_shape",
     "shape_from_arrays",
     "tube_marker",
     "wrench_to_arrays",
@@ -33,34 +34,9 @@ __all__ = [
 
 
 def quaternions(rotations: np.ndarray) -> np.ndarray:
-    """(N, 3, 3) rotation matrices -> (N, 4) unit quaternions x, y, z, w with w >= 0.
-
-    Shepperd's method, vectorised: ~10x faster than scipy's Rotation for the 51 frames of a
-    shape, which matters at a 500 Hz stream. (RK4 keeps R orthonormal to ~1e-9.)
-    """
-    R = np.asarray(rotations, dtype=float).reshape(-1, 3, 3)
-    r00, r11, r22 = R[:, 0, 0], R[:, 1, 1], R[:, 2, 2]
-    cand = np.stack([r00 + r11 + r22, r00, r11, r22], axis=1)
-    k = np.argmax(cand, axis=1)
-    q = np.empty((R.shape[0], 4))
-    d21, d02, d10 = R[:, 2, 1] - R[:, 1, 2], R[:, 0, 2] - R[:, 2, 0], R[:, 1, 0] - R[:, 0, 1]
-    s01, s02, s12 = R[:, 0, 1] + R[:, 1, 0], R[:, 0, 2] + R[:, 2, 0], R[:, 1, 2] + R[:, 2, 1]
-    with np.errstate(invalid="ignore", divide="ignore"):
-        s = 2.0 * np.sqrt(np.maximum(1.0 + cand[:, 0], 0.0))
-        case = np.stack([d21 / s, d02 / s, d10 / s, s / 4], axis=1)
-        q[k == 0] = case[k == 0]
-        s = 2.0 * np.sqrt(np.maximum(1.0 + r00 - r11 - r22, 0.0))
-        case = np.stack([s / 4, s01 / s, s02 / s, d21 / s], axis=1)
-        q[k == 1] = case[k == 1]
-        s = 2.0 * np.sqrt(np.maximum(1.0 + r11 - r00 - r22, 0.0))
-        case = np.stack([s01 / s, s / 4, s12 / s, d02 / s], axis=1)
-        q[k == 2] = case[k == 2]
-        s = 2.0 * np.sqrt(np.maximum(1.0 + r22 - r00 - r11, 0.0))
-        case = np.stack([s02 / s, s12 / s, s / 4, d10 / s], axis=1)
-        q[k == 3] = case[k == 3]
-    q /= np.linalg.norm(q, axis=1, keepdims=True)
-    q[q[:, 3] < 0] *= -1.0
-    return q
+    """(N, 3, 3) rotation matrices -> (N, 4) unit quaternions x, y, z, w with w >= 0
+    (compiled Shepperd, :func:`tdct_model.rotations.quaternions_xyzw`)."""
+    return quaternions_xyzw(rotations)
 
 
 def pose_from_matrix(position: Sequence[float], rotation: np.ndarray) -> Pose:
@@ -84,34 +60,37 @@ def poses_from_arrays(positions: np.ndarray, rotations: np.ndarray | None) -> li
     return out
 
 
-def fill_shape(msg: RobotShape, header: Header, s: np.ndarray, positions: np.ndarray,
-               rotations: np.ndarray) -> RobotShape:
-    """Overwrite a RobotShape in place (reusing its Pose objects): for a stream published
-    at hundreds of Hz, building 51 new Poses per message costs more than the solve.
-    Safe because rclpy's publish() serialises synchronously."""
-    pos = np.asarray(positions, dtype=float).reshape(-1, 3)
-    if len(msg.poses) != len(pos):
-        msg.poses = [Pose() for _ in range(len(pos))]
-    quats = quaternions(rotations)
-    for pose, (px, py, pz), (qx, qy, qz, qw) in zip(msg.poses, pos.tolist(), quats.tolist(),
-                                                    strict=True):
-        p = pose.position
-        p.x, p.y, p.z = px, py, pz
-        o = pose.orientation
-        o.x, o.y, o.z, o.w = qx, qy, qz, qw
-    arc = array.array("d")
-    arc.frombytes(np.ascontiguousarray(s, dtype=float).tobytes())
-    msg.arc_length = arc
-    msg.header = header
-    return msg
-
-
 def shape_from_arrays(header: Header, s: np.ndarray, positions: np.ndarray,
                       rotations: np.ndarray | None) -> RobotShape:
     msg = RobotShape()
     msg.header = header
     msg.arc_length = [float(x) for x in s]
     msg.poses = poses_from_arrays(positions, rotations)
+    return msg
+
+
+def fill_shape(msg: RobotShape, header: Header, s: np.ndarray, positions: np.ndarray,
+               rotations: np.ndarray, pool: list[Pose]) -> RobotShape:
+    """Fill ``msg`` with Pose objects taken from ``pool`` (grown as needed) and overwritten.
+
+    Creating 51 Poses costs ~0.2 ms per message; a thread that builds one message at a time
+    and sends it before building the next (rclpy serialises in publish/send_response) can
+    reuse the same Pose objects every time.
+    """
+    pos = np.asarray(positions, dtype=float).reshape(-1, 3)
+    while len(pool) < len(pos):
+        pool.append(Pose())
+    quats = quaternions(rotations)
+    poses = pool[:len(pos)]
+    for pose, (px, py, pz), (qx, qy, qz, qw) in zip(poses, pos.tolist(), quats.tolist(),
+                                                    strict=True):
+        p = pose.position
+        p.x, p.y, p.z = px, py, pz
+        o = pose.orientation
+        o.x, o.y, o.z, o.w = qx, qy, qz, qw
+    msg.header = header
+    msg.arc_length = np.asarray(s, dtype=float).tolist()
+    msg.poses = poses
     return msg
 
 
