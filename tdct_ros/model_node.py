@@ -1,10 +1,16 @@
 """Model node: streams the predicted shape for the measured actuation and serves solves.
 
-A thin adapter over :mod:`tdct_model`: parameters in, messages out. Input callbacks only
-store the latest actuation; one solver thread outside the executor predicts from it
-(warm-started, latest value wins). Services run in a reentrant group on the executor's
-threads, so a long inverse solve never blocks the stream and the stream never blocks a
-service (the numba kernels release the GIL).
+A thin adapter over :mod:`tdct_model`: parameters in, messages out. Two threads of the node
+serve their own entities outside the executor (:mod:`tdct_ros.thread_served`):
+
+* the stream thread takes the actuation inputs, solves (warm-started) and publishes, with
+  no hand-off between threads; every input gets its prediction, in order, unless more than
+  ``input_queue_depth`` arrive during one stall;
+* the service thread answers solve_forward / solve_inverse / compute_compliance, one at a
+  time, so a long inverse solve never delays the stream, and the stream never delays a
+  service (the numba kernels release the GIL).
+
+The executor keeps parameters, the tip-wrench input's QoS events and /diagnostics.
 """
 
 from __future__ import annotations
@@ -18,7 +24,7 @@ import numpy as np
 from geometry_msgs.msg import PoseStamped, WrenchStamped
 from nav_msgs.msg import Path as PathMsg
 from rcl_interfaces.msg import ParameterType, SetParametersResult
-from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
@@ -30,15 +36,21 @@ from visualization_msgs.msg import MarkerArray
 from tdct_model import DEFAULT_PARAMS_FILE, ForwardResult, TDCTModel, ellipsoid, load_params
 from tdct_model.inverse import InverseSolver
 
+from . import cdr
 from . import conversions as conv
 from .diagnostics import ERROR, OK, WARN, DiagnosticsUpdater
 from .node_support import LATCHED_QOS, descriptor, run_node
+from .thread_served import ThreadServedGroup
 
 __all__ = ["ModelNode", "main"]
 
-# Latest-value-wins input: best effort, depth 1. Compatible with reliable and best-effort
-# publishers; a slow solve drops stale actuation instead of queueing it.
-INPUT_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
+def input_qos(depth: int) -> QoSProfile:
+    """Actuation input: best effort (sensor data; matches reliable and best-effort
+    publishers) with a short queue: every input is answered in order, and only inputs more
+    than ``depth`` behind (a stall of the stream thread) are dropped, oldest first."""
+    return QoSProfile(depth=depth, reliability=ReliabilityPolicy.BEST_EFFORT)
+
+
 # Predictions are recorded: reliable, a short queue.
 OUTPUT_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 
@@ -69,6 +81,15 @@ class ModelNode(Node):
         self.declare_parameter("tension_noise_floor", 0.2, descriptor(
             "Measured tensions down to minus this [N] are sensor noise around a slack tendon "
             "and count as 0; more negative ones are rejected", fmin=0.0, fmax=5.0))
+        self.declare_parameter("stream_tolerance", 1e-9, descriptor(
+            "Tip-balance residual [N, moments / L] at which the stream's solves stop (the "
+            "services use the library default, 1e-10). 1e-9 N moves the shape by < 1e-10 m "
+            "and saves the second Newton step of most warm solves", fmin=1e-13, fmax=1e-3))
+        self.declare_parameter("input_queue_depth", 16, descriptor(
+            "Actuation messages kept per input topic while a solve runs: every input gets "
+            "its prediction unless more than this many arrive in one stall (the oldest drop; "
+            "16 = 32 ms at 500 Hz). 1 = always solve only the newest", imin=1, imax=1000,
+            read_only=True))
         self.declare_parameter("diagnostics_period", 1.0, descriptor(
             "Period of /diagnostics [s]", fmin=0.05, fmax=60.0, read_only=True))
         self.add_on_set_parameters_callback(self._on_set_parameters)
@@ -105,32 +126,27 @@ class ModelNode(Node):
                    f"{nt} tendons")
             raise ValueError(msg)
 
-        self._stream_shape = RobotShape()  # reused by the stream (see conversions.fill_shape)
-        self._tip_msg = PoseStamped()
         self._noise_floor = float(self.get_parameter("tension_noise_floor").value)
-        self._work = threading.Condition()
+        self._stream_tol = float(self.get_parameter("stream_tolerance").value)
+        self._response_poses: list = []  # reused by _srv_forward (service thread only)
         self._pending: Header | None = None
         self._stopping = False
-        self._stream_group = MutuallyExclusiveCallbackGroup()
-        self._service_group = ReentrantCallbackGroup()
+        self._stream_group = ThreadServedGroup(self.context)
+        self._service_group = ThreadServedGroup(self.context)
         self._pub_shape = self.create_publisher(RobotShape, "shape/predicted", OUTPUT_QOS)
         self._pub_path = self.create_publisher(PathMsg, "shape/predicted_path", 1)
         self._pub_tip = self.create_publisher(PoseStamped, "shape/predicted_tip", OUTPUT_QOS)
         self._pub_markers = self.create_publisher(MarkerArray, "shape/markers", 1)
         g = self._stream_group
-        self.create_subscription(JointState, "tendons/joint_states", self._on_tendons,
-                                 INPUT_QOS, callback_group=g)
-        self.create_subscription(JointState, "insertion/joint_states", self._on_insertion,
-                                 INPUT_QOS, callback_group=g)
-        self.create_subscription(Actuation, "actuation", self._on_actuation, INPUT_QOS,
-                                 callback_group=g)
-        self.create_subscription(WrenchStamped, "model/tip_wrench", self._on_tip_wrench,
-                                 LATCHED_QOS, callback_group=g)
+        qos = input_qos(int(self.get_parameter("input_queue_depth").value))
+        g.subscribe(self, JointState, "tendons/joint_states", self._on_tendons, qos)
+        g.subscribe(self, JointState, "insertion/joint_states", self._on_insertion, qos)
+        g.subscribe(self, Actuation, "actuation", self._on_actuation, qos)
+        g.subscribe(self, WrenchStamped, "model/tip_wrench", self._on_tip_wrench, LATCHED_QOS)
         s = self._service_group
-        self.create_service(SolveForward, "~/solve_forward", self._srv_forward, callback_group=s)
-        self.create_service(SolveInverse, "~/solve_inverse", self._srv_inverse, callback_group=s)
-        self.create_service(ComputeCompliance, "~/compute_compliance", self._srv_compliance,
-                            callback_group=s)
+        s.serve(self, SolveForward, "~/solve_forward", self._srv_forward)
+        s.serve(self, SolveInverse, "~/solve_inverse", self._srv_inverse)
+        s.serve(self, ComputeCompliance, "~/compute_compliance", self._srv_compliance)
         self._diag = DiagnosticsUpdater(
             self, "tdct/model", "tdct_model",
             float(self.get_parameter("diagnostics_period").value),
@@ -138,10 +154,30 @@ class ModelNode(Node):
         self._diag.update(WARN, "waiting for actuation (tendons/joint_states + "
                           "insertion/joint_states, or actuation)", tendons=nt,
                           steps=params.steps)
+        self._warm_up()
         self._solver = threading.Thread(target=self._solver_loop, name="model-stream",
                                         daemon=True)
         self._solver.start()
+        self._server = threading.Thread(target=self._service_loop, name="model-services",
+                                        daemon=True)
+        self._server.start()
         self.get_logger().info(f"model ready: {path} (steps {params.steps})")
+
+    def _warm_up(self) -> None:
+        """Run the stream's whole path once now: the first input then costs what every
+        input costs (numba loads its kernels and imports its typing machinery on first
+        call), and run_node's gc.freeze() after start-up covers those objects too (left
+        for later, a full collection over them took 15-50 ms mid-stream)."""
+        res = self.model.solve(np.zeros(self.params.n_tendons), 0.5 * self.params.length)
+        header = Header(frame_id=self._frame)
+        quats = conv.quaternions(res.rotations)
+        cdr.robot_shape_bytes(0, 0, self._frame, s=res.s, positions=res.positions,
+                              quaternions=quats)
+        conv.path_from_shape(conv.shape_from_arrays(header, res.s, res.positions,
+                                                    res.rotations))
+        semi, axes = ellipsoid(self.model.compliance_matrix(res))
+        conv.marker_array([conv.tube_marker(header, res.positions, self.params.body_diameter),
+                           conv.ellipsoid_marker(header, res.tip_position, semi, axes)])
 
     # ------------------------------------------------------------------ parameters
     def _on_set_parameters(self, changes) -> SetParametersResult:
@@ -161,6 +197,8 @@ class ModelNode(Node):
                 self._ellipsoid_scale = p.value
             elif p.name == "tension_noise_floor":
                 self._noise_floor = p.value
+            elif p.name == "stream_tolerance":
+                self._stream_tol = p.value
             elif p.name == "tendon_joints":
                 self._tendon_joints = list(p.value)
             elif p.name == "insertion_joint":
@@ -195,35 +233,46 @@ class ModelNode(Node):
         self._tip_force, self._tip_moment = conv.wrench_to_arrays(msg.wrench)
 
     def _request(self, header: Header) -> None:
-        """Hand the new input to the solver thread (latest wins; never solve in a callback)."""
-        with self._work:
-            self._pending = header
-            self._work.notify()
+        """Mark a prediction due (runs in the stream thread; the loop solves once for the
+        inputs taken together, at most one message per input topic)."""
+        self._pending = header
 
     def _solver_loop(self) -> None:
-        """The stream's solver: one thread outside the executor, so a solve never holds an
-        executor thread (rclpy's multi-threaded executor spins hot while a mutually
-        exclusive callback runs, starving it of the GIL) and stale inputs coalesce."""
-        while True:
-            with self._work:
-                self._work.wait_for(lambda: self._pending is not None or self._stopping)
-                if self._stopping:
-                    return
-                header, self._pending = self._pending, None
+        """The stream: take the newest inputs, solve, publish; all in this one thread, so a
+        solve never holds an executor thread and stale inputs coalesce."""
+        while not self._stopping:
             try:
-                self._predict(header)
+                self._stream_group.spin_once(0.2)
+                header, self._pending = self._pending, None
+                if header is not None and not self._stopping:
+                    self._predict(header)
             except Exception as exc:  # keep the stream alive; say what happened
-                if not self.context.ok():
+                if self._stopping or not self.context.ok():
                     return
                 self._diag.update(ERROR, f"prediction failed: {exc!r}")
                 self.get_logger().error(f"prediction failed: {exc!r}",
                                         throttle_duration_sec=2.0)
 
+    def _service_loop(self) -> None:
+        """The services' own thread: a solve answered here holds neither the stream nor the
+        executor (parameters, diagnostics); requests are answered one at a time."""
+        while not self._stopping:
+            try:
+                self._service_group.spin_once(0.2)
+            except Exception as exc:  # a bug in a callback must not end the service thread
+                if self._stopping or not self.context.ok():
+                    return
+                self.get_logger().error(f"service call failed: {exc!r}",
+                                        throttle_duration_sec=2.0)
+
     def destroy_node(self) -> None:
-        with self._work:
-            self._stopping = True
-            self._work.notify_all()
-        self._solver.join(timeout=5.0)
+        self._stopping = True
+        for group, thread in ((self._stream_group, self._solver),
+                              (self._service_group, self._server)):
+            group.wake()
+            thread.join(timeout=5.0)
+            if not thread.is_alive():
+                group.destroy()
         super().destroy_node()
 
     def _reject(self, why: str) -> None:
@@ -241,7 +290,8 @@ class ModelNode(Node):
             tensions = np.maximum(tensions, 0.0)
         try:
             res = self.model.solve(tensions, self._depth, tip_force=self._tip_force,
-                                   tip_moment=self._tip_moment, guess=self._last)
+                                   tip_moment=self._tip_moment, guess=self._last,
+                                   tol=self._stream_tol)
         except ValueError as exc:
             self._reject(str(exc))
             return
@@ -259,15 +309,17 @@ class ModelNode(Node):
         out_header = Header(stamp=header.stamp, frame_id=self._frame)
         if out_header.stamp.sec == 0 and out_header.stamp.nanosec == 0:
             out_header.stamp = self.get_clock().now().to_msg()
-        shape = conv.fill_shape(self._stream_shape, out_header, res.s, res.positions,
-                                res.rotations)
-        self._pub_shape.publish(shape)
-        self._tip_msg.header = out_header
-        self._tip_msg.pose = shape.poses[-1]
-        self._pub_tip.publish(self._tip_msg)
+        # the stream's two messages go out as CDR written from the arrays (see cdr.py)
+        quats = conv.quaternions(res.rotations)
+        sec, nsec, frame = out_header.stamp.sec, out_header.stamp.nanosec, out_header.frame_id
+        self._pub_shape.publish(cdr.robot_shape_bytes(
+            sec, nsec, frame, s=res.s, positions=res.positions, quaternions=quats))
+        self._pub_tip.publish(cdr.pose_stamped_bytes(
+            sec, nsec, frame, position=res.positions[-1], quaternion=quats[-1]))
         now = time.monotonic()
         if now - self._last_viz >= self._viz_period:  # display and status at viz_rate
             self._last_viz = now
+            shape = conv.shape_from_arrays(out_header, res.s, res.positions, res.rotations)
             self._pub_path.publish(conv.path_from_shape(shape))
             self._publish_markers(out_header, res)
             self._diag.update(OK, "predicting", solves=self._solves, failures=self._failures,
@@ -303,9 +355,9 @@ class ModelNode(Node):
         resp.solve_time = float(res.solve_time)
         resp.success = bool(res.converged)
         resp.message = res.message
-        if res.converged:
-            resp.shape = conv.shape_from_arrays(self._header(), res.s, res.positions,
-                                                res.rotations)
+        if res.converged:  # (Poses reused: the service thread sends before the next call)
+            conv.fill_shape(resp.shape, self._header(), res.s, res.positions, res.rotations,
+                            self._response_poses)
             resp.tip_pose = resp.shape.poses[-1]
         return resp
 
@@ -360,7 +412,7 @@ class ModelNode(Node):
 
 
 def main(args: list[str] | None = None) -> None:
-    # single-threaded executor: input callbacks only store, the solver thread streams
+    # single-threaded executor: services, parameters, diagnostics; the stream has its thread
     run_node(ModelNode, args, threads=1, name="model_node")
 
 

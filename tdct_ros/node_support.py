@@ -5,6 +5,7 @@ Kept here so each node file stays a thin adapter (parameters in, messages out).
 
 from __future__ import annotations
 
+import gc
 import signal
 import sys
 import threading
@@ -99,6 +100,11 @@ def run_node(factory: Callable[[], Node], args: list[str] | None = None, *,
     code = 0
     try:
         node = factory()
+        # Move everything alive after start-up (numba, numpy, rclpy modules and the node)
+        # out of the collector's reach: a full collection over it held the GIL for 40-50 ms
+        # (measured in the model node at a 500 Hz stream), stalling every thread.
+        gc.collect()
+        gc.freeze()
         executor = (SingleThreadedExecutor() if threads <= 1
                     else MultiThreadedExecutor(num_threads=threads))
         executor.add_node(node)

@@ -16,7 +16,7 @@ import pytest
 rclpy = pytest.importorskip("rclpy")
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus  # noqa: E402
-from geometry_msgs.msg import Point, Vector3, Wrench  # noqa: E402
+from geometry_msgs.msg import Point, PoseStamped, Vector3, Wrench  # noqa: E402
 from nav_msgs.msg import Path as PathMsg  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
@@ -142,7 +142,9 @@ def test_inverse_service_round_trip_and_unreachable(graph):
 def test_stream_publishes_shape_path_markers_and_diagnostics(graph):
     node, client, spinner = graph
     shapes, paths, markers, diags = Collector(), Collector(), Collector(), Collector()
+    tips = Collector()
     client.create_subscription(RobotShape, "/tdct/shape/predicted", shapes, 10)
+    client.create_subscription(PoseStamped, "/tdct/shape/predicted_tip", tips, 10)
     client.create_subscription(PathMsg, "/tdct/shape/predicted_path", paths, 10)
     client.create_subscription(MarkerArray, "/tdct/shape/markers", markers, 10)
     client.create_subscription(DiagnosticArray, "/diagnostics", diags, 10)
@@ -180,6 +182,19 @@ def test_stream_publishes_shape_path_markers_and_diagnostics(graph):
         t.join()
     assert len(markers.messages[-1].markers) == 2  # tube + compliance ellipsoid
     assert len(paths.messages[-1].poses) == len(expected.s)
+    # the stream's hand-written CDR (tdct_ros.cdr) reads back as the model's shape
+    shape = shapes.messages[-1]
+    assert shape.header.frame_id == "tdct_base"
+    assert shape.header.stamp.sec > 0
+    np.testing.assert_allclose(shape.arc_length, expected.s, atol=1e-12)
+    s, pos = shape_arrays(shape)
+    np.testing.assert_allclose(pos, expected.positions, atol=1e-9)
+    same = [t for t in tips.wait_for(
+        lambda m: any(t.header.stamp == shape.header.stamp for t in m))
+        if t.header.stamp == shape.header.stamp]
+    tip = same[0]
+    assert tip.pose == shape.poses[-1]
+    assert tip.header.frame_id == "tdct_base"
 
 
 def test_bad_stream_input_is_rejected_without_publishing(graph):
