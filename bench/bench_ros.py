@@ -81,12 +81,13 @@ def main() -> None:
             delay = nxt - time.perf_counter()
             if delay > 0:
                 time.sleep(delay)
-        time.sleep(0.5)
         elapsed = time.perf_counter() - t_start
+        in_window = count[0] - start_count  # predictions while the inputs were arriving
+        time.sleep(0.5)
         got = count[0] - start_count
-        print(f"streaming: sent {sent / 5.0:.0f} Hz of 4-tendon actuation; node published "
-              f"{got / elapsed:.0f} predictions/s ({100 * got / sent:.0f}% of inputs; "
-              f"target >= 500 Hz)")
+        print(f"streaming: sent {sent / elapsed:.0f} Hz of 4-tendon actuation; node published "
+              f"{in_window / elapsed:.0f} predictions/s meanwhile, {100 * got / sent:.0f}% of "
+              f"inputs answered (target >= 500 Hz)")
     finally:
         ex.shutdown()
         node.destroy_node()
