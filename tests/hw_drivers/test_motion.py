@@ -31,7 +31,8 @@ def test_move_arrives_exactly_and_takes_the_trapezoid_time():
     while m.moving:
         pass
     assert m.position == 3200.0
-    assert clock.t - t0 == pytest.approx(move_time(3200.0, 20000.0, 200000.0), abs=0.02)  # 1 ms substeps lag the ideal profile
+    # (1 ms substeps lag the ideal profile by a few ms)
+    assert clock.t - t0 == pytest.approx(move_time(3200.0, 20000.0, 200000.0), abs=0.02)
 
 
 @pytest.mark.parametrize("target", [3200.0, 3201.0, 777.0, 12345.0, 50.0])
