@@ -76,4 +76,5 @@
     sim_param_overrides: ["body_youngs_modulus*=1.02", "tendon_offset+=-0.0001"]  # the simulated robot differs from the model
     sim_noise: 0.0002          # m per coordinate
     sim_rate: 50.0             # Hz
+    sim_couple_timeout: 10.0   # s, no measured shape until tendons/joint_states arrives
     insertion_joint: insertion

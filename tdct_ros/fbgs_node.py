@@ -170,6 +170,12 @@ class FbgsNode(Node):
         self._sim_shape: tuple[np.ndarray, np.ndarray] | None = None
         self.sim_solves = 0
         self.sim_failures = 0
+        # measured shapes of a simulated robot mean something only once the simulation is
+        # coupled to the rig's actuation (set at the first tendons/joint_states)
+        self._sim_coupled = threading.Event()
+        self._couple_deadline = time.monotonic() + float(p("sim_couple_timeout"))
+        if not simulate:
+            self._sim_coupled.set()
         if driver is None:
             cfg: dict[str, Any] = {
                 "host": str(p("host")), "port": int(p("port")), "rotation_rpy": rpy,
@@ -242,6 +248,11 @@ class FbgsNode(Node):
             "simulate: standard deviation of the point noise [m]", fmin=0.0, fmax=0.1))
         self.declare_parameter("sim_rate", 50.0, descriptor(
             "simulate: frames per second", fmin=0.1, fmax=1000.0, **ro))
+        self.declare_parameter("sim_couple_timeout", 10.0, descriptor(
+            "simulate: publish no measured shape until tendons/joint_states arrives, for at "
+            "most this long [s] (then stream the uncoupled robot with a warning). Under "
+            "start-up load discovery took seconds, and the straight robot was measured "
+            "while the tendons pulled", fmin=0.0, fmax=600.0, **ro))
         self.declare_parameter("insertion_joint", "insertion", descriptor(
             "simulate: JointState name of the insertion axis (a single joint is taken "
             "whatever its name)", **ro))
@@ -308,6 +319,7 @@ class FbgsNode(Node):
             return self._sim_shape
 
     def _on_tendons(self, msg: JointState) -> None:
+        self._sim_coupled.set()
         index = {n: i for i, n in enumerate(msg.name)}
         tau = self._sim_tensions.copy()
         for k in range(len(tau)):
@@ -397,6 +409,8 @@ class FbgsNode(Node):
                 self._status(ERROR, f"driver error: {exc}")
                 continue
             timeouts = 0
+            if not self._coupled():
+                continue
             self.frames += 1
             self._publish(frame)
             self._status(OK, "measuring", sample=frame.sample,
@@ -405,6 +419,18 @@ class FbgsNode(Node):
             drv.close()
         except DriverError as exc:
             self.get_logger().warn(f"close failed: {exc}")
+
+    def _coupled(self) -> bool:
+        """Whether measured shapes may be published (always, unless simulating)."""
+        if self._sim_coupled.is_set():
+            return True
+        if time.monotonic() < self._couple_deadline:
+            self._status(WARN, "simulated robot: waiting for tendons/joint_states")
+            return False
+        self.get_logger().warn("simulated robot: no tendons/joint_states within "
+                               "sim_couple_timeout; streaming the uncoupled robot")
+        self._sim_coupled.set()
+        return True
 
     def _connect(self) -> bool:
         if not self.backoff.ready():

@@ -99,7 +99,7 @@ class Probe:
 
 def make_node(context, **params) -> FbgsNode:
     overrides = {"simulate": True, "diagnostics_period": 0.1, "stale_timeout": 0.3,
-                 "reconnect_backoff": [0.05, 0.4], **params}
+                 "reconnect_backoff": [0.05, 0.4], "sim_couple_timeout": 0.0, **params}
     return FbgsNode(context=context, parameter_overrides=[
         Parameter(k, value=v) for k, v in overrides.items()])
 
@@ -163,6 +163,18 @@ def test_measured_shape_is_the_perturbed_model_within_noise_and_mm_from_the_nomi
     assert np.median(angle) < 3.0, angle
     path = probe.paths.wait_for(bool)[-1]
     assert len(path.poses) == len(GRID) and path.header.frame_id == "tdct_base"
+
+
+@pytest.mark.parametrize("rig", [{"sim_couple_timeout": 60.0}], indirect=True)
+def test_simulated_robot_is_measured_only_once_coupled_to_the_actuation(rig):
+    """Until tendons/joint_states arrives the simulated robot is not the rig's robot: no
+    measured shape, a WARN saying why; the first actuation starts the stream."""
+    node, probe = rig
+    probe.wait_status(DiagnosticStatus.WARN, "waiting for tendons/joint_states")
+    assert probe.shapes.messages == []
+    probe.actuate(node, TENSIONS, DEPTH)
+    assert len(probe.next_shapes(3)) == 3
+    probe.wait_status(DiagnosticStatus.OK, "measuring")
 
 
 def test_tangent_frames_of_an_arc_are_its_exact_tangents():
@@ -284,6 +296,8 @@ def test_console_script_publishes_and_exits_cleanly_on_sigint(ros_context, ros_e
     proc = subprocess.Popen(
         [str(VENV_BIN / "fbgs_node"), "--ros-args", "-p", "simulate:=true"],
         env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    tendons = JointState(name=[f"tendon_{i + 1}" for i in range(4)], effort=[0.0] * 4)
+    probe.node.create_timer(0.05, lambda: probe.tendons.publish(tendons))  # couples the sim
     try:
         with Spinner(ros_context, probe.node):
             msgs = probe.shapes.wait_for(lambda m: len(m) >= 3, timeout=30.0)
