@@ -85,10 +85,10 @@ class ModelNode(Node):
             "Tip-balance residual [N, moments / L] at which the stream's solves stop (the "
             "services use the library default, 1e-10). 1e-9 N moves the shape by < 1e-10 m "
             "and saves the second Newton step of most warm solves", fmin=1e-13, fmax=1e-3))
-        self.declare_parameter("input_queue_depth", 16, descriptor(
+        self.declare_parameter("input_queue_depth", 50, descriptor(
             "Actuation messages kept per input topic while a solve runs: every input gets "
             "its prediction unless more than this many arrive in one stall (the oldest drop; "
-            "16 = 32 ms at 500 Hz). 1 = always solve only the newest", imin=1, imax=1000,
+            "50 = 100 ms at 500 Hz). 1 = always solve only the newest", imin=1, imax=1000,
             read_only=True))
         self.declare_parameter("diagnostics_period", 1.0, descriptor(
             "Period of /diagnostics [s]", fmin=0.05, fmax=60.0, read_only=True))
