@@ -84,3 +84,17 @@
     stale_timeout: 1.0         # s
     reconnect_backoff: [0.1, 2.0]
     diagnostics_period: 1.0
+
+# Model node (tdct_ros/model_node.py): prediction stream and solve services.
+/tdct/model:
+  ros__parameters:
+    robot_params_file: ""      # packaged tdct_model parameters (config/tdct_paper.yaml)
+    frame_id: tdct_base
+    viz_rate: 30.0             # Hz, nav_msgs/Path and MarkerArray (shape and tip follow the input)
+    ellipsoid_scale: 0.1       # N, force whose tip displacement the ellipsoid marker shows
+    tendon_joints: [tendon_1, tendon_2, tendon_3, tendon_4]
+    insertion_joint: insertion
+    tension_noise_floor: 0.2   # N, measured tensions down to minus this count as slack
+    stream_tolerance: 1.0e-9   # N, tip-balance residual of the stream's solves
+    input_queue_depth: 50      # inputs queued per topic while a solve runs
+    diagnostics_period: 1.0

@@ -309,3 +309,20 @@ def test_an_interrupt_inside_compiled_code_counts_as_an_interrupt():
     except SystemError as exc:
         assert _caused_by_interrupt(exc)
     assert not _caused_by_interrupt(SystemError("something else"))
+
+
+@pytest.mark.parametrize("config", ["sim.yaml", "rig.yaml"])
+def test_config_section_is_the_node_s_parameters(ros_context, config):
+    """Every key of the /tdct/model section is a declared parameter and is taken as given."""
+    import yaml
+
+    path = Path(__file__).resolve().parents[2] / "config" / config
+    section = yaml.safe_load(path.read_text())["/tdct/model"]["ros__parameters"]
+    node = ModelNode(context=ros_context, parameter_overrides=[
+        rclpy.parameter.Parameter(k, value=v) for k, v in section.items()])
+    try:
+        for key, value in section.items():
+            assert node.has_parameter(key), f"{config}: {key} is not a model_node parameter"
+            assert node.get_parameter(key).value == value, key
+    finally:
+        node.destroy_node()
