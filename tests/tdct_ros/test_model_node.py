@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 
 rclpy = pytest.importorskip("rclpy")
 
@@ -187,7 +188,7 @@ def test_stream_publishes_shape_path_markers_and_diagnostics(graph):
     assert shape.header.frame_id == "tdct_base"
     assert shape.header.stamp.sec > 0
     np.testing.assert_allclose(shape.arc_length, expected.s, atol=1e-12)
-    s, pos = shape_arrays(shape)
+    _, pos = shape_arrays(shape)
     np.testing.assert_allclose(pos, expected.positions, atol=1e-9)
     same = [t for t in tips.wait_for(
         lambda m: any(t.header.stamp == shape.header.stamp for t in m))
@@ -314,8 +315,6 @@ def test_an_interrupt_inside_compiled_code_counts_as_an_interrupt():
 @pytest.mark.parametrize("config", ["sim.yaml", "rig.yaml"])
 def test_config_section_is_the_node_s_parameters(ros_context, config):
     """Every key of the /tdct/model section is a declared parameter and is taken as given."""
-    import yaml
-
     path = Path(__file__).resolve().parents[2] / "config" / config
     section = yaml.safe_load(path.read_text())["/tdct/model"]["ros__parameters"]
     node = ModelNode(context=ros_context, parameter_overrides=[
