@@ -10,7 +10,8 @@ serve their own entities outside the executor (:mod:`tdct_ros.thread_served`):
   time, so a long inverse solve never delays the stream, and the stream never delays a
   service (the numba kernels release the GIL).
 
-The executor keeps parameters, the tip-wrench input's QoS events and /diagnostics.
+The executor keeps parameters and /diagnostics (the inputs' QoS events, tip wrench included,
+are the stream thread's).
 """
 
 from __future__ import annotations
@@ -207,12 +208,13 @@ class ModelNode(Node):
 
     # ------------------------------------------------------------------ stream
     def _on_tendons(self, msg: JointState) -> None:
+        joints = self._tendon_joints  # one read: a parameter change may replace the list
         index = {n: i for i, n in enumerate(msg.name)}
-        missing = [n for n in self._tendon_joints if n not in index]
+        missing = [n for n in joints if n not in index]
         if missing or len(msg.effort) < len(msg.name):
             self._reject(f"tendons/joint_states lacks effort for {missing or 'some joints'}")
             return
-        self._tensions = np.array([msg.effort[index[n]] for n in self._tendon_joints])
+        self._tensions = np.array([msg.effort[index[n]] for n in joints])
         self._request(msg.header)
 
     def _on_insertion(self, msg: JointState) -> None:

@@ -92,71 +92,77 @@ class ThreadServedGroup(CallbackGroup):
     def spin_once(self, timeout_sec: float) -> int:
         """Wait up to ``timeout_sec`` for messages and requests, run the callback of each one
         taken (in this thread; a service's response is sent here too) and return how many
-        were taken (0 on timeout or :meth:`wake`)."""
+        were taken (0 on timeout or :meth:`wake`).
+
+        Every item taken is handled even if another one fails; the first error is raised
+        after all of them, and a request whose callback failed is answered with the failure.
+        """
+        errors = _Errors()
+        events, taken, requests = self._take(timeout_sec, errors)
+        for handler, data in events:
+            with errors:
+                _run_to_end(handler.execute(data))
+        for callback, args in taken:
+            with errors:
+                callback(*args)
+        for srv, request, header in requests:
+            try:
+                response = srv.callback(request, srv.srv_type.Response())
+            except Exception as exc:
+                errors.add(exc)
+                response = _failure(srv.srv_type.Response(), exc)
+            with errors, contextlib.suppress(InvalidHandle):  # destroyed: nobody to answer
+                srv.send_response(response, header)
+        errors.raise_first()
+        return len(taken) + len(requests)
+
+    def _take(self, timeout_sec: float, errors: _Errors) -> tuple[list, list, list]:
+        """Wait, then take what is ready: (event handler, data), (callback, args) and
+        (service, request, header) lists."""
         with self._lock:
             subs = list(self._subs)
             services = list(self._services)
             handlers = [h for sub in subs for h in sub.event_handlers]
             if self._wait_set is None:
-                events = sum(h.get_num_entities().num_events for h in handlers)
-                self._wait_set = _rclpy.WaitSet(len(subs), 1, 0, 0, len(services), events,
+                n_events = sum(h.get_num_entities().num_events for h in handlers)
+                self._wait_set = _rclpy.WaitSet(len(subs), 1, 0, 0, len(services), n_events,
                                                 self._context.handle)
             wait_set = self._wait_set
         with contextlib.ExitStack() as held:  # keep the handles alive while waited on
             held.enter_context(self._context.handle)
-            live, live_handlers = [], []
-            for sub in subs:
-                try:
-                    held.enter_context(sub.handle)
-                    live.append(sub)
-                except InvalidHandle:  # destroyed meanwhile: skip it
-                    continue
-            for handler in handlers:
-                try:
-                    held.enter_context(handler)
-                    live_handlers.append(handler)
-                except InvalidHandle:
-                    continue
-            live_services = []
-            for srv in services:
-                try:
-                    held.enter_context(srv.handle)
-                    live_services.append(srv)
-                except InvalidHandle:
-                    continue
+            subs = _hold(held, subs, lambda e: e.handle)
+            handlers = _hold(held, handlers, lambda e: e)
+            services = _hold(held, services, lambda e: e.handle)
             wait_set.clear_entities()
-            for sub in live:
+            for sub in subs:
                 wait_set.add_subscription(sub.handle)
-            for srv in live_services:
+            for srv in services:
                 wait_set.add_service(srv.handle)
-            for handler in live_handlers:
+            for handler in handlers:
                 handler.add_to_wait_set(wait_set)
             wait_set.add_guard_condition(self._guard)
             wait_set.wait(int(timeout_sec * 1e9))
             ready = set(wait_set.get_ready_entities("subscription"))
             taken = []
-            for sub in live:
-                if sub.handle.pointer in ready:
+            for sub in (s for s in subs if s.handle.pointer in ready):
+                with errors:
                     msg_info = sub.handle.take_message(sub.msg_type, sub.raw)
-                    if msg_info is not None:
-                        taken.append((sub.callback, msg_info[0]))
-            events = [(h, h.take_data()) for h in live_handlers if h.is_ready(wait_set)]
+                    if msg_info is not None:  # the arguments rclpy's executor passes
+                        only = sub._callback_type is Subscription.CallbackType.MessageOnly
+                        taken.append((sub.callback, (msg_info[0],) if only else msg_info))
+            events = []
+            for handler in handlers:
+                with errors:
+                    if handler.is_ready(wait_set):
+                        events.append((handler, handler.take_data()))
             ready = set(wait_set.get_ready_entities("service"))
             requests = []
-            for srv in live_services:
-                if srv.handle.pointer in ready:
+            for srv in (s for s in services if s.handle.pointer in ready):
+                with errors:
                     request, header = srv.handle.service_take_request(srv.srv_type.Request)
                     if header is not None:
                         requests.append((srv, request, header))
-        for handler, data in events:
-            _run_to_end(handler.execute(data))
-        for callback, msg in taken:
-            callback(msg)
-        for srv, request, header in requests:
-            response = srv.callback(request, srv.srv_type.Response())
-            with contextlib.suppress(InvalidHandle):  # destroyed meanwhile: nobody to answer
-                srv.send_response(response, header)
-        return len(taken) + len(requests)
+        return events, taken, requests
 
     def wake(self) -> None:
         """Make a :meth:`spin_once` in progress return now."""
@@ -172,8 +178,55 @@ class ThreadServedGroup(CallbackGroup):
         self._guard.destroy_when_not_in_use()
 
 
+def _hold(held: contextlib.ExitStack, entities: list, handle) -> list:
+    """The entities whose handle could be held for the wait (destroyed ones are skipped)."""
+    live = []
+    for entity in entities:
+        try:
+            held.enter_context(handle(entity))
+        except InvalidHandle:
+            continue
+        live.append(entity)
+    return live
+
+
+class _Errors:
+    """Context manager that keeps the first exception of a block and carries on."""
+
+    def __init__(self) -> None:
+        self.first: BaseException | None = None
+
+    def add(self, exc: BaseException) -> None:
+        if self.first is None:
+            self.first = exc
+
+    def __enter__(self) -> _Errors:
+        return self
+
+    def __exit__(self, _t, exc, _tb) -> bool:
+        if isinstance(exc, Exception):
+            self.add(exc)
+            return True
+        return False
+
+    def raise_first(self) -> None:
+        if self.first is not None:
+            raise self.first
+
+
+def _failure(response, exc: Exception):
+    """The response a failed callback sends: ``success = False`` and the error as the
+    message where the type has them (every tdct service does), else the default response."""
+    if hasattr(response, "success"):
+        response.success = False
+    if hasattr(response, "message"):
+        response.message = f"internal error: {exc!r}"
+    return response
+
+
 def _run_to_end(coroutine) -> None:
-    """Run an event handler's ``execute`` coroutine (a plain callback inside: one step)."""
+    """Run an event handler's ``execute`` coroutine. Its callback is called synchronously
+    (a coroutine callback would be cut off at its first await: none is used here)."""
     try:
         coroutine.send(None)
     except StopIteration:

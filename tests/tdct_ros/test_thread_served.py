@@ -12,6 +12,7 @@ from rclpy.event_handler import SubscriptionEventCallbacks  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
 from std_msgs.msg import Float64  # noqa: E402
+from std_srvs.srv import Trigger  # noqa: E402
 
 from tdct_ros.thread_served import ThreadServedGroup  # noqa: E402
 
@@ -25,12 +26,16 @@ class Worker:
         self.group = group
         self.stop = False
         self.taken = 0
+        self.errors: list[Exception] = []
         self.thread = threading.Thread(target=self._run, daemon=True)
         self.thread.start()
 
     def _run(self) -> None:
         while not self.stop:
-            self.taken += self.group.spin_once(5.0)
+            try:
+                self.taken += self.group.spin_once(5.0)
+            except Exception as exc:
+                self.errors.append(exc)
 
     def close(self) -> None:
         self.stop = True
@@ -102,3 +107,50 @@ def test_qos_events_of_the_subscriptions_reach_the_worker(node, ros_context):
         group.destroy()
     assert events[0].total_count >= 1
     assert threads == {worker.thread.ident}
+
+
+def test_a_failing_callback_answers_its_request_with_the_failure_and_loses_nothing(
+        node, ros_context):
+    """A raising service callback: its client gets success=false with the error, the other
+    requests and messages taken with it are still handled, the worker sees the exception."""
+    group = ThreadServedGroup(ros_context)
+
+    def broken(_req, _resp):
+        raise RuntimeError("boom")
+
+    def fine(_req, resp):
+        resp.success, resp.message = True, "fine"
+        return resp
+
+    got = []
+    group.serve(node, Trigger, "broken", broken)
+    group.serve(node, Trigger, "fine", fine)
+    group.subscribe(node, Float64, "z", lambda m: got.append(m.data), QoSProfile(depth=10))
+    client = Node("served_client", context=ros_context)
+    spinner = Spinner(ros_context, client)
+    worker = Worker(group)
+    try:
+        pub = client.create_publisher(Float64, "z", QoSProfile(depth=10))
+        clients = [client.create_client(Trigger, n) for n in ("broken", "fine", "broken")]
+        for c in clients:
+            assert c.wait_for_service(timeout_sec=10)
+        while pub.get_subscription_count() == 0:
+            threading.Event().wait(0.01)
+        pub.publish(Float64(data=1.0))
+        futures = [c.call_async(Trigger.Request()) for c in clients]
+        pub.publish(Float64(data=2.0))
+        done = threading.Event()
+        for f in futures:
+            f.add_done_callback(lambda _f: done.set() if all(x.done() for x in futures)
+                                else None)
+        assert done.wait(10), "a request was never answered"
+    finally:
+        worker.close()
+        spinner.close()
+        client.destroy_node()
+        group.destroy()
+    answers = [f.result() for f in futures]
+    assert [a.success for a in answers] == [False, True, False]
+    assert "boom" in answers[0].message and answers[1].message == "fine"
+    assert got == [1.0, 2.0]
+    assert worker.errors and all(isinstance(e, RuntimeError) for e in worker.errors)
