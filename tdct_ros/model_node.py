@@ -117,6 +117,12 @@ class ModelNode(Node):
         self._tip_moment = np.zeros(3)
         self._last: ForwardResult | None = None
         self._last_viz = 0.0
+        # stream figures for /diagnostics: rate and worst input-to-output latency per window
+        self._window_start = time.monotonic()
+        self._window_count = 0
+        self._window_latency = -math.inf
+        self._stream_rate = 0.0
+        self._max_latency = math.nan
         self._stats_lock = threading.Lock()
         self._solves = 0
         self._failures = 0
@@ -309,8 +315,13 @@ class ModelNode(Node):
             return  # never publish a wrong shape
         self._last = res
         out_header = Header(stamp=header.stamp, frame_id=self._frame)
+        clock_now = self.get_clock().now()
         if out_header.stamp.sec == 0 and out_header.stamp.nanosec == 0:
-            out_header.stamp = self.get_clock().now().to_msg()
+            out_header.stamp = clock_now.to_msg()
+        else:  # input stamp -> prediction out: what a consumer of the stream waits
+            latency = (clock_now.nanoseconds - out_header.stamp.sec * 1_000_000_000
+                       - out_header.stamp.nanosec) * 1e-9
+            self._window_latency = max(self._window_latency, latency)
         # the stream's two messages go out as CDR written from the arrays (see cdr.py)
         quats = conv.quaternions(res.rotations)
         sec, nsec, frame = out_header.stamp.sec, out_header.stamp.nanosec, out_header.frame_id
@@ -319,6 +330,13 @@ class ModelNode(Node):
         self._pub_tip.publish(cdr.pose_stamped_bytes(
             sec, nsec, frame, position=res.positions[-1], quaternion=quats[-1]))
         now = time.monotonic()
+        self._window_count += 1
+        if now - self._window_start >= 1.0:  # stream figures over ~1 s windows
+            self._stream_rate = self._window_count / (now - self._window_start)
+            # (nan: the inputs carried no stamps)
+            self._max_latency = (self._window_latency if self._window_latency > -math.inf
+                                 else math.nan)
+            self._window_start, self._window_count, self._window_latency = now, 0, -math.inf
         if now - self._last_viz >= self._viz_period:  # display and status at viz_rate
             self._last_viz = now
             shape = conv.shape_from_arrays(out_header, res.s, res.positions, res.rotations)
@@ -327,7 +345,9 @@ class ModelNode(Node):
             self._diag.update(OK, "predicting", solves=self._solves, failures=self._failures,
                               rejected=self._rejected, solve_time=res.solve_time,
                               residual=res.residual, iterations=res.iterations,
-                              depth=res.depth, tensions=res.tensions.round(4).tolist())
+                              depth=res.depth, tensions=res.tensions.round(4).tolist(),
+                              predictions_per_s=round(self._stream_rate, 1),
+                              max_latency=self._max_latency)
 
     def _publish_markers(self, header: Header, res: ForwardResult) -> None:
         markers = [conv.tube_marker(header, res.positions, self.params.body_diameter)]

@@ -325,3 +325,35 @@ def test_config_section_is_the_node_s_parameters(ros_context, config):
             assert node.get_parameter(key).value == value, key
     finally:
         node.destroy_node()
+
+
+def test_diagnostics_report_the_stream_rate_and_latency(graph):
+    """Stamped actuation at 100 Hz: /diagnostics carries predictions_per_s near 100 and the
+    worst input-stamp-to-publish latency of the last window (finite, non-negative)."""
+    node, client, _ = graph
+    diags = Collector()
+    client.create_subscription(DiagnosticArray, "/diagnostics", diags, 50)
+    pub = client.create_publisher(Actuation, "/tdct/actuation", 10)
+
+    def tick():
+        msg = Actuation(tendon_tensions=[3.0, 0.0, 0.5, 0.0], insertion_depth=0.04)
+        msg.header.stamp = client.get_clock().now().to_msg()
+        pub.publish(msg)
+
+    timer = client.create_timer(0.01, tick)
+
+    def values(msgs):
+        for a in reversed(msgs):
+            for s in a.status:
+                if s.name == "tdct/model":
+                    v = {kv.key: kv.value for kv in s.values}
+                    if "predictions_per_s" in v and float(v["predictions_per_s"]) > 30:
+                        return v
+        return None
+
+    try:
+        v = values(diags.wait_for(values, timeout=30.0))
+    finally:
+        client.destroy_timer(timer)
+    assert 30 < float(v["predictions_per_s"]) < 200
+    assert 0.0 <= float(v["max_latency"]) < 1.0
