@@ -330,7 +330,7 @@ def test_config_section_is_the_node_s_parameters(ros_context, config):
 def test_diagnostics_report_the_stream_rate_and_latency(graph):
     """Stamped actuation at 100 Hz: /diagnostics carries predictions_per_s near 100 and the
     worst input-stamp-to-publish latency of the last window (finite, non-negative)."""
-    node, client, _ = graph
+    _, client, _ = graph
     diags = Collector()
     client.create_subscription(DiagnosticArray, "/diagnostics", diags, 50)
     pub = client.create_publisher(Actuation, "/tdct/actuation", 10)
