@@ -22,11 +22,11 @@ from tdct_model.rotations import quaternions_xyzw
 __all__ = [
     "diagnostic_status",
     "ellipsoid_marker",
+    "fill_shape",
     "path_from_shape",
     "pose_from_matrix",
     "poses_from_arrays",
     "shape_arrays",
-    "fill_shape",
     "shape_from_arrays",
     "tube_marker",
     "wrench_to_arrays",
@@ -49,15 +49,18 @@ def poses_from_arrays(positions: np.ndarray, rotations: np.ndarray | None) -> li
     pos = np.asarray(positions, dtype=float).reshape(-1, 3)
     quats = quaternions(rotations) if rotations is not None else np.tile([0, 0, 0, 1.0],
                                                                        (len(pos), 1))
-    out = []
-    for (px, py, pz), (qx, qy, qz, qw) in zip(pos.tolist(), quats.tolist(), strict=True):
-        pose = Pose()  # fill the default sub-messages in place: half the object churn
+    return _write_poses([Pose() for _ in range(len(pos))], pos, quats)
+
+
+def _write_poses(poses: list[Pose], pos: np.ndarray, quats: np.ndarray) -> list[Pose]:
+    """Overwrite the Poses' sub-messages in place (half the object churn of new ones)."""
+    for pose, (px, py, pz), (qx, qy, qz, qw) in zip(poses, pos.tolist(), quats.tolist(),
+                                                    strict=True):
         p = pose.position
         p.x, p.y, p.z = px, py, pz
         o = pose.orientation
         o.x, o.y, o.z, o.w = qx, qy, qz, qw
-        out.append(pose)
-    return out
+    return poses
 
 
 def shape_from_arrays(header: Header, s: np.ndarray, positions: np.ndarray,
@@ -70,7 +73,7 @@ def shape_from_arrays(header: Header, s: np.ndarray, positions: np.ndarray,
 
 
 def fill_shape(msg: RobotShape, header: Header, s: np.ndarray, positions: np.ndarray,
-               rotations: np.ndarray, pool: list[Pose]) -> RobotShape:
+               rotations: np.ndarray, *, pool: list[Pose]) -> RobotShape:
     """Fill ``msg`` with Pose objects taken from ``pool`` (grown as needed) and overwritten.
 
     Creating 51 Poses costs ~0.2 ms per message; a thread that builds one message at a time
@@ -80,17 +83,9 @@ def fill_shape(msg: RobotShape, header: Header, s: np.ndarray, positions: np.nda
     pos = np.asarray(positions, dtype=float).reshape(-1, 3)
     while len(pool) < len(pos):
         pool.append(Pose())
-    quats = quaternions(rotations)
-    poses = pool[:len(pos)]
-    for pose, (px, py, pz), (qx, qy, qz, qw) in zip(poses, pos.tolist(), quats.tolist(),
-                                                    strict=True):
-        p = pose.position
-        p.x, p.y, p.z = px, py, pz
-        o = pose.orientation
-        o.x, o.y, o.z, o.w = qx, qy, qz, qw
     msg.header = header
     msg.arc_length = np.asarray(s, dtype=float).tolist()
-    msg.poses = poses
+    msg.poses = _write_poses(pool[:len(pos)], pos, quaternions(rotations))
     return msg
 
 

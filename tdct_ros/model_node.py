@@ -177,14 +177,8 @@ class ModelNode(Node):
         for later, a full collection over them took 15-50 ms mid-stream)."""
         res = self.model.solve(np.zeros(self.params.n_tendons), 0.5 * self.params.length)
         header = Header(frame_id=self._frame)
-        quats = conv.quaternions(res.rotations)
-        cdr.robot_shape_bytes(0, 0, self._frame, s=res.s, positions=res.positions,
-                              quaternions=quats)
-        conv.path_from_shape(conv.shape_from_arrays(header, res.s, res.positions,
-                                                    res.rotations))
-        semi, axes = ellipsoid(self.model.compliance_matrix(res))
-        conv.marker_array([conv.tube_marker(header, res.positions, self.params.body_diameter),
-                           conv.ellipsoid_marker(header, res.tip_position, semi, axes)])
+        self._stream_messages(header, res)
+        self._viz_messages(header, res)
 
     # ------------------------------------------------------------------ parameters
     def _on_set_parameters(self, changes) -> SetParametersResult:
@@ -322,13 +316,9 @@ class ModelNode(Node):
             latency = (clock_now.nanoseconds - out_header.stamp.sec * 1_000_000_000
                        - out_header.stamp.nanosec) * 1e-9
             self._window_latency = max(self._window_latency, latency)
-        # the stream's two messages go out as CDR written from the arrays (see cdr.py)
-        quats = conv.quaternions(res.rotations)
-        sec, nsec, frame = out_header.stamp.sec, out_header.stamp.nanosec, out_header.frame_id
-        self._pub_shape.publish(cdr.robot_shape_bytes(
-            sec, nsec, frame, s=res.s, positions=res.positions, quaternions=quats))
-        self._pub_tip.publish(cdr.pose_stamped_bytes(
-            sec, nsec, frame, position=res.positions[-1], quaternion=quats[-1]))
+        shape, tip = self._stream_messages(out_header, res)
+        self._pub_shape.publish(shape)
+        self._pub_tip.publish(tip)
         now = time.monotonic()
         self._window_count += 1
         if now - self._window_start >= 1.0:  # stream figures over ~1 s windows
@@ -339,9 +329,9 @@ class ModelNode(Node):
             self._window_start, self._window_count, self._window_latency = now, 0, -math.inf
         if now - self._last_viz >= self._viz_period:  # display and status at viz_rate
             self._last_viz = now
-            shape = conv.shape_from_arrays(out_header, res.s, res.positions, res.rotations)
-            self._pub_path.publish(conv.path_from_shape(shape))
-            self._publish_markers(out_header, res)
+            path, markers = self._viz_messages(out_header, res)
+            self._pub_path.publish(path)
+            self._pub_markers.publish(markers)
             self._diag.update(OK, "predicting", solves=self._solves, failures=self._failures,
                               rejected=self._rejected, solve_time=res.solve_time,
                               residual=res.residual, iterations=res.iterations,
@@ -349,7 +339,19 @@ class ModelNode(Node):
                               predictions_per_s=round(self._stream_rate, 1),
                               max_latency=self._max_latency)
 
-    def _publish_markers(self, header: Header, res: ForwardResult) -> None:
+    @staticmethod
+    def _stream_messages(header: Header, res: ForwardResult) -> tuple[bytes, bytes]:
+        """shape/predicted and shape/predicted_tip as CDR written from the arrays (cdr.py)."""
+        quats = conv.quaternions(res.rotations)
+        sec, nsec, frame = header.stamp.sec, header.stamp.nanosec, header.frame_id
+        return (cdr.robot_shape_bytes(sec, nsec, frame, s=res.s, positions=res.positions,
+                                      quaternions=quats),
+                cdr.pose_stamped_bytes(sec, nsec, frame, position=res.positions[-1],
+                                       quaternion=quats[-1]))
+
+    def _viz_messages(self, header: Header, res: ForwardResult) -> tuple[PathMsg, MarkerArray]:
+        """The display messages: nav_msgs/Path and the tube + compliance ellipsoid markers."""
+        shape = conv.shape_from_arrays(header, res.s, res.positions, res.rotations)
         markers = [conv.tube_marker(header, res.positions, self.params.body_diameter)]
         try:
             semi, axes = ellipsoid(self.model.compliance_matrix(res))
@@ -357,7 +359,7 @@ class ModelNode(Node):
                                                  scale=self._ellipsoid_scale))
         except (ValueError, np.linalg.LinAlgError):
             pass
-        self._pub_markers.publish(conv.marker_array(markers))
+        return conv.path_from_shape(shape), conv.marker_array(markers)
 
     # ------------------------------------------------------------------ services
     def _header(self) -> Header:
@@ -379,7 +381,7 @@ class ModelNode(Node):
         resp.message = res.message
         if res.converged:  # (Poses reused: the service thread sends before the next call)
             conv.fill_shape(resp.shape, self._header(), res.s, res.positions, res.rotations,
-                            self._response_poses)
+                            pool=self._response_poses)
             resp.tip_pose = resp.shape.poses[-1]
         return resp
 
