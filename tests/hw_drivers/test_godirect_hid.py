@@ -6,7 +6,6 @@ import contextlib
 import math
 import struct
 import sys
-import time
 import types
 
 import numpy as np
@@ -233,19 +232,19 @@ def test_sign_inverts(sim: GdxSimulator) -> None:
 
 
 @pytest.mark.parametrize("period", [0.002, 0.01])
-def test_period_honoured_by_sample_count(
+def test_every_sample_arrives_at_the_set_period(
     sim: GdxSimulator, drv: GdxForceSensor, period: float
 ) -> None:
+    """Each simulated sample carries its own device time as its force, so consecutive
+    readings differ by exactly the period: the device runs at the period the driver set,
+    and no sample is lost, repeated or reordered, however the host schedules the reader
+    (a wall-clock sample count failed under a VM stall)."""
+    sim.force_source = lambda t: t
     drv.start(period)
     assert sim.period == pytest.approx(period)
-    drv.read()
-    n, t0 = 0, time.monotonic()
-    while time.monotonic() - t0 < 0.3:
-        drv.read()
-        n += 1
-    window = time.monotonic() - t0
-    per_packet = max(1, round(0.01 / period))
-    assert abs(n - window / period) <= 0.15 * window / period + 2 * per_packet
+    forces = np.array([drv.read().force for _ in range(150)])
+    # float32 on the wire: ~1e-7 s at t < 2 s
+    np.testing.assert_allclose(np.abs(np.diff(forces)), period, atol=1e-6)
 
 
 def test_period_outside_range_refused(drv: GdxForceSensor) -> None:
