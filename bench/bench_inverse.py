@@ -129,6 +129,13 @@ def main() -> int:
         inv.solve(tgt, mode="free", warm=False)
         ts.append(time.perf_counter() - t)
     _line("unreachable free", ts)
+    ts = []
+    beyond = model.solve([12.0, 0.0, 0.0, 0.0], 0.0).tip_position  # needs 12 N > tau_max
+    for _ in range(3):
+        t = time.perf_counter()
+        inv.solve(beyond, mode="free", warm=False)
+        ts.append(time.perf_counter() - t)
+    _line("needs > tau_max, free", ts)
     return 0
 
 

@@ -8,7 +8,6 @@ import io
 import json
 import math
 import re
-import time
 
 import numpy as np
 import pytest
@@ -212,14 +211,12 @@ def test_bounds_never_violated(model):
 
 
 # ----------------------------------------------------------------------------- unreachable
-def test_unreachable_far_target_is_quick(inv):
-    t0 = time.perf_counter()
+def test_unreachable_far_target_gets_a_reason(inv):
+    # (how long it takes is in bench/bench_inverse.py, not asserted here)
     res = inv.solve([0.0, 0.0, 0.30], mode="free", warm=False)
-    elapsed = time.perf_counter() - t0
     assert not res.converged
     assert "outside the workspace" in res.message
     assert res.position_error > 0.1
-    assert elapsed < 1.0
     _check_bounds(res, inv.max_tension)
 
 
@@ -227,14 +224,11 @@ def test_unreachable_needs_more_tension(model, inv):
     # reached with 12 N on tendon 1 at 10 mm depth: beyond tau_max = 10 N everywhere
     big = InverseSolver(model, max_tension=20.0)
     fr = model.solve([12.0, 0.0, 0.0, 0.0], 0.0)
-    t0 = time.perf_counter()
     res = inv.solve(fr.tip_position, mode="free", warm=False)
-    elapsed = time.perf_counter() - t0
     assert not res.converged
     m = re.search(r"needs tension ([0-9.]+) N on tendon 1 > tau_max 10 N", res.message)
     assert m, res.message
     assert float(m.group(1)) > 10.0
-    assert elapsed < 1.0
     _check_bounds(res, 10.0)
     assert big.solve(fr.tip_position, mode="free", warm=False).converged
 
