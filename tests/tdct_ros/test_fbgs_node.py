@@ -74,6 +74,13 @@ class Probe:
         start = len(self.shapes.messages)
         return self.shapes.wait_for(lambda m: len(m) >= start + count)[start:start + count]
 
+    def shapes_after(self, stamp_ns: int, count: int) -> list[RobotShape]:
+        """The first ``count`` shapes stamped after ``stamp_ns`` (node clock)."""
+        def later(msgs: list) -> list:
+            return [m for m in msgs
+                    if m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec > stamp_ns]
+        return later(self.shapes.wait_for(lambda m: len(later(m)) >= count))[:count]
+
     def actuate(self, node: FbgsNode, tensions, depth: float) -> None:
         """Publish the actuation (as the axis drivers would, repeatedly) until the simulated
         rig has taken it."""
@@ -126,8 +133,10 @@ MOUNT = {"arc_offset": 0.05, "rotation_rpy": [0.1, -0.2, 1.0], "translation": [0
 def test_measured_shape_is_the_perturbed_model_within_noise_and_mm_from_the_nominal(rig):
     node, probe = rig
     probe.actuate(node, TENSIONS, DEPTH)
-    probe.next_shapes(5)  # frames in flight before the actuation reached the simulator
-    shapes = probe.next_shapes(10)
+    # frames measured once the simulator has the actuation (its solve takes ~1 ms; 50 ms
+    # margin), whatever is still in flight in the probe's queue under load
+    taken = node.get_clock().now().nanoseconds + 50_000_000
+    shapes = probe.shapes_after(taken, 10)
     for msg in shapes:
         assert msg.header.frame_id == "tdct_base"
         assert np.allclose(msg.arc_length, GRID)
