@@ -127,7 +127,6 @@ class ModelNode(Node):
         self._solves = 0
         self._failures = 0
         self._rejected = 0
-        self._solve_time = math.nan
         if len(self._tendon_joints) != nt:
             msg = (f"tendon_joints lists {len(self._tendon_joints)} names but the robot has "
                    f"{nt} tendons")
@@ -240,8 +239,8 @@ class ModelNode(Node):
         self._pending = header
 
     def _solver_loop(self) -> None:
-        """The stream: take the newest inputs, solve, publish; all in this one thread, so a
-        solve never holds an executor thread and stale inputs coalesce."""
+        """The stream: take the queued inputs (at most one per topic), solve, publish; all in
+        this one thread, so a solve never holds an executor thread."""
         while not self._stopping:
             try:
                 self._stream_group.spin_once(0.2)
@@ -299,7 +298,6 @@ class ModelNode(Node):
             return
         with self._stats_lock:
             self._solves += 1
-            self._solve_time = res.solve_time
         if not res.converged:
             with self._stats_lock:
                 self._failures += 1
