@@ -17,6 +17,8 @@ from tdct_model.tip_control import (
     TipGoal,
     TipServo,
     Unreachable,
+    Watchdog,
+    angle_between,
     measure_tip,
     slew,
 )
@@ -69,8 +71,14 @@ def test_tip_estimate_noise_is_averaged_not_biased(model, truth):
 def test_bad_shape_and_bad_goal_are_named():
     with pytest.raises(ValueError, match="NaN"):
         measure_tip(GRID, np.full((GRID.size, 3), np.nan))
-    with pytest.raises(ValueError, match="position, a target angle"):
+    with pytest.raises(ValueError, match="position, a target orientation"):
         TipGoal()
+    with pytest.raises(ValueError, match="not both"):
+        TipGoal(angle=0.1, direction=[0.0, 0.0, 1.0])
+    with pytest.raises(ValueError, match="nonzero"):
+        TipGoal(direction=[0.0, 0.0, 0.0])
+    with pytest.raises(ValueError, match="direction must be 3 finite"):
+        TipGoal(direction=[0.0, math.nan, 1.0])
     with pytest.raises(ValueError, match="angle must be finite"):
         TipGoal(angle=math.nan)
     with pytest.raises(ValueError, match="mode must be one of"):
@@ -153,3 +161,88 @@ def test_closed_loop_position_target_with_free_insertion(model, truth):
     reached = truth.solve(servo.command.tensions, servo.command.depth).tip_position
     assert np.linalg.norm(reached - target) < 1e-3
     assert servo.command.tensions.max() <= law.limits.max_tension
+
+
+def direction(azimuth_deg: float, tilt_deg: float) -> np.ndarray:
+    """Unit tangent ``tilt`` off the robot's axis (+z), toward ``azimuth`` from +y to +x."""
+    a, b = math.radians(azimuth_deg), math.radians(tilt_deg)
+    return np.array([math.sin(b) * math.sin(a), math.sin(b) * math.cos(a), math.cos(b)])
+
+
+def test_a_direction_in_the_z_y_plane_is_the_tip_angle(model):
+    law = TipControlLaw(model, ControlLimits())
+    start = Inputs(np.zeros(4), 0.03)
+    by_angle = law.feed_forward(TipGoal(angle=math.radians(30), mode="fixed", depth=0.03), start)
+    by_dir = law.feed_forward(TipGoal(direction=direction(0, 30) * 3.0, mode="fixed",
+                                      depth=0.03), start)  # not unit: normalised
+    assert np.allclose(by_dir.tensions, by_angle.tensions, atol=1e-6)
+
+
+def test_a_direction_out_of_the_plane_holds_up_against_gravity(model, model_no_gravity):
+    """Pointing the tip along +x-ish: the pull is in the x-z plane only without gravity; with
+    it (g along -y) tendon 1 must also lift the robot. Judged by the model's own tangent."""
+    law = TipControlLaw(model, ControlLimits())
+    want = direction(90, 20)
+    u = law.feed_forward(TipGoal(direction=want, mode="fixed", depth=0.0), Inputs(np.zeros(4), 0))
+    fr = model.solve(u.tensions, u.depth)
+    assert angle_between(fr.tip_direction, want) < 1e-5
+    assert u.tensions[0] > 0.5  # tendon 1 (+y) lifts against gravity
+    u0 = TipControlLaw(model_no_gravity, ControlLimits()).feed_forward(
+        TipGoal(direction=want, mode="fixed", depth=0.0), Inputs(np.zeros(4), 0))
+    assert u0.tensions[0] == pytest.approx(0.0, abs=1e-6)
+    assert u0.tensions[2] == pytest.approx(0.0, abs=1e-6)
+
+
+@pytest.mark.parametrize("mode", ["free", "stiffest", "least-tension"])
+def test_direction_goals_use_the_insertion_redundancy(model, mode):
+    law = TipControlLaw(model, ControlLimits())
+    want = direction(35, 25)
+    u = law.feed_forward(TipGoal(direction=want, mode=mode), Inputs(np.zeros(4), 0.1))
+    assert angle_between(model.solve(u.tensions, u.depth).tip_direction, want) < 1e-5
+    assert 0.0 <= u.depth <= law.limits.max_depth
+    assert u.tensions.min() >= 0 and u.tensions.max() <= law.limits.max_tension
+
+
+def test_unreachable_direction_is_refused_with_a_reason(model):
+    law = TipControlLaw(model, ControlLimits())
+    with pytest.raises(Unreachable, match=r"80\.00 deg off the axis needs more than tau_max"):
+        law.feed_forward(TipGoal(direction=direction(30, 80), mode="fixed", depth=0.1),
+                         Inputs(np.zeros(4), 0.1))
+
+
+@pytest.mark.parametrize("feedback", ["jacobian", "resolve"])
+def test_closed_loop_reaches_directions_the_model_alone_misses(model, truth, feedback):
+    law = TipControlLaw(model, ControlLimits(), feedback=feedback)
+    rng = np.random.default_rng(11)
+    open_err, closed_err = [], []
+    for az, tilt, d in [(45, 30, 0.03), (135, 20, 0.0), (-60, 15, 0.09)]:
+        want = direction(az, tilt)
+        goal = TipGoal(direction=want, mode="fixed", depth=d)
+        servo = run_loop(law, truth, goal, Inputs(np.zeros(4), d), rng)
+        assert servo.settled, servo.failed
+        ff = servo.feedforward
+        open_err.append(angle_between(truth.solve(ff.tensions, ff.depth).tip_direction, want))
+        closed_err.append(angle_between(
+            truth.solve(servo.command.tensions, servo.command.depth).tip_direction, want))
+    assert min(open_err) > math.radians(1.0)
+    assert max(closed_err) < math.radians(0.4)
+
+
+def test_watchdog_names_the_input_that_went_quiet():
+    dog = Watchdog({"shape": 0.3, "tendons": 0.5})
+    assert [n for n, _, _ in dog.expired(0.0)] == ["shape", "tendons"]  # never received
+    period, t = 0.02, 0.0
+    while t < 1.0:  # both streams at 50 Hz
+        dog.feed("shape", t)
+        dog.feed("tendons", t)
+        assert dog.expired(t + period) == []
+        t += period
+    last = t - period
+    ticks = [last + k * period for k in range(1, 40)]
+    first = next(k for k in ticks if dog.expired(k))  # the streams stopped after ``last``
+    assert first - last == pytest.approx(0.3 + period, abs=period)  # within one tick
+    assert dog.expired(first)[0][0] == "shape"
+    with pytest.raises(ValueError, match="timeout of shape"):
+        Watchdog({"shape": 0.0})
+    with pytest.raises(KeyError, match="unknown input"):
+        dog.feed("imu", 0.0)
