@@ -149,7 +149,7 @@
     position_tolerance: 0.0005 # m, default success tolerance
     angle_tolerance: 0.0026    # rad (0.15 deg), default success tolerance
     goal_timeout: 60.0         # s
-    stale_timeout: 1.0         # s, shape older than this stops the controller (this shared VM: gaps to 0.9 s)
-    state_timeout: 1.0         # s, joint states older than this are a driver fault
+    stale_timeout: 0.3         # s, shape older than this stops the controller (FBGS at 50 Hz; longest gap in a quiet main job: 38 ms)
+    state_timeout: 0.4         # s, joint states older than this are a driver fault (startup under load: gaps to 0.29 s)
     stream_insertion_mode: free
     diagnostics_period: 1.0

@@ -3,8 +3,10 @@
 Node ``tip_controller`` (namespace /tdct), a thin adapter over
 :mod:`tdct_model.tip_control` (the control law, no ROS):
 
-* action ``tip_controller/move_tip`` (tdct_msgs/action/MoveTip): a bad goal (NaN, no target,
-  unknown mode, depth outside the limits) is rejected at goal time; an unreachable target is
+* action ``tip_controller/move_tip`` (tdct_msgs/action/MoveTip): a target tip position
+  and/or an orientation (theta_tip, or a tip direction in any bending plane); a bad goal
+  (NaN, no target, an angle and a direction together, a zero direction, unknown mode, depth
+  outside the limits) is rejected at goal time; an unreachable target is
   aborted at once with the inverse's reason and nothing is commanded; otherwise the
   feed-forward is slewed in, then measure-and-correct cycles run until the measured tip is
   within tolerance (success; no more setpoints are sent, the drivers hold the last ones);
@@ -21,9 +23,10 @@ Node ``tip_controller`` (namespace /tdct), a thin adapter over
   measured shape is older than ``stale_timeout``, a driver reports a fault (a NaN tension or
   position in its joint states, joint states older than ``state_timeout``, or an ERROR on
   /diagnostics), or the target turns out to need inputs beyond the limits. The reaction
-  time is the timeout plus one control period; on the shared VM of the simulated rig the
-  streams pause up to ~0.9 s under load, so config/sim.yaml uses longer timeouts than
-  config/rig.yaml.
+  time is the timeout plus one control period (:class:`tdct_model.tip_control.Watchdog`;
+  0.3 s + 20 ms in config/sim.yaml and config/rig.yaml). Receipts are timed in the control
+  thread that acts on them, so a controller that was itself descheduled takes the shapes
+  queued meanwhile before it judges their age.
 
 All the work runs on the node's control thread (``rate`` Hz); callbacks only store the latest
 message, so the executor never waits on a solve.
@@ -41,7 +44,7 @@ from typing import Any
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
-from geometry_msgs.msg import Point, PoseStamped, WrenchStamped
+from geometry_msgs.msg import Point, PoseStamped, Vector3, WrenchStamped
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
 from rclpy.node import Node
@@ -61,6 +64,7 @@ from tdct_model.tip_control import (
     TipGoal,
     TipServo,
     Unreachable,
+    Watchdog,
 )
 
 from . import conversions as conv
@@ -74,6 +78,7 @@ __all__ = ["TipControllerNode", "goal_from_pose", "main"]
 INPUT_QOS = QoSProfile(depth=5, reliability=ReliabilityPolicy.BEST_EFFORT)
 DRIVER_PREFIXES = ("tdct/tendon_driver/", "tdct/insertion_driver/")
 FEEDBACK_PERIOD = 0.1  # s
+SHAPE, TENDONS, INSERTION = "shape/measured", "tendons/joint_states", "insertion/joint_states"
 
 
 @dataclass(eq=False)
@@ -150,6 +155,9 @@ class TipControllerNode(Node):
         self._tendons: tuple[np.ndarray, float, float] | None = None  # tau, stamp, received
         self._depth: tuple[float, float, float] | None = None
         self._faults: dict[str, str] = {}
+        # receipt times (monotonic, taken in the control thread that acts on them)
+        self._watchdog = Watchdog({SHAPE: p["stale_timeout"], TENDONS: p["state_timeout"],
+                                   INSERTION: p["state_timeout"]})
         self._tip_force = np.zeros(3)
         self._tip_moment = np.zeros(3)
         self.status = ""
@@ -245,6 +253,7 @@ class TipControllerNode(Node):
         with self._lock:
             self._shape = (s, pos, conv.stamp_seconds(msg.header.stamp), time.monotonic())
             self._new_shapes.append(self._shape)
+            self._watchdog.feed(SHAPE, self._shape[3])
             first = not self._measuring
             self._measuring = True
         if first:
@@ -256,6 +265,7 @@ class TipControllerNode(Node):
         pos_ok = all(math.isfinite(x) for x in msg.position)
         with self._lock:
             self._tendons = (tau, conv.stamp_seconds(msg.header.stamp), time.monotonic())
+            self._watchdog.feed(TENDONS, self._tendons[2])
             if bad:
                 self._faults["tendons"] = f"no tension reading on {', '.join(bad)}"
             elif not pos_ok:
@@ -267,6 +277,7 @@ class TipControllerNode(Node):
         d = float(msg.position[0]) if len(msg.position) else math.nan
         with self._lock:
             self._depth = (d, conv.stamp_seconds(msg.header.stamp), time.monotonic())
+            self._watchdog.feed(INSERTION, self._depth[2])
             if math.isfinite(d):
                 self._faults.pop("insertion", None)
             else:
@@ -322,10 +333,12 @@ class TipControllerNode(Node):
             if not (math.isfinite(v) and v >= 0):
                 msg = f"{name} must be >= 0 (0 = default), got {v!r}"
                 raise ValueError(msg)
-        pos = g.target_position
+        pos, dirn = g.target_position, g.target_direction
         return TipGoal(
             position=np.array([pos.x, pos.y, pos.z]) if g.use_position else None,
-            angle=g.target_angle if g.use_angle else None, mode=mode,
+            angle=g.target_angle if g.use_angle else None,
+            direction=np.array([dirn.x, dirn.y, dirn.z]) if g.use_direction else None,
+            mode=mode,
             depth=g.insertion_depth if mode == "fixed" else None,
             position_tolerance=g.position_tolerance or p["position_tolerance"],
             angle_tolerance=g.angle_tolerance or p["angle_tolerance"],
@@ -377,6 +390,7 @@ class TipControllerNode(Node):
             result.position_error = result.angle_error = result.measured_angle = math.nan
             result.insertion_depth = result.feedforward_depth = math.nan
             result.measured_position = Point(x=math.nan, y=math.nan, z=math.nan)
+            result.measured_direction = Vector3(x=math.nan, y=math.nan, z=math.nan)
             return
         result.position_error, result.angle_error = servo.errors
         tip = servo.tip
@@ -384,9 +398,12 @@ class TipControllerNode(Node):
             result.measured_position = Point(x=float(tip.position[0]), y=float(tip.position[1]),
                                              z=float(tip.position[2]))
             result.measured_angle = tip.angle
+            t = tip.direction
+            result.measured_direction = Vector3(x=float(t[0]), y=float(t[1]), z=float(t[2]))
         else:
             result.measured_position = Point(x=math.nan, y=math.nan, z=math.nan)
             result.measured_angle = math.nan
+            result.measured_direction = Vector3(x=math.nan, y=math.nan, z=math.nan)
         result.tendon_tensions = servo.command.tensions.tolist()
         result.insertion_depth = servo.command.depth
         result.feedforward_tensions = servo.feedforward.tensions.tolist()
@@ -417,15 +434,11 @@ class TipControllerNode(Node):
 
     def _fault(self, now: float) -> str:
         """Why the controller must stop now ('' = fine). Caller holds the lock."""
-        st = self.p["stale_timeout"]
-        if self._shape is None or now - self._shape[3] > st:
-            age = "none received" if self._shape is None else f"{now - self._shape[3]:.2f} s old"
-            return f"measurement stale: shape/measured {age} (stale_timeout {st:g} s)"
-        st = self.p["state_timeout"]
-        for name, state in (("tendons/joint_states", self._tendons),
-                            ("insertion/joint_states", self._depth)):
-            if state is None or now - state[2] > st:
-                return f"driver fault: {name} stale (state_timeout {st:g} s)"
+        for name, age, timeout in self._watchdog.expired(now):
+            old = "none received" if math.isinf(age) else f"{age:.2f} s old"
+            if name == SHAPE:
+                return f"measurement stale: {name} {old} (stale_timeout {timeout:g} s)"
+            return f"driver fault: {name} stale, {old} (state_timeout {timeout:g} s)"
         if self._faults:
             return "driver fault: " + "; ".join(sorted(self._faults.values()))
         return ""

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 import os
+import re
 import signal
 import threading
 import time
@@ -22,7 +23,7 @@ pytest.importorskip("rclpy")
 import rclpy
 import rclpy.context
 from diagnostic_msgs.msg import DiagnosticArray
-from geometry_msgs.msg import PoseStamped
+from geometry_msgs.msg import PoseStamped, Vector3
 from rcl_interfaces.srv import SetParameters
 from rclpy.action import ActionClient
 from rclpy.node import Node
@@ -33,7 +34,7 @@ from tdct_msgs.action import MoveTip
 from tdct_msgs.msg import RobotShape, TensionSetpoint
 
 from tdct_model import TDCTModel, load_params
-from tdct_model.tip_control import measure_tip
+from tdct_model.tip_control import angle_between, measure_tip
 from tdct_ros import conversions as conv
 from tdct_ros.bringup import DEFAULT_PARAMS, Suite
 
@@ -54,6 +55,7 @@ class Probe(Node):
         self.setpoints: list[tuple[float, float, np.ndarray]] = []  # receipt, stamp, tau
         self.truth: list[tuple[float, float]] = []  # receipt, the rig's true tip angle
         self.truth_pos: list[np.ndarray] = []
+        self.truth_dir: list[tuple[float, np.ndarray]] = []  # receipt, the rig's tangent
         self.create_subscription(RobotShape, "shape/measured", self._on_shape, QOS)
         self.create_subscription(JointState, "tendons/joint_states", self._on_tendons, QOS)
         self.create_subscription(TensionSetpoint, "tendons/tension_setpoint", self._on_sp, 100)
@@ -98,8 +100,10 @@ class Probe(Node):
         t = (2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y))  # R e3
         p = msg.pose.position
         with self.cond:
-            self.truth.append((time.monotonic(), math.atan2(t[1], t[2])))
+            now = time.monotonic()
+            self.truth.append((now, math.atan2(t[1], t[2])))
             self.truth_pos.append(np.array([p.x, p.y, p.z]))
+            self.truth_dir.append((now, np.array(t)))
             self.cond.notify_all()
 
     def true_angle(self, n: int = 5, timeout: float = 20.0) -> float:
@@ -109,6 +113,15 @@ class Probe(Node):
         assert self.wait(lambda: sum(1 for t, _ in self.truth if t > t0) >= n, timeout)
         with self.cond:
             return float(np.mean([a for t, a in self.truth if t > t0][:n]))
+
+    def true_direction(self, n: int = 5, timeout: float = 20.0) -> np.ndarray:
+        """The simulated rig's true tip tangent: the mean of its next ``n`` publications."""
+        with self.cond:
+            t0 = time.monotonic()
+        assert self.wait(lambda: sum(1 for t, _ in self.truth_dir if t > t0) >= n, timeout)
+        with self.cond:
+            t = np.mean([d for t, d in self.truth_dir if t > t0][:n], axis=0)
+        return t / np.linalg.norm(t)
 
     def wait(self, predicate, timeout: float) -> bool:
         with self.cond:
@@ -184,6 +197,11 @@ def angle_goal(deg: float, depth: float, **kw) -> MoveTip.Goal:
                         insertion_depth=depth, **kw)
 
 
+def direction_goal(direction: Vector3, depth: float, **kw) -> MoveTip.Goal:
+    return MoveTip.Goal(use_direction=True, target_direction=direction, insertion_mode="fixed",
+                        insertion_depth=depth, **kw)
+
+
 def measured_angle(shapes) -> float:
     """theta_tip of the shapes, model-free (a quadratic over the last 40 mm), averaged."""
     return float(np.mean([measure_tip(s, p).angle for _, s, p in shapes]))
@@ -255,6 +273,26 @@ def test_closed_loop_reaches_the_angle_the_model_alone_misses(rig):
     assert abs(opened - want) > 0.5
 
 
+def test_a_direction_goal_points_the_tip_out_of_the_tendon_1_plane(rig):
+    """A tip direction 25 deg off the axis, 60 deg from +y toward +x: two tendons pull (and
+    tendon 1 also holds the robot up against gravity); judged by the rig's true tangent."""
+    _, probe = rig
+    a, b = math.radians(60.0), math.radians(25.0)
+    want = np.array([math.sin(b) * math.sin(a), math.sin(b) * math.cos(a), math.cos(b)])
+    res = probe.move(direction_goal(Vector3(x=want[0] * 2, y=want[1] * 2, z=want[2] * 2), 0.03))
+    assert res.success, res.reason
+    true = probe.true_direction()
+    print(f"direction goal: the rig's tangent {math.degrees(angle_between(true, want)):.3f} deg "
+          f"off after {res.corrections} corrections")
+    assert math.degrees(angle_between(true, want)) < 0.3
+    meas = np.array([res.measured_direction.x, res.measured_direction.y,
+                     res.measured_direction.z])
+    assert math.degrees(angle_between(meas, want)) < 0.3
+    assert res.angle_error == pytest.approx(angle_between(meas, want), abs=1e-4)
+    assert res.tendon_tensions[0] > 0.5 and res.tendon_tensions[3] > 0.5  # tendons 1 and 4
+    assert res.tendon_tensions[1] == 0.0 and res.tendon_tensions[2] == 0.0
+
+
 def test_unreachable_target_is_aborted_with_a_reason_and_the_robot_holds(rig):
     _, probe = rig
     assert probe.move(angle_goal(20.0, 0.03)).success
@@ -280,6 +318,11 @@ def test_bad_goal_is_rejected_at_goal_time(rig):
     handle, _, _ = probe.send(MoveTip.Goal())  # no target at all
     assert not handle.accepted
     handle, _, _ = probe.send(angle_goal(10.0, 0.5))  # depth beyond the robot
+    assert not handle.accepted
+    handle, _, _ = probe.send(angle_goal(10.0, 0.03, use_direction=True,
+                                         target_direction=Vector3(z=1.0)))  # angle and direction
+    assert not handle.accepted
+    handle, _, _ = probe.send(direction_goal(Vector3(), 0.03))  # a zero direction
     assert not handle.accepted
 
 
@@ -378,7 +421,11 @@ def test_stale_measurement_aborts_the_goal(rig):
     assert last >= t_stall - 0.5  # the stream ran until the stall
     latency = t_result - last
     print(f"stale FBGS: goal aborted {latency:.3f} s after the last measured shape")
-    assert latency < 3.0  # loose (stale_timeout 1 s in sim.yaml; this VM stalls): printed
+    # the controller judged by its own receipts: older than stale_timeout (0.3 s in sim.yaml)
+    age = float(re.search(r"shape/measured ([0-9.]+) s old", res.reason).group(1))
+    assert age >= 0.3, res.reason
+    assert latency < 3.0  # only that it did not wait for the goal's timeout; the figure is
+    # printed here and measured over many stalls by bench/bench_tip_faults.py
     probe.fresh_shapes(10, timeout=30)  # the stream comes back
 
 
