@@ -154,5 +154,6 @@
     goal_timeout: 60.0         # s
     stale_timeout: 0.3         # s, shape older than this stops the controller (FBGS at 50 Hz)
     state_timeout: 0.3         # s, joint states older than this are a driver fault
+    stream_orientation: angle  # tip/target orientation: angle (theta_tip + position) | direction (pointing only)
     stream_insertion_mode: free
     diagnostics_period: 1.0

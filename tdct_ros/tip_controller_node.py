@@ -12,9 +12,10 @@ Node ``tip_controller`` (namespace /tdct), a thin adapter over
   within tolerance (success; no more setpoints are sent, the drivers hold the last ones);
 * topic ``tip/target`` (geometry_msgs/PoseStamped, ``tdct_base``): streaming targets for
   teleoperation, each replacing the last (and pre-empting a running goal), held with
-  feedback until the next target, a goal, or a fault; the position is
-  the target, the tangent of the orientation (R e3) gives a target tip angle unless the
-  quaternion is all zeros (position only); mode ``stream_insertion_mode``;
+  feedback until the next target, a goal, or a fault; the position is the target, the
+  tangent of the orientation (R e3) gives a target tip angle unless the quaternion is all
+  zeros (position only); with ``stream_orientation: direction`` R e3 is the tip direction
+  and the position is not a target (pointing a camera); mode ``stream_insertion_mode``;
 * commands ``tendons/tension_setpoint`` and ``insertion/setpoint`` at ``rate`` Hz while a
   target is active; reads ``shape/measured``, ``tendons/joint_states``,
   ``insertion/joint_states``, the drivers' ``/diagnostics`` and ``model/tip_wrench`` (the
@@ -98,23 +99,33 @@ class _Request:
     elapsed: float = 0.0
 
 
-def goal_from_pose(msg: PoseStamped, mode: str, depth: float, defaults: dict[str, float],
-                   frame: str = "tdct_base") -> TipGoal:
-    """A streaming target -> TipGoal. Raises: ValueError (wrong frame, NaN)."""
+STREAM_ORIENTATIONS = ("angle", "direction")
+
+
+def goal_from_pose(msg: PoseStamped, mode: str, depth: float, defaults: dict[str, float], *,
+                   frame: str = "tdct_base", orientation: str = "angle") -> TipGoal:
+    """A streaming target -> TipGoal: the position and, unless the quaternion is all zeros,
+    the tip tangent R e3 as theta_tip (``orientation`` "angle") or as the target direction
+    with the position dropped (``orientation`` "direction": pointing; a position and a
+    direction are 5 constraints on 4 inputs). Raises: ValueError (wrong frame, NaN)."""
     if msg.header.frame_id not in ("", frame):
         errmsg = f"tip/target must be in {frame!r}, got frame {msg.header.frame_id!r}"
         raise ValueError(errmsg)
     p, q = msg.pose.position, msg.pose.orientation
     quat = np.array([q.x, q.y, q.z, q.w], dtype=float)
-    angle = None
+    angle = direction = None
     if not np.all(np.isfinite(quat)):
         errmsg = f"tip/target orientation must be finite, got {quat.tolist()}"
         raise ValueError(errmsg)
     if np.any(quat != 0.0):
         x, y, z, w = quat / np.linalg.norm(quat)
         t = np.array([2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)])
-        angle = math.atan2(t[1], t[2])
-    return TipGoal(position=np.array([p.x, p.y, p.z]), angle=angle, mode=mode,
+        if orientation == "direction":
+            direction = t
+        else:
+            angle = math.atan2(t[1], t[2])
+    position = None if direction is not None else np.array([p.x, p.y, p.z])
+    return TipGoal(position=position, angle=angle, direction=direction, mode=mode,
                    depth=depth if mode == "fixed" else None,
                    position_tolerance=defaults["position_tolerance"],
                    angle_tolerance=defaults["angle_tolerance"])
@@ -132,6 +143,10 @@ class TipControllerNode(Node):
         self.n = params.n_tendons
         if p["feedback"] not in FEEDBACK_LAWS:
             msg = f"feedback must be one of {', '.join(FEEDBACK_LAWS)}, got {p['feedback']!r}"
+            raise ValueError(msg)
+        if p["stream_orientation"] not in STREAM_ORIENTATIONS:
+            msg = (f"stream_orientation must be one of {', '.join(STREAM_ORIENTATIONS)}, got "
+                   f"{p['stream_orientation']!r}")
             raise ValueError(msg)
         if p["stream_insertion_mode"] not in MODES:
             msg = (f"stream_insertion_mode must be one of {', '.join(MODES)}, got "
@@ -241,6 +256,10 @@ class TipControllerNode(Node):
             fmin=0.01, fmax=10.0, **ro))
         declare("state_timeout", 0.3, descriptor(
             "Joint states older than this are a driver fault [s]", fmin=0.01, fmax=10.0, **ro))
+        declare("stream_orientation", "angle", descriptor(
+            "What the orientation of a tip/target pose asks for: angle (its tangent R e3 as "
+            "theta_tip, with the position) | direction (R e3 as the tip direction; the "
+            "position is not a target)", **ro))
         declare("stream_insertion_mode", "free", descriptor(
             f"Insertion mode of tip/target targets: {' | '.join(MODES)}", **ro))
         declare("diagnostics_period", 1.0, descriptor(
@@ -303,7 +322,8 @@ class TipControllerNode(Node):
     def _on_target(self, msg: PoseStamped) -> None:
         p = self.p
         try:
-            goal = goal_from_pose(msg, p["stream_insertion_mode"], 0.0, p)
+            goal = goal_from_pose(msg, p["stream_insertion_mode"], 0.0, p,
+                                  orientation=p["stream_orientation"])
         except ValueError as exc:
             self.get_logger().warning(f"tip/target refused: {exc}", throttle_duration_sec=2.0)
             self._diag.update(WARN, f"tip/target refused: {exc}")

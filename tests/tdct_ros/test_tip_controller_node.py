@@ -37,6 +37,7 @@ from tdct_model import TDCTModel, load_params
 from tdct_model.tip_control import angle_between, measure_tip
 from tdct_ros import conversions as conv
 from tdct_ros.bringup import DEFAULT_PARAMS, Suite
+from tdct_ros.tip_controller_node import goal_from_pose
 
 from .conftest import _reserve_domain
 from .ros_helpers import Spinner
@@ -241,8 +242,34 @@ def rig(tmp_path_factory):
             assert "Traceback" not in (out / "logs" / "tip_controller_node.log").read_text()
 
 
+def test_a_streamed_pose_is_a_tip_angle_or_a_direction():
+    """tip/target: R e3 of the quaternion is the tip tangent (here 30 deg toward +y, a turn
+    of -30 deg about x); as theta_tip with the position, or as a direction alone."""
+    msg = PoseStamped()
+    msg.header.frame_id = "tdct_base"
+    msg.pose.position.z = 0.15
+    a = math.radians(-30.0)
+    msg.pose.orientation.x, msg.pose.orientation.w = math.sin(a / 2), math.cos(a / 2)
+    tol = {"position_tolerance": 5e-4, "angle_tolerance": 0.003}
+    g = goal_from_pose(msg, "free", 0.0, tol)
+    assert g.angle == pytest.approx(math.radians(30.0))
+    assert g.position == pytest.approx([0.0, 0.0, 0.15])
+    g = goal_from_pose(msg, "free", 0.0, tol, orientation="direction")
+    assert g.position is None and g.angle is None
+    assert g.direction == pytest.approx([0.0, 0.5, math.sqrt(3) / 2])
+    msg.pose.orientation.x = msg.pose.orientation.w = 0.0
+    g = goal_from_pose(msg, "free", 0.0, tol, orientation="direction")
+    assert g.direction is None and g.position is not None  # all zeros: position only
+    msg.pose.orientation.w = math.nan
+    with pytest.raises(ValueError, match="orientation must be finite"):
+        goal_from_pose(msg, "free", 0.0, tol)
+    msg.header.frame_id = "world"
+    with pytest.raises(ValueError, match="must be in 'tdct_base'"):
+        goal_from_pose(msg, "free", 0.0, tol)
+
+
 def test_closed_loop_reaches_the_angle_the_model_alone_misses(rig):
-    suite, probe = rig
+    _, probe = rig
     model = TDCTModel(load_params())
     want = 35.0
     res = probe.move(angle_goal(want, 0.03))
@@ -402,7 +429,7 @@ def _set_rig_parameter(probe, name: str, value) -> None:
 def test_stale_measurement_aborts_the_goal(rig):
     """The FBGS interrogator goes silent (the simulated rig stalls it; its client stays
     connected), as on a rig: the goal aborts as 'measurement stale'."""
-    suite, probe = rig
+    _, probe = rig
     handle, rfut, rdone = probe.send(angle_goal(40.0, 0.09))
     assert handle.accepted
     probe.fresh_shapes(5)
