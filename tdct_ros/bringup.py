@@ -76,9 +76,9 @@ class Suite:
                 cmd += ["-p", f"simulate:={'true' if self.simulate else 'false'}"]
             if name == "recorder_node":
                 cmd += ["-p", f"output_dir:={self.out}", "-p", f"bag_name:={bag_name}"]
-            log = (self.logs / f"{name}.log").open("w")
-            self.procs[name] = subprocess.Popen(cmd, env=self.env, stdout=log,
-                                                stderr=subprocess.STDOUT)
+            with (self.logs / f"{name}.log").open("w") as log:  # the child keeps its own fd
+                self.procs[name] = subprocess.Popen(cmd, env=self.env, stdout=log,
+                                                    stderr=subprocess.STDOUT)
 
     def dead(self) -> list[str]:
         return [n for n, p in self.procs.items() if p.poll() is not None]

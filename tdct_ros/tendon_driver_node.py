@@ -165,6 +165,8 @@ class TendonDriverNode(Node):
         self._generation = 0
         self._applied = [0] * self.count
         self._active = [False] * self.count
+        # the force watchdog stopped the axis and its ERROR stands until the samples are back
+        self._tripped = [False] * self.count
 
         for i, (name, axis) in enumerate(zip(self.names, self.axes, strict=True)):
             diag = DiagnosticsUpdater(self, f"tdct/tendon_driver/{name}",
@@ -420,11 +422,20 @@ class TendonDriverNode(Node):
                 self._active[i] = False
                 worker.set_condition("setpoint", WARN, f"refused tension setpoint: {exc}")
         if not self._active[i]:
+            if self._tripped[i] and math.isfinite(self.readers[i].latest()):
+                # the cause is gone; the axis stays stopped until someone commands it (a
+                # latched ERROR would make a commander that refuses faulted drivers, like
+                # the tip controller, wait forever for a setpoint it will not send)
+                self._tripped[i] = False
+                worker.set_condition("tension", WARN, "force samples are back after the "
+                                     "force watchdog stopped the axis; the next tension "
+                                     "setpoint re-arms it")
             return
         try:
             force = ctl.step()
         except ForceStale as exc:
             self._active[i] = False
+            self._tripped[i] = True
             axis.stop()
             worker.set_condition("tension", ERROR, f"force watchdog: {exc}; axis stopped")
             worker.log.error(f"force watchdog: {exc}; axis stopped",

@@ -70,7 +70,7 @@ from tdct_model.tip_control import (
 
 from . import conversions as conv
 from .diagnostics import ERROR, OK, WARN, DiagnosticsUpdater
-from .joint_states import joint_values
+from .joint_states import joint_values, single_joint
 from .node_support import LATCHED_QOS, descriptor, run_node
 from .thread_served import ThreadServedGroup
 
@@ -196,8 +196,8 @@ class TipControllerNode(Node):
                                         callback_group=MutuallyExclusiveCallbackGroup())
         # until the first measured shape the controller cannot close the loop: say so, so a
         # user (or a test) knows when goals can succeed
-        self._measuring = False
-        self._diag.update(WARN, "waiting for shape/measured")
+        self._ready = False
+        self._diag.update(WARN, "waiting for " + ", ".join(self._watchdog.missing()))
         self._action = ActionServer(
             self, MoveTip, "tip_controller/move_tip", self._execute,
             goal_callback=self._on_goal, cancel_callback=lambda _g: CancelResponse.ACCEPT,
@@ -256,6 +256,9 @@ class TipControllerNode(Node):
             fmin=0.01, fmax=10.0, **ro))
         declare("state_timeout", 0.3, descriptor(
             "Joint states older than this are a driver fault [s]", fmin=0.01, fmax=10.0, **ro))
+        declare("insertion_joint", "insertion", descriptor(
+            "Joint of the depth in insertion/joint_states (its only joint is taken if it "
+            "is unnamed)", **ro))
         declare("stream_orientation", "angle", descriptor(
             "What the orientation of a tip/target pose asks for: angle (its tangent R e3 as "
             "theta_tip, with the position) | direction (R e3 as the tip direction; the "
@@ -273,8 +276,14 @@ class TipControllerNode(Node):
             self._shape = (s, pos, conv.stamp_seconds(msg.header.stamp), time.monotonic())
             self._new_shapes.append(self._shape)
             self._watchdog.feed(SHAPE, self._shape[3])
-            first = not self._measuring
-            self._measuring = True
+        self._note_ready()
+
+    def _note_ready(self) -> None:
+        """Say 'idle' once every input arrived: until then a goal fails as stale, so a user
+        (or a test) knows when goals can succeed."""
+        with self._lock:
+            first = not self._ready and not self._watchdog.missing()
+            self._ready = self._ready or first
         if first:
             self._diag.update(OK, "idle")
 
@@ -291,16 +300,20 @@ class TipControllerNode(Node):
                 self._faults["tendons"] = "a tendon axis reports no position"
             else:
                 self._faults.pop("tendons", None)
+        self._note_ready()
 
     def _on_insertion(self, msg: JointState) -> None:
-        d = float(msg.position[0]) if len(msg.position) else math.nan
+        d = single_joint(msg, self.p["insertion_joint"], "position")
+        d = math.nan if d is None else d
         with self._lock:
             self._depth = (d, conv.stamp_seconds(msg.header.stamp), time.monotonic())
             self._watchdog.feed(INSERTION, self._depth[2])
             if math.isfinite(d):
                 self._faults.pop("insertion", None)
             else:
-                self._faults["insertion"] = "the insertion axis reports no position"
+                self._faults["insertion"] = (f"the insertion axis reports no position (joint "
+                                             f"{self.p['insertion_joint']!r})")
+        self._note_ready()
 
     def _on_diagnostics(self, msg: DiagnosticArray) -> None:
         with self._lock:

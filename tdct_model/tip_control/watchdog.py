@@ -42,6 +42,10 @@ class Watchdog:
         t = self._last.get(name)
         return math.inf if t is None else now - t
 
+    def missing(self) -> list[str]:
+        """The inputs never received, in the order the timeouts were given."""
+        return [n for n in self.timeouts if n not in self._last]
+
     def expired(self, now: float) -> list[tuple[str, float, float]]:
         """(name, age s, timeout s) of every input older than its timeout, in the order the
         timeouts were given."""

@@ -231,12 +231,14 @@ def test_closed_loop_reaches_directions_the_model_alone_misses(model, truth, fee
 def test_watchdog_names_the_input_that_went_quiet():
     dog = Watchdog({"shape": 0.3, "tendons": 0.5})
     assert [n for n, _, _ in dog.expired(0.0)] == ["shape", "tendons"]  # never received
+    assert dog.missing() == ["shape", "tendons"]
     period, t = 0.02, 0.0
     while t < 1.0:  # both streams at 50 Hz
         dog.feed("shape", t)
         dog.feed("tendons", t)
         assert dog.expired(t + period) == []
         t += period
+    assert dog.missing() == []
     last = t - period
     ticks = [last + k * period for k in range(1, 40)]
     first = next(k for k in ticks if dog.expired(k))  # the streams stopped after ``last``

@@ -194,6 +194,15 @@ def test_stale_force_stops_the_axis(graph: Graph) -> None:
     assert sim_position(node, 1) < 0.0035
     # (the ERROR goes out the moment the watchdog trips; the next state carries the NaN)
     assert graph.spin_until(lambda: math.isnan(graph.states[-1].effort[0]))
+    # the samples come back with nobody commanding: a WARN, the axis still stopped; the next
+    # setpoint re-arms the loop (OK)
+    graph.setpoint = None
+    graph.spring = True
+    assert graph.spin_until(lambda: graph.level(1) == DiagnosticStatus.WARN)
+    assert "re-arms" in graph.message(1)
+    assert not node.simulators[0].device.moving
+    graph.setpoint = [8.0, 0.0, 0.0, 0.0]
+    assert graph.spin_until(lambda: graph.level(1) == DiagnosticStatus.OK)
 
 
 def test_fault_and_unplug_show_error_per_axis_then_recover(graph: Graph) -> None:

@@ -71,7 +71,7 @@ class Probe(Node):
 
     def _on_diag(self, msg) -> None:
         for st in msg.status:
-            if st.name == "tdct/tip_controller" and "waiting for shape" not in st.message:
+            if st.name == "tdct/tip_controller" and "waiting for" not in st.message:
                 with self.cond:
                     self.controller_ready = True
                     self.cond.notify_all()
