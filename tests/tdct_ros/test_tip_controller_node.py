@@ -22,7 +22,7 @@ pytest.importorskip("rclpy")
 
 import rclpy
 import rclpy.context
-from diagnostic_msgs.msg import DiagnosticArray
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseStamped, Vector3
 from rcl_interfaces.srv import SetParameters
 from rclpy.action import ActionClient
@@ -67,10 +67,16 @@ class Probe(Node):
         self._calls: list = []
         self._wake = self.create_guard_condition(self._run_calls)
         self.controller_ready = False
+        self.drivers: dict[str, tuple[bytes, float]] = {}  # status name -> level, receipt
         self.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, 50)
 
     def _on_diag(self, msg) -> None:
+        now = time.monotonic()
         for st in msg.status:
+            if st.name.startswith(("tdct/tendon_driver/", "tdct/insertion_driver/")):
+                with self.cond:
+                    self.drivers[st.name] = (st.level, now)
+                    self.cond.notify_all()
             if st.name == "tdct/tip_controller" and "waiting for" not in st.message:
                 with self.cond:
                     self.controller_ready = True
@@ -471,3 +477,11 @@ def test_driver_fault_aborts_the_goal(rig):
     assert "driver fault" in res.reason
     print(f"driver fault: goal aborted {latency:.3f} s after the first NaN tension")
     assert latency < 3.0  # loose (a loaded VM): the figure is printed
+    # the force sensor is back: once no driver reports an ERROR, goals succeed again (the
+    # tendon driver's watchdog leaves a WARN until the controller's setpoints re-arm it)
+    t_back = time.monotonic()
+    assert probe.wait(lambda: probe.drivers and all(
+        level != DiagnosticStatus.ERROR and t > t_back for level, t in probe.drivers.values()),
+        30.0), probe.drivers
+    res = probe.move(angle_goal(20.0, 0.0))
+    assert res.success, res.reason
