@@ -17,7 +17,14 @@ import time
 import numpy as np
 
 from tdct_model import TDCTModel, load_params
-from tdct_model.tip_control import ControlLimits, Inputs, TipControlLaw, TipGoal, TipServo
+from tdct_model.tip_control import (
+    ControlLimits,
+    Inputs,
+    TipControlLaw,
+    TipGoal,
+    TipServo,
+    angle_between,
+)
 
 OVERRIDES = ["body_youngs_modulus=892500.0", "tendon_offset=0.0067"]
 GRID = np.append(np.arange(0.0, 0.16, 0.002), 0.16)
@@ -50,12 +57,22 @@ def run(law_name: str, goals: list[TipGoal], seed: int = 0) -> list[dict]:
                 servo.command = servo.aim
             frames += 1
         fr = truth.solve(servo.command.tensions, servo.command.depth, tip_force=goal.tip_force)
-        err = abs(fr.tip_angle - goal.angle) if goal.angle is not None else math.nan
+        if goal.angle is not None:
+            err = abs(fr.tip_angle - goal.angle)
+        elif goal.direction is not None:
+            err = angle_between(fr.tip_direction, goal.direction)
+        else:
+            err = math.nan
+        ff = truth.solve(servo.feedforward.tensions, servo.feedforward.depth,
+                         tip_force=goal.tip_force)
+        ff_err = (angle_between(ff.tip_direction, goal.direction)
+                  if goal.direction is not None else math.nan)
         perr = (float(np.linalg.norm(fr.tip_position - goal.position))
                 if goal.position is not None else math.nan)
         out.append({"corrections": servo.corrections, "frames": frames, "ff_s": t_ff,
                     "corr_s": statistics.median(t_corr) if t_corr else 0.0,
                     "true_angle_err_deg": math.degrees(err), "true_pos_err_mm": perr * 1e3,
+                    "open_loop_err_deg": math.degrees(ff_err),
                     "settled": servo.settled, "failed": servo.failed})
         u = servo.command
     return out
@@ -64,19 +81,29 @@ def run(law_name: str, goals: list[TipGoal], seed: int = 0) -> list[dict]:
 def main() -> None:
     params = load_params()
     model = TDCTModel(params)
-    angle_goals, pos_goals = [], []
+    angle_goals, pos_goals, dir_goals = [], [], []
     for tau, d in [(2, 0.0), (5, 0.0), (8, 0.0), (3, 0.04), (6, 0.04), (8, 0.04),
                    (4, 0.08), (8, 0.08), (5, 0.1), (8, 0.1)]:
         fr = model.solve([tau, 0, 0, 0], d)
         angle_goals.append(TipGoal(angle=fr.tip_angle, mode="fixed", depth=d))
         pos_goals.append(TipGoal(position=fr.tip_position, mode="free"))
+    # tip directions in other bending planes: azimuth from +y toward +x, tilt off the axis
+    for az, tilt, d in [(45, 30, 0.03), (90, 20, 0.0), (135, 25, 0.0), (-45, 35, 0.0),
+                        (-90, 15, 0.06), (60, 20, 0.09), (180, 20, 0.03), (-135, 30, 0.0),
+                        (20, 10, 0.12), (110, 40, 0.0)]:
+        a, b = math.radians(az), math.radians(tilt)
+        dir_goals.append(TipGoal(direction=[math.sin(b) * math.sin(a),
+                                            math.sin(b) * math.cos(a), math.cos(b)],
+                                 mode="fixed", depth=d))
     for name, goals in (("angle targets (mode fixed)", angle_goals),
-                        ("position targets (mode free)", pos_goals)):
+                        ("position targets (mode free)", pos_goals),
+                        ("direction targets, any bending plane (mode fixed)", dir_goals)):
         print(name)
         for law in ("jacobian", "resolve"):
             rs = run(law, goals)
-            key = "true_angle_err_deg" if goals[0].angle is not None else "true_pos_err_mm"
-            unit = "deg" if goals[0].angle is not None else "mm"
+            oriented = goals[0].position is None
+            key = "true_angle_err_deg" if oriented else "true_pos_err_mm"
+            unit = "deg" if oriented else "mm"
             errs = [r[key] for r in rs]
             corr = [r["corrections"] for r in rs]
             frames = statistics.mean(r["frames"] for r in rs)
@@ -88,6 +115,10 @@ def main() -> None:
                   f"{t_corr:.1f} ms, feed-forward {t_ff:.1f} ms, true error "
                   f"{statistics.mean(errs):.3f} +- {statistics.pstdev(errs):.3f} {unit}, "
                   f"settled {settled}/{len(rs)}")
+            if goals[0].direction is not None:
+                ol = [r["open_loop_err_deg"] for r in rs]
+                print(f"            open loop (feed-forward alone) true error "
+                      f"{statistics.mean(ol):.3f} +- {statistics.pstdev(ol):.3f} deg")
             for r in rs:
                 if r["failed"]:
                     print(f"    failed: {r['failed']}")

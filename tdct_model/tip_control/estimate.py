@@ -20,7 +20,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from ..solver import ForwardResult
 
-__all__ = ["MeasuredTip", "average", "measure_tip"]
+__all__ = ["MeasuredTip", "average", "measure_tip", "standard_errors"]
 
 Array = NDArray[np.float64]
 
@@ -40,6 +40,23 @@ def average(tips: Sequence[MeasuredTip]) -> MeasuredTip:
     t = np.mean([t.direction for t in tips], axis=0)
     t = t / float(np.linalg.norm(t))
     return MeasuredTip(pos, t, float(np.mean([x.angle for x in tips])))
+
+
+def standard_errors(tips: Sequence[MeasuredTip]) -> tuple[float, float, float]:
+    """Standard errors of :func:`average`'s position (m), tangent (rad: the spread of the
+    unit tangents, both axes) and angle (rad); zeros for fewer than two estimates."""
+    n = len(tips)
+    if n < 2:
+        return 0.0, 0.0, 0.0
+    pos = np.array([t.position for t in tips])
+    dirs = np.array([t.direction for t in tips])
+    ang = np.array([t.angle for t in tips])
+
+    def se(x: Array) -> float:
+        dev = x - x.mean(axis=0)
+        return math.sqrt(float(np.sum(dev * dev)) / (n - 1) / n)
+
+    return se(pos), se(dirs), se(ang)
 
 
 def measure_tip(s: ArrayLike, positions: ArrayLike, *, window: float | None = None,

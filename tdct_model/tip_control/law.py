@@ -143,7 +143,9 @@ class TipControlLaw:
         except ValueError as exc:
             raise Unreachable(str(exc)) from exc
         if not res.converged:
-            msg = f"target outside the workspace: {res.message}"
+            msg = res.message  # the inverse's reason says where it is outside
+            if not msg.startswith("target outside the workspace"):
+                msg = f"target outside the workspace: {msg}"
             raise Unreachable(msg)
         return Inputs(res.tensions, res.depth)
 

@@ -2,7 +2,8 @@
 
 :class:`TipServo` is the goal's state machine: slew-limited motion to the aim, wait until
 the actuators report the command and a shape measured after that arrives, average
-``frames`` measurements, then settle (within tolerance) or correct and repeat.
+``frames`` measurements (more while the error is within the noise of the average), then
+settle (within tolerance) or correct and repeat.
 """
 
 from __future__ import annotations
@@ -13,7 +14,7 @@ from typing import Literal
 import numpy as np
 from numpy.typing import ArrayLike
 
-from .estimate import MeasuredTip, average, measure_tip
+from .estimate import MeasuredTip, average, measure_tip, standard_errors
 from .goal import ControlLimits, Inputs, TipGoal, Unreachable
 from .law import TipControlLaw
 
@@ -45,6 +46,9 @@ class TipServo:
     Args:
         law: the control law. goal: the target. start: the inputs held now.
         frames: measurements averaged per check.
+        max_frames: a check whose error is outside the tolerance by no more than twice the
+            average's standard error keeps averaging, up to this many (default 4 x frames),
+            before it corrects: a correction on noise alone moves the tip away.
         tension_tolerance / depth_tolerance: when the actuators count as arrived.
         max_corrections: corrections before giving up as saturated (see :attr:`reason`).
 
@@ -54,13 +58,18 @@ class TipServo:
 
     def __init__(self, law: TipControlLaw, goal: TipGoal, start: Inputs, *, frames: int = 8,
                  tension_tolerance: float = 0.05, depth_tolerance: float = 2e-4,
-                 settle_delay: float = 0.0, max_corrections: int = 25) -> None:
+                 settle_delay: float = 0.0, max_corrections: int = 25,
+                 max_frames: int | None = None) -> None:
         if frames < 1:
             msg = f"frames must be >= 1, got {frames!r}"
             raise ValueError(msg)
         self.law = law
         self.goal = goal
         self.frames = int(frames)
+        self.max_frames = int(max_frames) if max_frames is not None else 4 * self.frames
+        if self.max_frames < self.frames:
+            msg = f"max_frames must be >= frames ({self.frames}), got {max_frames!r}"
+            raise ValueError(msg)
         self.tension_tolerance = float(tension_tolerance)
         self.depth_tolerance = float(depth_tolerance)
         self.settle_delay = float(settle_delay)
@@ -77,6 +86,15 @@ class TipServo:
         self.last_errors: tuple[float, float] = (math.nan, math.nan)  # latest single frame
         self.failed: str = ""
         self._window: list[MeasuredTip] = []
+
+    def _significant(self, errors: tuple[float, float]) -> bool:
+        """True if an error is beyond its tolerance by more than twice the standard error
+        of the averaged measurement (a correction then is not chasing noise)."""
+        pse, dse, ase = standard_errors(self._window)
+        g = self.goal
+        ose = ase if g.angle is not None else dse
+        return (errors[0] - g.position_tolerance > 2 * pse
+                or errors[1] - g.angle_tolerance > 2 * ose)
 
     @property
     def settled(self) -> bool:
@@ -119,9 +137,13 @@ class TipServo:
         if len(self._window) < self.frames:
             return
         avg = average(self._window)
+        errors = self.law.errors(self.goal, avg)
+        if (len(self._window) < self.max_frames and not self.law.within(self.goal, avg)
+                and not self._significant(errors)):
+            return  # outside the tolerance by no more than the noise: average more first
         self._window = []
         self.tip = avg
-        self.errors = self.law.errors(self.goal, avg)
+        self.errors = errors
         if self.law.within(self.goal, avg):
             self.phase = "settled"
             return

@@ -215,7 +215,9 @@ def test_closed_loop_reaches_directions_the_model_alone_misses(model, truth, fee
     law = TipControlLaw(model, ControlLimits(), feedback=feedback)
     rng = np.random.default_rng(11)
     open_err, closed_err = [], []
-    for az, tilt, d in [(45, 30, 0.03), (135, 20, 0.0), (-60, 15, 0.09)]:
+    # (the last: 40 mm of soft tip left, the tangent's noise is near the tolerance; the
+    # servo averages more before it corrects instead of chasing the noise)
+    for az, tilt, d in [(45, 30, 0.03), (135, 20, 0.0), (-60, 15, 0.09), (20, 10, 0.12)]:
         want = direction(az, tilt)
         goal = TipGoal(direction=want, mode="fixed", depth=d)
         servo = run_loop(law, truth, goal, Inputs(np.zeros(4), d), rng)
@@ -248,3 +250,22 @@ def test_watchdog_names_the_input_that_went_quiet():
         Watchdog({"shape": 0.0})
     with pytest.raises(KeyError, match="unknown input"):
         dog.feed("imu", 0.0)
+
+
+def test_the_servo_averages_more_instead_of_chasing_noise(model, truth):
+    """Deep insertion leaves 40 mm of soft tip: the measured tangent's noise over 8 frames is
+    near the tolerance. A check outside the tolerance by no more than twice its standard
+    error keeps averaging; correcting on it would chase noise (measured without the gate,
+    max_frames = frames: seed 0 did not settle in 25 corrections, 43 corrections over 8
+    seeds; with it 13, every seed settled)."""
+    law = TipControlLaw(model, ControlLimits())
+    goal = TipGoal(direction=direction(20, 10), mode="fixed", depth=0.12)
+    corrections = []
+    for seed in range(8):
+        servo = run_loop(law, truth, goal, Inputs(np.zeros(4), 0.12),
+                         np.random.default_rng(seed), max_frames=600)
+        assert servo.settled, (seed, servo.failed)
+        corrections.append(servo.corrections)
+    assert sum(corrections) <= 2 * len(corrections), corrections
+    with pytest.raises(ValueError, match="max_frames must be >= frames"):
+        TipServo(law, goal, Inputs(np.zeros(4), 0.12), frames=8, max_frames=4)
