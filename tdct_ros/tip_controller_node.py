@@ -131,6 +131,18 @@ def goal_from_pose(msg: PoseStamped, mode: str, depth: float, defaults: dict[str
                    angle_tolerance=defaults["angle_tolerance"])
 
 
+def _check_choices(p: dict[str, Any]) -> None:
+    """The parameters a descriptor cannot range-check. Raises: ValueError naming the field."""
+    for name, allowed in (("feedback", FEEDBACK_LAWS), ("stream_orientation",
+                          STREAM_ORIENTATIONS), ("stream_insertion_mode", MODES)):
+        if p[name] not in allowed:
+            msg = f"{name} must be one of {', '.join(allowed)}, got {p[name]!r}"
+            raise ValueError(msg)
+    if p["max_frames"] < p["frames"]:
+        msg = f"max_frames ({p['max_frames']}) must be >= frames ({p['frames']})"
+        raise ValueError(msg)
+
+
 class TipControllerNode(Node):
     """Node ``tip_controller``: MoveTip action, tip/target stream, setpoints, diagnostics."""
 
@@ -141,17 +153,7 @@ class TipControllerNode(Node):
         robot_file = p["robot_params_file"] or str(DEFAULT_PARAMS_FILE)
         params = load_params(Path(robot_file))
         self.n = params.n_tendons
-        if p["feedback"] not in FEEDBACK_LAWS:
-            msg = f"feedback must be one of {', '.join(FEEDBACK_LAWS)}, got {p['feedback']!r}"
-            raise ValueError(msg)
-        if p["stream_orientation"] not in STREAM_ORIENTATIONS:
-            msg = (f"stream_orientation must be one of {', '.join(STREAM_ORIENTATIONS)}, got "
-                   f"{p['stream_orientation']!r}")
-            raise ValueError(msg)
-        if p["stream_insertion_mode"] not in MODES:
-            msg = (f"stream_insertion_mode must be one of {', '.join(MODES)}, got "
-                   f"{p['stream_insertion_mode']!r}")
-            raise ValueError(msg)
+        _check_choices(p)
         self.limits = ControlLimits(
             max_tension=p["max_tension"], min_depth=p["min_depth"],
             max_depth=min(p["max_depth"], params.length), tension_rate=p["tension_rate"],
@@ -227,6 +229,9 @@ class TipControllerNode(Node):
         declare("frames", 12, descriptor(
             "Measured shapes averaged per check (noise / sqrt(frames))", imin=1, imax=500,
             **ro))
+        declare("max_frames", 48, descriptor(
+            "A check outside the tolerance within the noise averages up to this many shapes "
+            "before it corrects (>= frames)", imin=1, imax=5000, **ro))
         declare("max_tension", 9.5, descriptor(
             "Tension limit [N] (below the tendon driver's cut-off)", fmin=0.01, fmax=200.0,
             **ro))
@@ -490,6 +495,7 @@ class TipControllerNode(Node):
         assert req.goal is not None
         try:
             servo = TipServo(self.law, req.goal, held, frames=self.p["frames"],
+                             max_frames=self.p["max_frames"],
                              tension_tolerance=self.p["tension_tolerance"],
                              depth_tolerance=self.p["depth_tolerance"],
                              settle_delay=self.p["settle_delay"])

@@ -37,7 +37,7 @@ from tdct_model import TDCTModel, load_params
 from tdct_model.tip_control import angle_between, measure_tip
 from tdct_ros import conversions as conv
 from tdct_ros.bringup import DEFAULT_PARAMS, Suite
-from tdct_ros.tip_controller_node import goal_from_pose
+from tdct_ros.tip_controller_node import TipControllerNode, goal_from_pose
 
 from .conftest import _reserve_domain
 from .ros_helpers import Spinner
@@ -272,6 +272,18 @@ def test_a_streamed_pose_is_a_tip_angle_or_a_direction():
     msg.header.frame_id = "world"
     with pytest.raises(ValueError, match="must be in 'tdct_base'"):
         goal_from_pose(msg, "free", 0.0, tol)
+
+
+@pytest.mark.parametrize(("name", "value", "match"), [
+    ("feedback", "pid", "feedback must be one of jacobian, resolve, got 'pid'"),
+    ("stream_orientation", "euler", "stream_orientation must be one of angle, direction"),
+    ("stream_insertion_mode", "deepest", "stream_insertion_mode must be one of"),
+    ("max_frames", 4, r"max_frames \(4\) must be >= frames \(12\)"),
+])
+def test_bad_parameters_are_refused_by_name(ros_context, name, value, match):
+    with pytest.raises(ValueError, match=match):
+        TipControllerNode(context=ros_context,
+                          parameter_overrides=[Parameter(name, value=value)])
 
 
 def test_closed_loop_reaches_the_angle_the_model_alone_misses(rig):
