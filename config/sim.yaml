@@ -138,7 +138,7 @@
     gain: 1.0                  # fraction of the measured error corrected per step
     rate: 50.0                 # Hz, control and setpoint rate (the FBGS rate)
     frames: 12                 # measured shapes averaged per check
-    max_frames: 48             # ... up to this many while the error is within their noise
+    max_frames: 48             # ... up to this many until precise to half the tolerance
     max_tension: 9.5           # N, below the tendon driver's cut-off
     min_depth: 0.0             # m
     max_depth: 0.16            # m, clamped to L

@@ -230,8 +230,8 @@ class TipControllerNode(Node):
             "Measured shapes averaged per check (noise / sqrt(frames))", imin=1, imax=500,
             **ro))
         declare("max_frames", 48, descriptor(
-            "A check outside the tolerance within the noise averages up to this many shapes "
-            "before it corrects (>= frames)", imin=1, imax=5000, **ro))
+            "A check averages up to this many shapes until its standard error is half the "
+            "tolerance, before it settles or corrects (>= frames)", imin=1, imax=5000, **ro))
         declare("max_tension", 9.5, descriptor(
             "Tension limit [N] (below the tendon driver's cut-off)", fmin=0.01, fmax=200.0,
             **ro))

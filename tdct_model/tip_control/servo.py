@@ -2,7 +2,7 @@
 
 :class:`TipServo` is the goal's state machine: slew-limited motion to the aim, wait until
 the actuators report the command and a shape measured after that arrives, average
-``frames`` measurements (more while the error is within the noise of the average), then
+``frames`` measurements (more until the average is precise to half the tolerance), then
 settle (within tolerance) or correct and repeat.
 """
 
@@ -46,9 +46,9 @@ class TipServo:
     Args:
         law: the control law. goal: the target. start: the inputs held now.
         frames: measurements averaged per check.
-        max_frames: a check whose error is outside the tolerance by no more than twice the
-            average's standard error keeps averaging, up to this many (default 4 x frames),
-            before it corrects: a correction on noise alone moves the tip away.
+        max_frames: a check whose average has a standard error above half the tolerance
+            keeps averaging, up to this many (default 4 x frames), before it settles or
+            corrects: judged on noise, it would settle off target or chase the noise.
         tension_tolerance / depth_tolerance: when the actuators count as arrived.
         max_corrections: corrections before giving up as saturated (see :attr:`reason`).
 
@@ -87,14 +87,15 @@ class TipServo:
         self.failed: str = ""
         self._window: list[MeasuredTip] = []
 
-    def _significant(self, errors: tuple[float, float]) -> bool:
-        """True if an error is beyond its tolerance by more than twice the standard error
-        of the averaged measurement (a correction then is not chasing noise)."""
+    def _precise(self) -> bool:
+        """True if the average's standard error is at most half the tolerance of each
+        component the goal asks for: judged sooner, a check settles on noise or corrects
+        on it (which moves the tip away)."""
         pse, dse, ase = standard_errors(self._window)
         g = self.goal
         ose = ase if g.angle is not None else dse
-        return (errors[0] - g.position_tolerance > 2 * pse
-                or errors[1] - g.angle_tolerance > 2 * ose)
+        return ((g.position is None or pse <= 0.5 * g.position_tolerance)
+                and (not g.oriented or ose <= 0.5 * g.angle_tolerance))
 
     @property
     def settled(self) -> bool:
@@ -136,11 +137,10 @@ class TipServo:
         self._window.append(tip)
         if len(self._window) < self.frames:
             return
+        if len(self._window) < self.max_frames and not self._precise():
+            return  # the average is not yet precise enough to judge: average more first
         avg = average(self._window)
         errors = self.law.errors(self.goal, avg)
-        if (len(self._window) < self.max_frames and not self.law.within(self.goal, avg)
-                and not self._significant(errors)):
-            return  # outside the tolerance by no more than the noise: average more first
         self._window = []
         self.tip = avg
         self.errors = errors

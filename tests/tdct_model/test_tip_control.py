@@ -254,10 +254,10 @@ def test_watchdog_names_the_input_that_went_quiet():
 
 def test_the_servo_averages_more_instead_of_chasing_noise(model, truth):
     """Deep insertion leaves 40 mm of soft tip: the measured tangent's noise over 8 frames is
-    near the tolerance. A check outside the tolerance by no more than twice its standard
-    error keeps averaging; correcting on it would chase noise (measured without the gate,
+    near the tolerance. A check keeps averaging until its standard error is half the
+    tolerance (or max_frames); judged sooner it chases the noise (measured without the gate,
     max_frames = frames: seed 0 did not settle in 25 corrections, 43 corrections over 8
-    seeds; with it 13, every seed settled)."""
+    seeds; with it 20, every seed settled)."""
     law = TipControlLaw(model, ControlLimits())
     goal = TipGoal(direction=direction(20, 10), mode="fixed", depth=0.12)
     corrections = []
@@ -266,6 +266,6 @@ def test_the_servo_averages_more_instead_of_chasing_noise(model, truth):
                          np.random.default_rng(seed), max_frames=600)
         assert servo.settled, (seed, servo.failed)
         corrections.append(servo.corrections)
-    assert sum(corrections) <= 2 * len(corrections), corrections
+    assert sum(corrections) <= 3 * len(corrections), corrections
     with pytest.raises(ValueError, match="max_frames must be >= frames"):
         TipServo(law, goal, Inputs(np.zeros(4), 0.12), frames=8, max_frames=4)
