@@ -59,6 +59,7 @@ CW_CHANGE_IMMEDIATELY = 0x0020
 CW_FAULT_RESET = 0x0080
 CW_HALT = 0x0100
 CW_ENABLE_OPERATION = 0x000F
+CW_SHUTDOWN = 0x0006  # -> READY TO SWITCH ON (power stage off)
 # Statusword bits
 SW_FAULT = 0x0008
 SW_TARGET_REACHED = 0x0400
@@ -410,6 +411,15 @@ class Canopen402Axis(AxisBase):
             self._pdo_indices |= mapped
 
     def _close(self) -> None:
+        if self._node is not None:
+            # leave the power stage off (CiA 402 "shutdown": READY TO SWITCH ON), as a
+            # ros2_canopen or vendor tool does on exit: a drive left OPERATION ENABLED keeps
+            # holding (and would follow a stray setpoint) with nobody watching. Best effort:
+            # a dead bus is already as safe as it gets.
+            with contextlib.suppress(Exception):
+                sent = self._controlword(CW_SHUTDOWN)
+                self._wait_status(lambda sw: state_name(sw) != "OPERATION ENABLED",
+                                  "power stage off", self.config.timeout, after=sent)
         network, self._network, self._node = self._network, None, None
         if network is not None:
             with contextlib.suppress(Exception):  # a dead bus may fail to shut down

@@ -126,6 +126,16 @@ def test_absent_node(make_rig):
     other.close()
 
 
+def test_close_leaves_the_power_stage_off(make_rig):
+    rig = make_rig("canopen402")
+    assert rig.device.state == "OPERATION ENABLED"
+    rig.axis.close()
+    assert rig.device.state == "READY TO SWITCH ON"
+    rig.axis.connect()  # and a new session enables it again
+    rig.axis.enable()
+    assert rig.device.state == "OPERATION ENABLED"
+
+
 def test_close_twice_and_context_manager(make_rig, contract):
     contract.check_close_twice_and_context(make_rig("canopen402"))
 
