@@ -18,7 +18,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.optimize import brentq, least_squares
+from scipy.optimize import brentq, least_squares, minimize_scalar
 
 from ..compliance import compliance
 from .goal import Inputs, TipGoal, Unreachable, angle_between
@@ -30,6 +30,7 @@ __all__ = ["BendingPlane", "plane_of", "solve_orientation"]
 
 Array = NDArray[np.float64]
 POLISH_TOL = 1e-5  # rad: a direction polished to this is reached
+DEPTH_XTOL = 1e-4  # m: the stiffest / least-tension depth to this
 
 
 @dataclass(frozen=True)
@@ -115,21 +116,27 @@ def _depth(law: TipControlLaw, goal: TipGoal, plane: BendingPlane, depth: float)
         d_star = a
     if goal.mode == "free":
         return min(depth, d_star)
-    best: tuple[float, float] | None = None
-    for d in np.linspace(lo, d_star, 7):
-        beta = _beta_for(law, goal, plane, float(d))
+    def score(d: float) -> float:
+        """sum tau^2 or the major compliance eigenvalue at depth d (inf: not reached)."""
+        beta = _beta_for(law, goal, plane, d)
         if beta is None:
-            continue
+            return math.inf
         tau = _tensions(law, beta * plane.e)
         if goal.mode == "least-tension":
-            score = float(tau @ tau)
-        else:
-            fr = law.predict(Inputs(tau, float(d)), goal)
-            score = float(compliance(law.model, result=fr).eigenvalues[-1])
-        if best is None or score < best[0]:
-            best = (score, float(d))
-    assert best is not None
-    return best[1]
+            return float(tau @ tau)
+        fr = law.predict(Inputs(tau, d), goal)
+        return float(compliance(law.model, result=fr).eigenvalues[-1])
+
+    # a coarse scan, then a bounded Brent refinement between the best point's neighbours
+    grid = np.linspace(lo, d_star, 7)
+    scores = [score(float(d)) for d in grid]
+    i = int(np.argmin(scores))
+    a, b = float(grid[max(i - 1, 0)]), float(grid[min(i + 1, len(grid) - 1)])
+    if b - a <= DEPTH_XTOL:
+        return float(grid[i])
+    res = minimize_scalar(score, bounds=(a, b), method="bounded",
+                          options={"xatol": DEPTH_XTOL})
+    return float(res.x) if res.fun <= scores[i] else float(grid[i])
 
 
 def _polish(law: TipControlLaw, goal: TipGoal, beta: Array, d: float) -> Array:
