@@ -117,6 +117,15 @@ def test_stiffest_and_least_tension_use_the_insertion_redundancy(model):
     for u in (soft, stiff):  # both reach the angle in the model
         assert model.solve(u.tensions, u.depth).tip_angle == pytest.approx(
             math.radians(30), abs=1e-6)
+    # the least-tension depth against a brute-force scan (1 mm): no point of it is better
+    # (a small insertion needs less tension than none at this angle)
+    best = math.inf
+    for d in np.arange(0.0, 0.05, 0.001):
+        tau = law.feed_forward(TipGoal(**goal, mode="fixed", depth=float(d)),
+                               Inputs(np.zeros(4), float(d))).tensions
+        best = min(best, float(tau @ tau))
+    assert float(soft.tensions @ soft.tensions) <= best + 1e-6
+    assert soft.depth > 0.001
 
 
 def run_loop(law, truth, goal, start, rng, frames=8, max_frames=400):
