@@ -1,4 +1,5 @@
-"""Experiment runner: the shared machinery the experiments (tdct_ros/experiments/) drive the rig with.
+"""Experiment runner: the shared machinery the experiments (tdct_ros/experiments/) drive the
+rig with.
 
 The node announces each case on ``experiment/case`` (``<experiment>/<case id>``, so
 ``tdct-analyze`` can split a bag by experiment), tells the model the tip load
@@ -26,9 +27,8 @@ import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped, Vector3, Wrench, WrenchStamped
-from rclpy.action import ActionClient
-from rclpy.callback_groups import ReentrantCallbackGroup
 from rcl_interfaces.srv import SetParameters
+from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -40,12 +40,13 @@ from tdct_msgs.msg import ExperimentCase, RobotShape, ShapeError, TensionSetpoin
 from tdct_model import DEFAULT_PARAMS_FILE, TDCTModel, load_params
 
 from . import experiments
+from .action_calls import ActionCaller
 from .diagnostics import ERROR, OK, WARN, DiagnosticsUpdater
+from .node_support import LATCHED_QOS, descriptor, run_node
 
 # /diagnostics names of the drivers whose ERROR fails the case it happens in
 DRIVER_DIAGNOSTICS = ("tdct/tendon_driver/", "tdct/insertion_driver/", "tdct/force_sensor/",
                       "tdct/fbgs")
-from .node_support import LATCHED_QOS, descriptor, run_node
 
 __all__ = ["ExperimentRunner", "main"]
 
@@ -151,7 +152,9 @@ class ExperimentRunner(Node):
         self._driver_errors: list[str] = []
         self.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, 50,
                                  callback_group=group)
-        self._move = ActionClient(self, MoveAxis, "insertion_driver/move", callback_group=group)
+        # in a mutually exclusive group of its own (ActionCaller's default), with the guard
+        # condition its requests are sent from: no response is taken during a send
+        self._move = ActionCaller(self, MoveAxis, "insertion_driver/move")
         self._diag = DiagnosticsUpdater(self, "tdct/experiment_runner")
         self._worker = threading.Thread(target=self._run, name="experiment", daemon=True)
         self._worker.start()
@@ -214,6 +217,11 @@ class ExperimentRunner(Node):
     @property
     def stopping(self) -> bool:
         return self._stop.is_set() or not rclpy.ok(context=self.context)
+
+    @property
+    def stop_event(self) -> threading.Event:
+        """Set when the sequence is asked to end (for the experiments' own waits)."""
+        return self._stop
 
     @property
     def case_timeout(self) -> float:
@@ -313,34 +321,18 @@ class ExperimentRunner(Node):
         self._pub_payload.publish(ws)
 
     def move_insertion(self, depth: float, timeout: float) -> tuple[bool, str]:
-        """Move-and-wait through the insertion action, retrying a goal whose response was
-        lost to rclpy's action-client race (ros2/rclpy#1123: "Ignoring unexpected goal
-        response"). Re-sending is safe: a new goal replaces the running move."""
-        if not self._move.wait_for_server(timeout_sec=timeout):
-            return False, "insertion_driver/move action server not available"
-        why = "insertion goal not acknowledged"
-        for _attempt in range(3):
-            goal = MoveAxis.Goal(position=float(depth), max_velocity=0.0)
-            done = threading.Event()
-            fut = self._move.send_goal_async(goal)
-            fut.add_done_callback(lambda _f, ev=done: ev.set())
-            if not done.wait(3.0):
-                continue
-            handle = fut.result()
-            if not handle.accepted:
-                return False, "insertion goal rejected"
-            done.clear()
-            rfut = handle.get_result_async()
-            rfut.add_done_callback(lambda _f, ev=done: ev.set())
-            t_end = time.monotonic() + timeout
-            while not done.wait(0.1):
-                if self._stop.is_set() or time.monotonic() > t_end:
-                    break
-            if done.is_set():
-                result = rfut.result().result
-                return bool(result.success), result.message
-            why = "insertion result not received"
-        return False, why
+        """Move-and-wait through the insertion action (``timeout`` for the server to be
+        there and for the move). No retry here: the goal and its result request are sent
+        on the executor's thread (tdct_ros/action_calls.py), where rclpy can no longer lose
+        their answers (ros2/rclpy#1123: "Ignoring unexpected goal response"); a move that
+        fails for real (a drive that dropped out) is the case's to re-run
+        (:meth:`with_retries`)."""
+        out = self._move.call(MoveAxis.Goal(position=float(depth), max_velocity=0.0),
+                              accept_timeout=min(timeout, 10.0), result_timeout=timeout,
+                              stop=self._stop, server_timeout=timeout)
+        if out.result is None:
+            return False, "insertion goal rejected" if out.reason == "rejected" else out.reason
+        return bool(out.result.success), out.result.message
 
     def settle(self, tensions: Sequence[float], timeout: float) -> bool:
         """Command ``tensions`` and wait until every measured tension stays within

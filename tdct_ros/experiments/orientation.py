@@ -19,18 +19,16 @@ angle: ``orientation/t03_open@35.200`` (degrees), read back by ``tdct-analyze``.
 from __future__ import annotations
 
 import math
-import threading
-import time
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
-from rclpy.action import ActionClient
 from tdct_msgs.action import MoveTip
 
 from tdct_model import TDCTModel
 from tdct_model.tip_control import measure_tip
 
+from ..action_calls import ActionCaller
 from ..node_support import descriptor
 
 if TYPE_CHECKING:
@@ -91,7 +89,7 @@ def declare(runner: ExperimentRunner) -> None:
         "Measured shapes averaged per reached angle", imin=1, imax=10000, read_only=True))
     runner.declare_parameter("orientation_goal_timeout", 20.0, descriptor(
         "Closed-loop goal timeout [s]", fmin=0.1, fmax=3600.0, read_only=True))
-    runner._move_tip = ActionClient(runner, MoveTip, "tip_controller/move_tip")  # noqa: SLF001
+    runner._move_tip = ActionCaller(runner, MoveTip, "tip_controller/move_tip")
 
 
 def _targets(runner: ExperimentRunner) -> list[Target]:
@@ -126,28 +124,20 @@ def _measure(runner: ExperimentRunner, n: int, timeout: float) -> float | None:
 
 def _move_tip(runner: ExperimentRunner, target: Target, timeout: float
               ) -> tuple[bool, str, float, int]:
-    client: ActionClient = runner._move_tip  # noqa: SLF001
-    if not client.wait_for_server(timeout_sec=10.0):
-        return False, "tip_controller/move_tip not available", math.nan, 0
+    """One closed-loop goal; (success, reason, elapsed, corrections) of its result. Sent
+    through the runner's :class:`~tdct_ros.action_calls.ActionCaller` (from this worker
+    thread, rclpy could lose its answers)."""
+    caller: ActionCaller = runner._move_tip
     goal = MoveTip.Goal(use_angle=True, target_angle=float(target.angle),
                         insertion_mode="fixed", insertion_depth=float(target.depth),
                         timeout=float(timeout))
-    done = threading.Event()
-    fut = client.send_goal_async(goal)
-    fut.add_done_callback(lambda _f: done.set())
-    if not done.wait(5.0):
-        return False, "move_tip goal not acknowledged", math.nan, 0
-    handle = fut.result()
-    if not handle.accepted:
-        return False, "move_tip goal rejected", math.nan, 0
-    done.clear()
-    rfut = handle.get_result_async()
-    rfut.add_done_callback(lambda _f: done.set())
-    t_end = time.monotonic() + timeout + 5.0
-    while not done.wait(0.1):
-        if runner.stopping or time.monotonic() > t_end:
-            return False, "no move_tip result", math.nan, 0
-    res = rfut.result().result
+    # the controller ends the goal itself after ``timeout``; 5 s more for its answer
+    out = caller.call(goal, accept_timeout=5.0, result_timeout=timeout + 5.0,
+                      stop=runner.stop_event, server_timeout=10.0)
+    if out.result is None:
+        why = "move_tip goal rejected" if out.reason == "rejected" else out.reason
+        return False, why, math.nan, 0
+    res = out.result
     return bool(res.success), res.reason, float(res.elapsed), int(res.corrections)
 
 
