@@ -3,7 +3,8 @@
 Why: rclpy's ``ActionClient`` (Jazzy) sends a goal, result or cancel request first and only
 then registers its future (``_pending_goal_requests`` etc.), with no lock. When the request
 is sent from a thread other than the executor's, a response the executor takes in between
-is dropped ("Ignoring unexpected goal response") and the caller's future never completes.
+is dropped ("Ignoring unexpected goal response") and the caller's future never completes
+(ros2/rclpy#1123; the fix, ros2/rclpy#1308, is not in this build).
 :class:`ActionCaller` closes that window: every request is sent *by the executor*, from a
 guard condition's callback, so no response of this client can be taken between the send
 and the registration. The guard condition lives in the client's callback group, a
