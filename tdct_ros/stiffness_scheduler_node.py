@@ -20,7 +20,6 @@ Policy: :mod:`tdct_model.scheduling`. ``/diagnostics`` says what it plans and wh
 
 from __future__ import annotations
 
-import math
 import threading
 import time
 
@@ -37,6 +36,7 @@ from tdct_model.scheduling import Hysteresis, payload_depth, slew
 from tdct_model.stiffness import DepthProfile, depth_for_compliance
 
 from .diagnostics import OK, WARN, DiagnosticsUpdater
+from .joint_states import single_joint
 from .node_support import descriptor, run_node
 
 __all__ = ["MODES", "StiffnessSchedulerNode", "main"]
@@ -94,6 +94,11 @@ class StiffnessSchedulerNode(Node):
             "...or a tension by more than this [N]", fmin=0.0, fmax=100.0))
         self.declare_parameter("depth_hysteresis", 0.001, descriptor(
             "Take a new goal only when it differs by more than this [m]", fmin=0.0, fmax=0.1))
+        self.declare_parameter("insertion_joint", "insertion", descriptor(
+            "JointState name of the insertion axis in insertion/joint_states (a single joint "
+            "is taken whatever its name)", read_only=True))
+        self._insertion_joint = str(self.get_parameter("insertion_joint").value)
+        self._insertion_rejected = 0  # insertion/joint_states messages without the joint
         path = self.get_parameter("robot_params_file").value or str(DEFAULT_PARAMS_FILE)
         self.params = load_params(path)
         self.model = TDCTModel(self.params)
@@ -175,10 +180,19 @@ class StiffnessSchedulerNode(Node):
                 self._cond.notify_all()
 
     def _on_insertion(self, msg: JointState) -> None:
-        if len(msg.position) and math.isfinite(msg.position[0]):
-            with self._cond:
-                self._measured = float(msg.position[0])
-                self._cond.notify_all()
+        """The measured depth, by joint name (tdct_ros/joint_states.py); a message without
+        a finite position of the joint is not used, and said so on /diagnostics."""
+        depth = single_joint(msg, self._insertion_joint, "position")
+        if depth is None:
+            self._insertion_rejected += 1
+            why = (f"insertion/joint_states lacks a finite position of "
+                   f"{self._insertion_joint!r} (joints {list(msg.name)}): ignored")
+            self._diag.update(WARN, why, insertion_rejected=self._insertion_rejected)
+            self.get_logger().warning(why, throttle_duration_sec=5.0)
+            return
+        with self._cond:
+            self._measured = depth
+            self._cond.notify_all()
 
     def _on_estimate(self, msg: WrenchStamped) -> None:
         f = msg.wrench.force

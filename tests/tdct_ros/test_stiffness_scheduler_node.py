@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import threading
 import time
 
@@ -9,6 +10,7 @@ import pytest
 
 rclpy = pytest.importorskip("rclpy")
 
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus  # noqa: E402
 from geometry_msgs.msg import WrenchStamped  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
@@ -82,8 +84,8 @@ def test_off_mode_commands_nothing(ros_context):
     with Spinner(ros_context, node, client), Feeder(client, [3.0, 0, 0, 0], depth=0.02):
         # 25 ticks of mode off with inputs flowing publish nothing; turned on, it publishes
         # (so the silence was the mode, not discovery)
-        with node._cond:  # noqa: SLF001
-            assert node._cond.wait_for(lambda: node._tensions is not None, 10.0)  # noqa: SLF001
+        with node._cond:
+            assert node._cond.wait_for(lambda: node._tensions is not None, 10.0)
         ticks = threading.Event()
         count = [0]
 
@@ -119,13 +121,13 @@ def test_profile_mode_starts_at_the_measured_depth_and_is_slew_limited(ros_conte
     client.create_subscription(Float64, "/tdct/insertion/setpoint", on_setpoint, 10)
     with Spinner(ros_context, node, client), Feeder(client, [0.0] * 4, depth=0.03):
         # the node knows the measured depth before the profile starts
-        with node._cond:  # noqa: SLF001
-            assert node._cond.wait_for(lambda: node._measured is not None, 10.0)  # noqa: SLF001
+        with node._cond:
+            assert node._cond.wait_for(lambda: node._measured is not None, 10.0)
         assert node.set_parameters([Parameter("mode", value="profile")])[0].successful
         msgs = setpoints.wait_for(lambda m: len(m) >= 40)
         values = [m.data for m in msgs]
         assert values[0] == pytest.approx(0.03, abs=0.05 * 0.1)  # from the axis, not 0
-        steps = [b - a for a, b in zip(values, values[1:], strict=False)]
+        steps = [b - a for a, b in itertools.pairwise(values)]
         assert all(s >= -1e-12 for s in steps)  # towards the rising profile
         assert values[-1] > values[0] + 0.01  # it moves
         # never faster than max_speed: the rise over the run is bounded by the elapsed time
@@ -167,6 +169,56 @@ def test_payload_mode_moves_to_the_optimum_for_the_estimate_and_holds_on_a_bad_o
         heavier = optimal_depth(TDCTModel(load_params()), [8.0, 0, 0, 0], 0.06).depth
         feed.force_y = -9.81 * 0.06
         setpoints.wait_for(lambda m: abs(m[-1].data - heavier) < 1e-3)
+    node.destroy_node()
+    client.destroy_node()
+
+
+def test_insertion_depth_is_read_by_joint_name(ros_context):
+    """insertion/joint_states is read by the joint's name (parameter insertion_joint), not
+    by index: the depth of 'insertion' among other joints is taken, a message without it is
+    not used and is a WARN on /diagnostics, a one-joint message is that joint whatever its
+    name."""
+    node = StiffnessSchedulerNode(context=ros_context)  # mode off: only the inputs
+    assert node.get_parameter("insertion_joint").value == "insertion"
+    client = Node("feeder", context=ros_context)
+    pub = client.create_publisher(JointState, "/tdct/insertion/joint_states", 10)
+    diags = Collector()
+    client.create_subscription(DiagnosticArray, "/diagnostics", diags, 50)
+
+    def measured() -> float | None:
+        with node._cond:
+            return node._measured
+
+    def warned(msgs) -> bool:
+        return any(st.name == "tdct/stiffness_scheduler" and st.level == DiagnosticStatus.WARN
+                   and "'insertion'" in st.message for m in msgs for st in m.status)
+
+    def publish_until(msg: JointState, done, timeout: float = 20.0) -> bool:
+        """Publish ``msg`` every 50 ms until ``done()`` (discovery, best-effort input)."""
+        stop = threading.Event()  # never set: a bounded wait between publications
+        for _ in range(int(timeout / 0.05)):
+            pub.publish(msg)
+            if done() or stop.wait(0.05):
+                return True
+        return done()
+
+    with Spinner(ros_context, node, client):
+        # 'insertion' second: the old position[0] read took the gripper's 0.5
+        assert publish_until(JointState(name=["gripper", "insertion"], position=[0.5, 0.04]),
+                             lambda: measured() is not None)
+        assert measured() == pytest.approx(0.04)
+        # no 'insertion' among several joints: ignored, WARN, no crash
+        assert publish_until(JointState(name=["gripper", "wrist"], position=[0.5, 0.6]),
+                             lambda: warned(diags.messages))
+        assert measured() == pytest.approx(0.04)
+        # 'insertion' present but without a position: the same
+        seen = node._insertion_rejected
+        assert publish_until(JointState(name=["insertion"]),
+                             lambda: node._insertion_rejected > seen)
+        assert measured() == pytest.approx(0.04)
+        # one joint under another name (a single axis): that joint
+        assert publish_until(JointState(name=["axis"], position=[0.07]),
+                             lambda: measured() == pytest.approx(0.07))
     node.destroy_node()
     client.destroy_node()
 
