@@ -81,7 +81,10 @@ class ExecutorCalls:
                     self._calls = queued
                     msg = f"the executor did not run the call within {timeout} s"
                     raise TimeoutError(msg)
-            ran.wait()  # taken just now: it is running, and short
+            # taken just now: it is running (a send is short); bounded all the same
+            if not ran.wait(timeout):
+                msg = f"the executor's call still runs after {2 * timeout} s"
+                raise TimeoutError(msg)
         if "error" in box:
             raise box["error"]
         return box.get("value")
