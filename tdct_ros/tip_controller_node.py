@@ -70,7 +70,7 @@ from tdct_model.tip_control import (
 
 from . import conversions as conv
 from .diagnostics import ERROR, OK, WARN, DiagnosticsUpdater
-from .joint_states import joint_values
+from .joint_states import joint_values, single_joint
 from .node_support import LATCHED_QOS, descriptor, run_node
 from .thread_served import ThreadServedGroup
 
@@ -131,6 +131,18 @@ def goal_from_pose(msg: PoseStamped, mode: str, depth: float, defaults: dict[str
                    angle_tolerance=defaults["angle_tolerance"])
 
 
+def _check_choices(p: dict[str, Any]) -> None:
+    """The parameters a descriptor cannot range-check. Raises: ValueError naming the field."""
+    for name, allowed in (("feedback", FEEDBACK_LAWS), ("stream_orientation",
+                          STREAM_ORIENTATIONS), ("stream_insertion_mode", MODES)):
+        if p[name] not in allowed:
+            msg = f"{name} must be one of {', '.join(allowed)}, got {p[name]!r}"
+            raise ValueError(msg)
+    if p["max_frames"] < p["frames"]:
+        msg = f"max_frames ({p['max_frames']}) must be >= frames ({p['frames']})"
+        raise ValueError(msg)
+
+
 class TipControllerNode(Node):
     """Node ``tip_controller``: MoveTip action, tip/target stream, setpoints, diagnostics."""
 
@@ -141,17 +153,7 @@ class TipControllerNode(Node):
         robot_file = p["robot_params_file"] or str(DEFAULT_PARAMS_FILE)
         params = load_params(Path(robot_file))
         self.n = params.n_tendons
-        if p["feedback"] not in FEEDBACK_LAWS:
-            msg = f"feedback must be one of {', '.join(FEEDBACK_LAWS)}, got {p['feedback']!r}"
-            raise ValueError(msg)
-        if p["stream_orientation"] not in STREAM_ORIENTATIONS:
-            msg = (f"stream_orientation must be one of {', '.join(STREAM_ORIENTATIONS)}, got "
-                   f"{p['stream_orientation']!r}")
-            raise ValueError(msg)
-        if p["stream_insertion_mode"] not in MODES:
-            msg = (f"stream_insertion_mode must be one of {', '.join(MODES)}, got "
-                   f"{p['stream_insertion_mode']!r}")
-            raise ValueError(msg)
+        _check_choices(p)
         self.limits = ControlLimits(
             max_tension=p["max_tension"], min_depth=p["min_depth"],
             max_depth=min(p["max_depth"], params.length), tension_rate=p["tension_rate"],
@@ -196,8 +198,8 @@ class TipControllerNode(Node):
                                         callback_group=MutuallyExclusiveCallbackGroup())
         # until the first measured shape the controller cannot close the loop: say so, so a
         # user (or a test) knows when goals can succeed
-        self._measuring = False
-        self._diag.update(WARN, "waiting for shape/measured")
+        self._ready = False
+        self._diag.update(WARN, "waiting for " + ", ".join(self._watchdog.missing()))
         self._action = ActionServer(
             self, MoveTip, "tip_controller/move_tip", self._execute,
             goal_callback=self._on_goal, cancel_callback=lambda _g: CancelResponse.ACCEPT,
@@ -227,6 +229,9 @@ class TipControllerNode(Node):
         declare("frames", 12, descriptor(
             "Measured shapes averaged per check (noise / sqrt(frames))", imin=1, imax=500,
             **ro))
+        declare("max_frames", 48, descriptor(
+            "A check averages up to this many shapes until its standard error is half the "
+            "tolerance, before it settles or corrects (>= frames)", imin=1, imax=5000, **ro))
         declare("max_tension", 9.5, descriptor(
             "Tension limit [N] (below the tendon driver's cut-off)", fmin=0.01, fmax=200.0,
             **ro))
@@ -256,6 +261,9 @@ class TipControllerNode(Node):
             fmin=0.01, fmax=10.0, **ro))
         declare("state_timeout", 0.3, descriptor(
             "Joint states older than this are a driver fault [s]", fmin=0.01, fmax=10.0, **ro))
+        declare("insertion_joint", "insertion", descriptor(
+            "Joint of the depth in insertion/joint_states (its only joint is taken if it "
+            "is unnamed)", **ro))
         declare("stream_orientation", "angle", descriptor(
             "What the orientation of a tip/target pose asks for: angle (its tangent R e3 as "
             "theta_tip, with the position) | direction (R e3 as the tip direction; the "
@@ -273,8 +281,14 @@ class TipControllerNode(Node):
             self._shape = (s, pos, conv.stamp_seconds(msg.header.stamp), time.monotonic())
             self._new_shapes.append(self._shape)
             self._watchdog.feed(SHAPE, self._shape[3])
-            first = not self._measuring
-            self._measuring = True
+        self._note_ready()
+
+    def _note_ready(self) -> None:
+        """Say 'idle' once every input arrived: until then a goal fails as stale, so a user
+        (or a test) knows when goals can succeed."""
+        with self._lock:
+            first = not self._ready and not self._watchdog.missing()
+            self._ready = self._ready or first
         if first:
             self._diag.update(OK, "idle")
 
@@ -291,16 +305,20 @@ class TipControllerNode(Node):
                 self._faults["tendons"] = "a tendon axis reports no position"
             else:
                 self._faults.pop("tendons", None)
+        self._note_ready()
 
     def _on_insertion(self, msg: JointState) -> None:
-        d = float(msg.position[0]) if len(msg.position) else math.nan
+        d = single_joint(msg, self.p["insertion_joint"], "position")
+        d = math.nan if d is None else d
         with self._lock:
             self._depth = (d, conv.stamp_seconds(msg.header.stamp), time.monotonic())
             self._watchdog.feed(INSERTION, self._depth[2])
             if math.isfinite(d):
                 self._faults.pop("insertion", None)
             else:
-                self._faults["insertion"] = "the insertion axis reports no position"
+                self._faults["insertion"] = (f"the insertion axis reports no position (joint "
+                                             f"{self.p['insertion_joint']!r})")
+        self._note_ready()
 
     def _on_diagnostics(self, msg: DiagnosticArray) -> None:
         with self._lock:
@@ -477,6 +495,7 @@ class TipControllerNode(Node):
         assert req.goal is not None
         try:
             servo = TipServo(self.law, req.goal, held, frames=self.p["frames"],
+                             max_frames=self.p["max_frames"],
                              tension_tolerance=self.p["tension_tolerance"],
                              depth_tolerance=self.p["depth_tolerance"],
                              settle_delay=self.p["settle_delay"])

@@ -2,7 +2,8 @@
 
 :class:`TipServo` is the goal's state machine: slew-limited motion to the aim, wait until
 the actuators report the command and a shape measured after that arrives, average
-``frames`` measurements, then settle (within tolerance) or correct and repeat.
+``frames`` measurements (more until the average is precise to half the tolerance), then
+settle (within tolerance) or correct and repeat.
 """
 
 from __future__ import annotations
@@ -13,7 +14,7 @@ from typing import Literal
 import numpy as np
 from numpy.typing import ArrayLike
 
-from .estimate import MeasuredTip, average, measure_tip
+from .estimate import MeasuredTip, average, measure_tip, standard_errors
 from .goal import ControlLimits, Inputs, TipGoal, Unreachable
 from .law import TipControlLaw
 
@@ -45,6 +46,9 @@ class TipServo:
     Args:
         law: the control law. goal: the target. start: the inputs held now.
         frames: measurements averaged per check.
+        max_frames: a check whose average has a standard error above half the tolerance
+            keeps averaging, up to this many (default 4 x frames), before it settles or
+            corrects: judged on noise, it would settle off target or chase the noise.
         tension_tolerance / depth_tolerance: when the actuators count as arrived.
         max_corrections: corrections before giving up as saturated (see :attr:`reason`).
 
@@ -54,13 +58,18 @@ class TipServo:
 
     def __init__(self, law: TipControlLaw, goal: TipGoal, start: Inputs, *, frames: int = 8,
                  tension_tolerance: float = 0.05, depth_tolerance: float = 2e-4,
-                 settle_delay: float = 0.0, max_corrections: int = 25) -> None:
+                 settle_delay: float = 0.0, max_corrections: int = 25,
+                 max_frames: int | None = None) -> None:
         if frames < 1:
             msg = f"frames must be >= 1, got {frames!r}"
             raise ValueError(msg)
         self.law = law
         self.goal = goal
         self.frames = int(frames)
+        self.max_frames = int(max_frames) if max_frames is not None else 4 * self.frames
+        if self.max_frames < self.frames:
+            msg = f"max_frames must be >= frames ({self.frames}), got {max_frames!r}"
+            raise ValueError(msg)
         self.tension_tolerance = float(tension_tolerance)
         self.depth_tolerance = float(depth_tolerance)
         self.settle_delay = float(settle_delay)
@@ -77,6 +86,16 @@ class TipServo:
         self.last_errors: tuple[float, float] = (math.nan, math.nan)  # latest single frame
         self.failed: str = ""
         self._window: list[MeasuredTip] = []
+
+    def _precise(self) -> bool:
+        """True if the average's standard error is at most half the tolerance of each
+        component the goal asks for: judged sooner, a check settles on noise or corrects
+        on it (which moves the tip away)."""
+        pse, dse, ase = standard_errors(self._window)
+        g = self.goal
+        ose = ase if g.angle is not None else dse
+        return ((g.position is None or pse <= 0.5 * g.position_tolerance)
+                and (not g.oriented or ose <= 0.5 * g.angle_tolerance))
 
     @property
     def settled(self) -> bool:
@@ -118,10 +137,13 @@ class TipServo:
         self._window.append(tip)
         if len(self._window) < self.frames:
             return
+        if len(self._window) < self.max_frames and not self._precise():
+            return  # the average is not yet precise enough to judge: average more first
         avg = average(self._window)
+        errors = self.law.errors(self.goal, avg)
         self._window = []
         self.tip = avg
-        self.errors = self.law.errors(self.goal, avg)
+        self.errors = errors
         if self.law.within(self.goal, avg):
             self.phase = "settled"
             return

@@ -215,7 +215,9 @@ def test_closed_loop_reaches_directions_the_model_alone_misses(model, truth, fee
     law = TipControlLaw(model, ControlLimits(), feedback=feedback)
     rng = np.random.default_rng(11)
     open_err, closed_err = [], []
-    for az, tilt, d in [(45, 30, 0.03), (135, 20, 0.0), (-60, 15, 0.09)]:
+    # (the last: 40 mm of soft tip left, the tangent's noise is near the tolerance; the
+    # servo averages more before it corrects instead of chasing the noise)
+    for az, tilt, d in [(45, 30, 0.03), (135, 20, 0.0), (-60, 15, 0.09), (20, 10, 0.12)]:
         want = direction(az, tilt)
         goal = TipGoal(direction=want, mode="fixed", depth=d)
         servo = run_loop(law, truth, goal, Inputs(np.zeros(4), d), rng)
@@ -231,12 +233,14 @@ def test_closed_loop_reaches_directions_the_model_alone_misses(model, truth, fee
 def test_watchdog_names_the_input_that_went_quiet():
     dog = Watchdog({"shape": 0.3, "tendons": 0.5})
     assert [n for n, _, _ in dog.expired(0.0)] == ["shape", "tendons"]  # never received
+    assert dog.missing() == ["shape", "tendons"]
     period, t = 0.02, 0.0
     while t < 1.0:  # both streams at 50 Hz
         dog.feed("shape", t)
         dog.feed("tendons", t)
         assert dog.expired(t + period) == []
         t += period
+    assert dog.missing() == []
     last = t - period
     ticks = [last + k * period for k in range(1, 40)]
     first = next(k for k in ticks if dog.expired(k))  # the streams stopped after ``last``
@@ -246,3 +250,22 @@ def test_watchdog_names_the_input_that_went_quiet():
         Watchdog({"shape": 0.0})
     with pytest.raises(KeyError, match="unknown input"):
         dog.feed("imu", 0.0)
+
+
+def test_the_servo_averages_more_instead_of_chasing_noise(model, truth):
+    """Deep insertion leaves 40 mm of soft tip: the measured tangent's noise over 8 frames is
+    near the tolerance. A check keeps averaging until its standard error is half the
+    tolerance (or max_frames); judged sooner it chases the noise (measured without the gate,
+    max_frames = frames: seed 0 did not settle in 25 corrections, 43 corrections over 8
+    seeds; with it 20, every seed settled)."""
+    law = TipControlLaw(model, ControlLimits())
+    goal = TipGoal(direction=direction(20, 10), mode="fixed", depth=0.12)
+    corrections = []
+    for seed in range(8):
+        servo = run_loop(law, truth, goal, Inputs(np.zeros(4), 0.12),
+                         np.random.default_rng(seed), max_frames=600)
+        assert servo.settled, (seed, servo.failed)
+        corrections.append(servo.corrections)
+    assert sum(corrections) <= 3 * len(corrections), corrections
+    with pytest.raises(ValueError, match="max_frames must be >= frames"):
+        TipServo(law, goal, Inputs(np.zeros(4), 0.12), frames=8, max_frames=4)

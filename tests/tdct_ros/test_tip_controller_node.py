@@ -22,7 +22,7 @@ pytest.importorskip("rclpy")
 
 import rclpy
 import rclpy.context
-from diagnostic_msgs.msg import DiagnosticArray
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseStamped, Vector3
 from rcl_interfaces.srv import SetParameters
 from rclpy.action import ActionClient
@@ -37,7 +37,7 @@ from tdct_model import TDCTModel, load_params
 from tdct_model.tip_control import angle_between, measure_tip
 from tdct_ros import conversions as conv
 from tdct_ros.bringup import DEFAULT_PARAMS, Suite
-from tdct_ros.tip_controller_node import goal_from_pose
+from tdct_ros.tip_controller_node import TipControllerNode, goal_from_pose
 
 from .conftest import _reserve_domain
 from .ros_helpers import Spinner
@@ -67,11 +67,17 @@ class Probe(Node):
         self._calls: list = []
         self._wake = self.create_guard_condition(self._run_calls)
         self.controller_ready = False
+        self.drivers: dict[str, tuple[bytes, float]] = {}  # status name -> level, receipt
         self.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, 50)
 
     def _on_diag(self, msg) -> None:
+        now = time.monotonic()
         for st in msg.status:
-            if st.name == "tdct/tip_controller" and "waiting for shape" not in st.message:
+            if st.name.startswith(("tdct/tendon_driver/", "tdct/insertion_driver/")):
+                with self.cond:
+                    self.drivers[st.name] = (st.level, now)
+                    self.cond.notify_all()
+            if st.name == "tdct/tip_controller" and "waiting for" not in st.message:
                 with self.cond:
                     self.controller_ready = True
                     self.cond.notify_all()
@@ -266,6 +272,18 @@ def test_a_streamed_pose_is_a_tip_angle_or_a_direction():
     msg.header.frame_id = "world"
     with pytest.raises(ValueError, match="must be in 'tdct_base'"):
         goal_from_pose(msg, "free", 0.0, tol)
+
+
+@pytest.mark.parametrize(("name", "value", "match"), [
+    ("feedback", "pid", "feedback must be one of jacobian, resolve, got 'pid'"),
+    ("stream_orientation", "euler", "stream_orientation must be one of angle, direction"),
+    ("stream_insertion_mode", "deepest", "stream_insertion_mode must be one of"),
+    ("max_frames", 4, r"max_frames \(4\) must be >= frames \(12\)"),
+])
+def test_bad_parameters_are_refused_by_name(ros_context, name, value, match):
+    with pytest.raises(ValueError, match=match):
+        TipControllerNode(context=ros_context,
+                          parameter_overrides=[Parameter(name, value=value)])
 
 
 def test_closed_loop_reaches_the_angle_the_model_alone_misses(rig):
@@ -471,3 +489,11 @@ def test_driver_fault_aborts_the_goal(rig):
     assert "driver fault" in res.reason
     print(f"driver fault: goal aborted {latency:.3f} s after the first NaN tension")
     assert latency < 3.0  # loose (a loaded VM): the figure is printed
+    # the force sensor is back: once no driver reports an ERROR, goals succeed again (the
+    # tendon driver's watchdog leaves a WARN until the controller's setpoints re-arm it)
+    t_back = time.monotonic()
+    assert probe.wait(lambda: probe.drivers and all(
+        level != DiagnosticStatus.ERROR and t > t_back for level, t in probe.drivers.values()),
+        30.0), probe.drivers
+    res = probe.move(angle_goal(20.0, 0.0))
+    assert res.success, res.reason
