@@ -30,7 +30,6 @@ import rclpy
 import rclpy.context
 from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.srv import SetParameters
-from rclpy.action import ActionClient
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -39,6 +38,7 @@ from sensor_msgs.msg import JointState
 from tdct_msgs.action import MoveTip
 from tdct_msgs.msg import RobotShape
 
+from tdct_ros.action_calls import ActionCaller, ExecutorCalls
 from tdct_ros.bringup import DEFAULT_PARAMS, Suite
 from tdct_ros.graph_check import choose_domain
 
@@ -46,8 +46,8 @@ QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.BEST_EFFORT)
 
 
 class Probe(Node):
-    """Receipt times of shapes and NaN tensions; goals and parameter calls sent from the
-    executor's own thread (rclpy's ActionClient race, see tdct_ros/experiment_runner.py)."""
+    """Receipt times of shapes and NaN tensions; goals sent from the executor's own thread
+    (rclpy's ActionClient race, see tdct_ros/action_calls.py)."""
 
     def __init__(self, context) -> None:
         super().__init__("fault_bench", namespace="/tdct", context=context)
@@ -59,10 +59,9 @@ class Probe(Node):
         self.create_subscription(RobotShape, "shape/measured", self._on_shape, QOS)
         self.create_subscription(JointState, "tendons/joint_states", self._on_tendons, QOS)
         self.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, 50)
-        self.client = ActionClient(self, MoveTip, "tip_controller/move_tip")
+        self.client = ActionCaller(self, MoveTip, "tip_controller/move_tip")
         self.params = self.create_client(SetParameters, "sim_rig/set_parameters")
-        self._calls: list = []
-        self._wake = self.create_guard_condition(self._run_calls)
+        self._calls = ExecutorCalls(self)
 
     def _on_shape(self, _msg) -> None:
         with self.cond:
@@ -86,38 +85,27 @@ class Probe(Node):
                     self.ready = True
                     self.cond.notify_all()
 
-    def _run_calls(self) -> None:
-        with self.cond:
-            calls, self._calls = self._calls, []
-        for fn in calls:
-            fn()
-
-    def later(self, fn) -> None:
-        with self.cond:
-            self._calls.append(fn)
-        self._wake.trigger()
-
     def future(self, make) -> tuple[threading.Event, list]:
         """Start ``make()`` (returning a future) on the executor thread; (done, [future])."""
-        done, box = threading.Event(), []
-
-        def start() -> None:
-            f = make()
-            box.append(f)
-            f.add_done_callback(lambda _f: done.set())
-
-        self.later(start)
-        return done, box
+        done = threading.Event()
+        f = self._calls.run(make, 10.0)
+        f.add_done_callback(lambda _f: done.set())
+        return done, [f]
 
     def goal(self, timeout: float = 20.0):
         """Send a goal that runs for a while (40 deg at 90 mm); (done event, [result future])."""
         goal = MoveTip.Goal(use_angle=True, target_angle=math.radians(40.0),
                             insertion_mode="fixed", insertion_depth=0.09)
-        done, box = self.future(lambda: self.client.send_goal_async(goal))
+        done = threading.Event()
+        fut = self.client.send_goal_async(goal)
+        fut.add_done_callback(lambda _f: done.set())
         assert done.wait(timeout), "no goal response"
-        handle = box[0].result()
+        handle = fut.result()
         assert handle.accepted, "goal rejected"
-        return self.future(handle.get_result_async)
+        rdone = threading.Event()
+        rfut = self.client.get_result_async(handle)
+        rfut.add_done_callback(lambda _f: rdone.set())
+        return rdone, [rfut]
 
     def set_stalled(self, on: bool) -> None:
         req = SetParameters.Request(parameters=[Parameter("fbgs_stalled", value=on)
@@ -201,7 +189,7 @@ def main() -> None:
     spin = threading.Thread(target=ex.spin, daemon=True)
     spin.start()
     try:
-        assert probe.client.wait_for_server(timeout_sec=60)
+        assert probe.client.wait_for_server(60)
         with probe.cond:
             assert probe.cond.wait_for(lambda: probe.ready, 60), "controller not ready"
         decided, seen, faults = [], [], []

@@ -25,7 +25,6 @@ import rclpy.context
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseStamped, Vector3
 from rcl_interfaces.srv import SetParameters
-from rclpy.action import ActionClient
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -36,6 +35,7 @@ from tdct_msgs.msg import RobotShape, TensionSetpoint
 from tdct_model import TDCTModel, load_params
 from tdct_model.tip_control import angle_between, measure_tip
 from tdct_ros import conversions as conv
+from tdct_ros.action_calls import ActionCaller
 from tdct_ros.bringup import DEFAULT_PARAMS, Suite
 from tdct_ros.tip_controller_node import TipControllerNode, goal_from_pose
 
@@ -63,9 +63,7 @@ class Probe(Node):
         self.create_subscription(PoseStamped, "sim/true_tip", self._on_truth, 50)
         self.pub_sp = self.create_publisher(TensionSetpoint, "tendons/tension_setpoint", 10)
         self.pub_target = self.create_publisher(PoseStamped, "tip/target", 10)
-        self.client = ActionClient(self, MoveTip, "tip_controller/move_tip")
-        self._calls: list = []
-        self._wake = self.create_guard_condition(self._run_calls)
+        self.client = ActionCaller(self, MoveTip, "tip_controller/move_tip")
         self.controller_ready = False
         self.drivers: dict[str, tuple[bytes, float]] = {}  # status name -> level, receipt
         self.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, 50)
@@ -142,54 +140,21 @@ class Probe(Node):
         with self.cond:
             return [x for x in self.shapes if x[0] > t0][:n]
 
-    def in_executor(self, fn):
-        """Run ``fn`` on the executor's thread and return its value. rclpy's ActionClient
-        registers a request's future only after sending it, so a response taken by the
-        executor thread in between is dropped ('Ignoring unexpected goal response'): seen
-        in CI. Sending from the executor's own thread closes that window."""
-        box: dict = {}
-        ran = threading.Event()
-        with self.cond:
-            self._calls.append((fn, box, ran))
-        self._wake.trigger()
-        assert ran.wait(20.0), "the executor did not run the call"
-        if "error" in box:
-            raise box["error"]
-        return box["value"]
-
-    def _run_calls(self) -> None:
-        with self.cond:
-            calls, self._calls = self._calls, []
-        for fn, box, ran in calls:
-            try:
-                box["value"] = fn()
-            except Exception as exc:  # handed to the caller
-                box["error"] = exc
-            ran.set()
-
     def send(self, goal: MoveTip.Goal, timeout: float = 20.0):
-        """Send a goal; returns (accepted, result future, done event)."""
-        assert self.client.wait_for_server(timeout_sec=timeout)
+        """Send a goal; returns (handle, result future, done event). Sends go through
+        tdct_ros.action_calls (on the executor's thread: rclpy's ActionClient drops a
+        response that arrives before it registers the request, seen in CI)."""
+        assert self.client.wait_for_server(timeout)
         done = threading.Event()
-
-        def _send():
-            f = self.client.send_goal_async(goal)
-            f.add_done_callback(lambda _f: done.set())
-            return f
-
-        fut = self.in_executor(_send)
+        fut = self.client.send_goal_async(goal)
+        fut.add_done_callback(lambda _f: done.set())
         assert done.wait(timeout), "goal response not received"
         handle = fut.result()
         if not handle.accepted:
             return handle, None, None
         rdone = threading.Event()
-
-        def _result():
-            f = handle.get_result_async()
-            f.add_done_callback(lambda _f: rdone.set())
-            return f
-
-        rfut = self.in_executor(_result)
+        rfut = self.client.get_result_async(handle)
+        rfut.add_done_callback(lambda _f: rdone.set())
         return handle, rfut, rdone
 
     def move(self, goal: MoveTip.Goal, timeout: float = 60.0):
@@ -229,7 +194,7 @@ def rig(tmp_path_factory):
         probe = Probe(context=ctx)
         spinner = Spinner(ctx, probe)
         try:
-            assert probe.client.wait_for_server(timeout_sec=60), suite.tail("tip_controller_node")
+            assert probe.client.wait_for_server(60), suite.tail("tip_controller_node")
             probe.fresh_shapes(10, timeout=60)  # the FBGS stream is coupled to the rig
             # and the controller has its own first shape (it refuses goals until then)
             assert probe.wait(lambda: probe.controller_ready, 60), suite.tail(
