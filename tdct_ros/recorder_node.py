@@ -7,8 +7,11 @@ created at its first message, with the QoS its publishers offer and its type has
 ``ros2 bag record`` does, so ``ros2 bag play`` offers the same QoS again. Chunks close every
 ``chunk_duration`` (0.1 s) or ``chunk_size`` bytes and are flushed to disk as they close: a
 SIGKILL or power cut loses at most the open chunk, and ``tdct-bag reindex BAG`` rebuilds
-the index of such a bag. Each measured shape is compared with the latest prediction
-(Eq. 39) and the result is published on ``shape/error`` and recorded too. The bag is
+the index of such a bag. Each topic is subscribed once it has publishers, with the QoS they
+all offer (reliable if all are, as ``ros2 bag record``: :mod:`tdct_ros.record_qos`); a
+message the middleware reports lost is counted on /diagnostics (``messages_lost``, a WARN
+from then on). Each measured shape is compared with the latest prediction (Eq. 39) and the
+result is published on ``shape/error`` and recorded too. The bag is
 closed on every clean exit path (Ctrl-C, SIGTERM, ``~/close``).
 """
 
@@ -23,8 +26,9 @@ from pathlib import Path
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped, WrenchStamped
 from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
@@ -36,6 +40,7 @@ from . import conversions as conv
 from .bag_io import BagWriter, qos_dicts
 from .diagnostics import ERROR, OK, WARN, DiagnosticsUpdater
 from .node_support import descriptor, run_node
+from .record_qos import adapted_qos
 
 __all__ = ["DEFAULT_TOPICS", "RecorderNode", "main"]
 
@@ -61,12 +66,9 @@ DEFAULT_TOPICS: dict[str, type] = {
     "/diagnostics": DiagnosticArray,
 }
 
-RECORD_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.BEST_EFFORT)
-# Latched states (published once, reliable + transient local): subscribed the same way, so
-# a value published before the recorder started is recorded too
-LATCHED_TOPICS = {"model/tip_wrench"}
-RECORD_LATCHED_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
-                                durability=DurabilityPolicy.TRANSIENT_LOCAL)
+# the live shape comparison (not the recording): the newest prediction is all it needs
+COMPARE_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.BEST_EFFORT)
+DISCOVERY_PERIOD = 0.1  # s, how often topics not yet published are looked for (as rosbag2)
 
 
 class RecorderNode(Node):
@@ -118,20 +120,54 @@ class RecorderNode(Node):
         self._pub_error = self.create_publisher(ShapeError, "shape/error", 10)
         self._diag = DiagnosticsUpdater(self, "tdct/recorder", str(self.bag_path))
         self._status = (OK, "recording")
+        self._lost: dict[str, int] = {}
+        self._qos_problems: dict[str, str] = {}
+        self._waiting: list[str] = []  # topics subscribed once a publisher shows up
         for topic in topics:
             full = self.resolve_topic_name(topic)
             self._types[full] = DEFAULT_TOPICS[topic]
-            self.create_subscription(DEFAULT_TOPICS[topic], topic, self._writer_callback(full),
-                                     RECORD_LATCHED_QOS if topic in LATCHED_TOPICS
-                                     else RECORD_QOS, raw=True)
+            self._waiting.append(full)
+        self._discover()
+        self._discovery = self.create_timer(DISCOVERY_PERIOD, self._discover)
         self._thread = threading.Thread(target=self._write_loop, name="recorder-writer",
                                         daemon=True)
         self._thread.start()
-        self.create_subscription(RobotShape, "shape/predicted", self._on_predicted, RECORD_QOS)
-        self.create_subscription(RobotShape, "shape/measured", self._on_measured, RECORD_QOS)
+        self.create_subscription(RobotShape, "shape/predicted", self._on_predicted, COMPARE_QOS)
+        self.create_subscription(RobotShape, "shape/measured", self._on_measured, COMPARE_QOS)
         self.create_service(Trigger, "~/close", self._srv_close)
         self._set_status(OK, "recording", bag=str(self.bag_path))
         self.get_logger().info(f"recording {len(topics)} topics to {self.bag_path}")
+
+    def _discover(self) -> None:
+        """Subscribe to each waiting topic once it has publishers, with the QoS they all
+        offer (:func:`~tdct_ros.record_qos.adapted_qos`); a later publisher that does not
+        match, and every message the middleware reports lost, go on /diagnostics."""
+        for full in list(self._waiting):
+            offers = [i.qos_profile for i in self.get_publishers_info_by_topic(full)]
+            if not offers:
+                continue
+            qos = adapted_qos(offers)
+            events = SubscriptionEventCallbacks(
+                incompatible_qos=lambda st, t=full: self._on_incompatible(t, st),
+                message_lost=lambda st, t=full: self._on_lost(t, st))
+            self.create_subscription(self._types[full], full, self._writer_callback(full), qos,
+                                     raw=True, event_callbacks=events)
+            self._waiting.remove(full)
+        if not self._waiting and getattr(self, "_discovery", None) is not None:
+            self._discovery.cancel()
+
+    def _on_incompatible(self, topic: str, status) -> None:
+        why = (f"{topic}: a publisher's QoS does not match the recording's (policy "
+               f"{status.last_policy_kind}); its messages are not recorded")
+        self._qos_problems[topic] = why
+        self.get_logger().warning(why)
+        self._set_status(WARN, why)
+
+    def _on_lost(self, topic: str, status) -> None:
+        self._lost[topic] = int(status.total_count)
+        why = f"{topic}: {status.total_count} messages lost before the recorder took them"
+        self.get_logger().warning(why, throttle_duration_sec=2.0)
+        self._set_status(WARN, why)
 
     def _writer_callback(self, topic: str):
         put = self._queue.put
@@ -172,9 +208,14 @@ class RecorderNode(Node):
 
     def _set_status(self, level: bytes | None, message: str | None, **values: object) -> None:
         """Update /diagnostics; level None keeps the level and message (figures only)."""
+        if level == OK and (self._qos_problems or self._lost):  # a loss is not forgotten
+            level, message = WARN, "; ".join([*self._qos_problems.values(), *(
+                f"{t}: {n} messages lost" for t, n in self._lost.items())])
         if level is not None:
             self._status = (level, message)
         values.update(messages=sum(self._counts.values()),
+                      messages_lost=sum(self._lost.values()),
+                      topics_waiting=len(self._waiting),
                       messages_on_disk=self._writer.messages_flushed,
                       chunks_on_disk=self._writer.chunks_flushed)
         self._diag.update(*self._status, **values)

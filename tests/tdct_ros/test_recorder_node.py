@@ -77,3 +77,62 @@ def test_unknown_topic_is_a_clear_error(ros_context, tmp_path):
         RecorderNode(context=ros_context, parameter_overrides=[
             Parameter("output_dir", value=str(tmp_path)),
             Parameter("topics", value=["shape/measured", "/chatter"])])
+
+
+def test_subscribes_with_the_qos_its_publishers_offer(ros_context, tmp_path):
+    """As ``ros2 bag record``: a topic whose publishers are all reliable is recorded
+    reliably, a best-effort one best effort (a reliable request would match nothing), and a
+    later publisher the recording cannot match is reported, not ignored."""
+    from diagnostic_msgs.msg import DiagnosticArray  # noqa: PLC0415
+    from geometry_msgs.msg import WrenchStamped  # noqa: PLC0415
+    from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: PLC0415
+    from std_msgs.msg import Float64  # noqa: PLC0415
+
+    feeder = Node("qos_feeder", context=ros_context)
+    reliable = feeder.create_publisher(Float64, "/tdct/insertion/setpoint", 10)
+    sensor = feeder.create_publisher(
+        WrenchStamped, "/tdct/force/tendon_1",
+        QoSProfile(depth=5, reliability=ReliabilityPolicy.BEST_EFFORT))
+    node = RecorderNode(context=ros_context, parameter_overrides=[
+        Parameter("output_dir", value=str(tmp_path)), Parameter("bag_name", value="qos"),
+        Parameter("topics", value=["insertion/setpoint", "force/tendon_1"])])
+    diags = Collector()
+    feeder.create_subscription(DiagnosticArray, "/diagnostics", diags, 50)
+
+    def recorder_reliability(topic: str):
+        infos = [i for i in feeder.get_subscriptions_info_by_topic(topic)
+                 if i.node_name == "recorder"]
+        return infos[0].qos_profile.reliability if infos else None
+
+    stop = threading.Event()
+    with Spinner(ros_context, node, feeder):
+        def feed():
+            while not stop.is_set():
+                reliable.publish(Float64(data=0.01))
+                sensor.publish(WrenchStamped())
+                stop.wait(0.02)
+
+        t = threading.Thread(target=feed, daemon=True)
+        t.start()
+        try:
+            assert diags.wait_for(lambda _m: node.counts.get("/tdct/insertion/setpoint", 0) >= 5
+                                  and node.counts.get("/tdct/force/tendon_1", 0) >= 5)
+            assert recorder_reliability("/tdct/insertion/setpoint") == ReliabilityPolicy.RELIABLE
+            assert recorder_reliability("/tdct/force/tendon_1") == ReliabilityPolicy.BEST_EFFORT
+            # a best-effort publisher joins the reliable recording: named on /diagnostics
+            feeder.create_publisher(Float64, "/tdct/insertion/setpoint", QoSProfile(
+                depth=5, reliability=ReliabilityPolicy.BEST_EFFORT))
+
+            def warned(msgs) -> bool:
+                return any(st.name == "tdct/recorder" and st.level == b"\x01"
+                           and "does not match" in st.message
+                           for m in msgs for st in m.status)
+
+            assert diags.wait_for(warned)
+        finally:
+            stop.set()
+            t.join()
+    node.destroy_node()
+    feeder.destroy_node()
+    topics = BagReader(tmp_path / "qos").topics()
+    assert topics["/tdct/insertion/setpoint"] >= 5 and topics["/tdct/force/tendon_1"] >= 5
