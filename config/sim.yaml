@@ -114,6 +114,8 @@
 # the estimated tip load highest, Eq. 44). Planning runs on its own thread.
 /tdct/stiffness_scheduler:
   ros__parameters:
+    tendon_joints: [tendon_1, tendon_2, tendon_3, tendon_4]
+    insertion_joint: insertion
     robot_params_file: ""      # packaged tdct_model parameters
     mode: "off"                # off, profile, compliance, max_lift, payload
     payload_target: lift       # payload mode: lift (Eq. 44) or compliance (target_compliance)
@@ -133,6 +135,7 @@
 # feed-forward from the inverse model, feedback on shape/measured.
 /tdct/tip_controller:
   ros__parameters:
+    insertion_joint: insertion
     robot_params_file: ""      # the controller's model (packaged tdct_model parameters)
     feedback: jacobian         # jacobian | resolve (bench/bench_tip_control.py compares them)
     gain: 1.0                  # fraction of the measured error corrected per step

@@ -36,7 +36,7 @@ from tdct_model.scheduling import Hysteresis, payload_depth, slew
 from tdct_model.stiffness import DepthProfile, depth_for_compliance
 
 from .diagnostics import OK, WARN, DiagnosticsUpdater
-from .joint_states import single_joint
+from .joint_states import joint_values, single_joint
 from .node_support import descriptor, run_node
 
 __all__ = ["MODES", "StiffnessSchedulerNode", "main"]
@@ -94,14 +94,12 @@ class StiffnessSchedulerNode(Node):
             "...or a tension by more than this [N]", fmin=0.0, fmax=100.0))
         self.declare_parameter("depth_hysteresis", 0.001, descriptor(
             "Take a new goal only when it differs by more than this [m]", fmin=0.0, fmax=0.1))
-        self.declare_parameter("insertion_joint", "insertion", descriptor(
-            "JointState name of the insertion axis in insertion/joint_states (a single joint "
-            "is taken whatever its name)", read_only=True))
-        self._insertion_joint = str(self.get_parameter("insertion_joint").value)
-        self._insertion_rejected = 0  # insertion/joint_states messages without the joint
         path = self.get_parameter("robot_params_file").value or str(DEFAULT_PARAMS_FILE)
         self.params = load_params(path)
         self.model = TDCTModel(self.params)
+        self._insertion_joint, self._tendon_joints = self._declare_joints(self.model.n_tendons)
+        self._insertion_rejected = 0  # insertion/joint_states messages without the joint
+        self._tensions_rejected = 0  # tendons/joint_states messages without every tendon
         self._check(self._current())
         self.add_on_set_parameters_callback(self._on_set)
         self._cond = threading.Condition()
@@ -131,6 +129,22 @@ class StiffnessSchedulerNode(Node):
         self._timer = self.create_timer(1.0 / float(self.get_parameter("rate").value), self._tick)
 
     # -------------------------------------------------------------- parameters
+    def _declare_joints(self, nt: int) -> tuple[str, list[str]]:
+        """Parameters insertion_joint and tendon_joints (one name per tendon).
+        Raises: ValueError (the count)."""
+        self.declare_parameter("insertion_joint", "insertion", descriptor(
+            "JointState name of the insertion axis in insertion/joint_states (a single joint "
+            "is taken whatever its name)", read_only=True))
+        self.declare_parameter("tendon_joints", [f"tendon_{k + 1}" for k in range(nt)],
+                               descriptor("JointState names of the tendons in "
+                                          "tendons/joint_states, tendon 1 first",
+                                          read_only=True))
+        names = [str(x) for x in self.get_parameter("tendon_joints").value]
+        if len(names) != nt:
+            msg = f"tendon_joints lists {len(names)} names but the robot has {nt}"
+            raise ValueError(msg)
+        return str(self.get_parameter("insertion_joint").value), names
+
     def _current(self) -> dict:
         return {p: self.get_parameter(p).value
                 for p in ("mode", "profile_times", "profile_depths", "profile_loop", "d_min",
@@ -173,11 +187,18 @@ class StiffnessSchedulerNode(Node):
 
     # -------------------------------------------------------------- inputs (executor)
     def _on_tendons(self, msg: JointState) -> None:
-        eff = np.asarray(msg.effort, dtype=float)
-        if eff.size == self.model.n_tendons and np.all(np.isfinite(eff)):
-            with self._cond:
-                self._tensions = np.maximum(eff, 0.0)
-                self._cond.notify_all()
+        """The measured tensions, by joint name; a message missing one is not used (a
+        driver's NaN while its force sensor is silent, too), and said so on /diagnostics."""
+        efforts, missing = joint_values(msg, self._tendon_joints, "effort")
+        if missing:
+            self._tensions_rejected += 1
+            why = f"tendons/joint_states has no finite effort for {missing}: ignored"
+            self._diag.update(WARN, why, tensions_rejected=self._tensions_rejected)
+            self.get_logger().warning(why, throttle_duration_sec=5.0)
+            return
+        with self._cond:
+            self._tensions = np.maximum(np.array(efforts, dtype=float), 0.0)
+            self._cond.notify_all()
 
     def _on_insertion(self, msg: JointState) -> None:
         """The measured depth, by joint name (tdct_ros/joint_states.py); a message without

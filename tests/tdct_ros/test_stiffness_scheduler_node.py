@@ -239,3 +239,43 @@ def test_config_section_is_the_node_s_parameters(ros_context, config):
         assert section["mode"] == "off"  # the bringup's scheduler waits to be asked
     finally:
         node.destroy_node()
+
+
+def test_tensions_are_read_by_joint_name(ros_context):
+    """tendons/joint_states is read by the tendons' names (parameter tendon_joints), not by
+    position in the message: reordered joints give the right tensions, a message missing a
+    tendon (or with its NaN effort) is not used and is a WARN on /diagnostics."""
+    node = StiffnessSchedulerNode(context=ros_context)  # mode off: only the inputs
+    client = Node("feeder", context=ros_context)
+    pub = client.create_publisher(JointState, "/tdct/tendons/joint_states", 10)
+    diags = Collector()
+    client.create_subscription(DiagnosticArray, "/diagnostics", diags, 50)
+
+    def tensions():
+        with node._cond:
+            return None if node._tensions is None else node._tensions.tolist()
+
+    def publish_until(msg: JointState, done, timeout: float = 20.0) -> bool:
+        stop = threading.Event()  # never set: a bounded wait between publications
+        for _ in range(int(timeout / 0.05)):
+            pub.publish(msg)
+            if done() or stop.wait(0.05):
+                return True
+        return done()
+
+    names = ["tendon_4", "tendon_3", "tendon_2", "tendon_1"]
+    with Spinner(ros_context, node, client):
+        assert publish_until(JointState(name=names, effort=[4.0, 3.0, 2.0, 1.0]),
+                             lambda: tensions() is not None)
+        assert tensions() == [1.0, 2.0, 3.0, 4.0]
+        seen = node._tensions_rejected
+        assert publish_until(JointState(name=names, effort=[4.0, 3.0, float("nan"), 9.0]),
+                             lambda: node._tensions_rejected > seen)
+        assert publish_until(JointState(name=names[:3], effort=[4.0, 3.0, 2.0]),
+                             lambda: node._tensions_rejected > seen + 1)
+        assert tensions() == [1.0, 2.0, 3.0, 4.0]
+        assert diags.wait_for(lambda msgs: any(
+            st.name == "tdct/stiffness_scheduler" and st.level == DiagnosticStatus.WARN
+            and "no finite effort" in st.message for m in msgs for st in m.status))
+    node.destroy_node()
+    client.destroy_node()
