@@ -416,6 +416,7 @@ class TendonDriverNode(Node):
             if not self._active[i]:
                 ctl.reset()
                 self._active[i] = True
+                self._tripped[i] = False  # re-armed: a later stop has its own reason
             try:
                 ctl.set_setpoint(desired[i])
             except LimitError as exc:  # max_tension lowered since the setpoint was accepted

@@ -140,11 +140,12 @@ class TipGoal:
             object.__setattr__(self, "angle", a)
         if self.direction is not None:
             d = _vector("direction", self.direction)
-            n = float(np.linalg.norm(d))
-            if not n > 1e-9:
+            big = float(np.max(np.abs(d)))
+            if not big > 0.0:
                 msg = f"direction must be a nonzero vector, got {self.direction!r}"
                 raise ValueError(msg)
-            object.__setattr__(self, "direction", d / n)
+            d = d / big  # first: the norm of a huge vector overflows
+            object.__setattr__(self, "direction", d / float(np.linalg.norm(d)))
 
     @property
     def oriented(self) -> bool:

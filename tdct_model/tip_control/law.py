@@ -73,10 +73,13 @@ class TipControlLaw:
         for goal in (TipGoal(angle=0.2, mode="fixed", depth=d0),
                      TipGoal(direction=[0.1, 0.1, 1.0], mode="fixed", depth=d0),
                      TipGoal(position=reach.tip_position, mode="free")):
-            u = self.feed_forward(goal, start)
-            fr = self.predict(u, goal)
-            tip = measure_tip(fr.s, fr.positions, prior=fr)
-            self.correct(goal, u, goal, tip)
+            try:
+                u = self.feed_forward(goal, start)
+                fr = self.predict(u, goal)
+                tip = measure_tip(fr.s, fr.positions, prior=fr)
+                self.correct(goal, u, goal, tip)
+            except Unreachable:  # limits too tight for this warm-up target: skip the path
+                continue
         self._last = None
         self.inverse.reset()
 

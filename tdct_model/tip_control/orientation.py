@@ -95,33 +95,71 @@ def _refuse(law: TipControlLaw, goal: TipGoal, plane: BendingPlane, where: str) 
                        f"{law.limits.max_tension:g} N {where}")
 
 
-def _depth(law: TipControlLaw, goal: TipGoal, plane: BendingPlane, depth: float) -> float:
+class _Reach:
+    """The pull that points the model's tip as the goal asks at a depth, or None; for a
+    direction, polished out of the plane (gravity), so a depth counts as reaching only if
+    the polish succeeds there. Memoised per depth (the depth search asks again)."""
+
+    def __init__(self, law: TipControlLaw, goal: TipGoal, plane: BendingPlane) -> None:
+        self.law, self.goal, self.plane = law, goal, plane
+        self._memo: dict[float, tuple[Array | None, float]] = {}
+
+    def pull(self, d: float) -> Array | None:
+        return self._solve(d)[0]
+
+    def miss(self, d: float) -> float:
+        """The polish's closest angle (rad) at ``d``; inf if the in-plane root failed."""
+        return self._solve(d)[1]
+
+    def _solve(self, d: float) -> tuple[Array | None, float]:
+        d = float(d)
+        if d not in self._memo:
+            beta = _beta_for(self.law, self.goal, self.plane, d)
+            if beta is None:
+                self._memo[d] = (None, math.inf)
+            elif self.goal.direction is None:
+                self._memo[d] = (beta * self.plane.e, 0.0)
+            else:
+                pull, err = _polish(self.law, self.goal, beta * self.plane.e, d)
+                self._memo[d] = (pull if err <= POLISH_TOL else None, err)
+        return self._memo[d]
+
+
+def _depth(law: TipControlLaw, goal: TipGoal, reach: _Reach, depth: float) -> float:
     """The depth of the goal's mode (fixed, free: kept if it reaches, stiffest, least-tension)."""
     lo, hi = law.limits.min_depth, law.limits.max_depth
-    reaches = _beta_for(law, goal, plane, depth) is not None
+    plane = reach.plane
+    reaches = reach.pull(depth) is not None
     if goal.mode == "fixed" or (goal.mode == "free" and reaches):
         if not reaches:
-            raise _refuse(law, goal, plane, f"at depth {depth * 1e3:.1f} mm")
+            miss = reach.miss(depth)
+            if math.isinf(miss):
+                raise _refuse(law, goal, plane, f"at depth {depth * 1e3:.1f} mm")
+            msg = (f"target outside the workspace: the closest tip direction at depth "
+                   f"{depth * 1e3:.1f} mm is {math.degrees(miss):.2f} deg away (tau_max "
+                   f"{law.limits.max_tension:g} N)")
+            raise Unreachable(msg)
         return depth
     # the depths that reach it: insertion straightens the robot, so [lo, d*]
-    if _beta_for(law, goal, plane, lo) is None:
+    if reach.pull(lo) is None:
         raise _refuse(law, goal, plane, "at every depth")
-    if _beta_for(law, goal, plane, hi) is not None:
+    if reach.pull(hi) is not None:
         d_star = hi
     else:
         a, b = lo, hi
         while b - a > 1e-4:
             mid = 0.5 * (a + b)
-            a, b = (mid, b) if _beta_for(law, goal, plane, mid) is not None else (a, mid)
+            a, b = (mid, b) if reach.pull(mid) is not None else (a, mid)
         d_star = a
     if goal.mode == "free":
         return min(depth, d_star)
+
     def score(d: float) -> float:
         """sum tau^2 or the major compliance eigenvalue at depth d (inf: not reached)."""
-        beta = _beta_for(law, goal, plane, d)
-        if beta is None:
+        pull = reach.pull(d)
+        if pull is None:
             return math.inf
-        tau = _tensions(law, beta * plane.e)
+        tau = _tensions(law, pull)
         if goal.mode == "least-tension":
             return float(tau @ tau)
         fr = law.predict(Inputs(tau, d), goal)
@@ -139,15 +177,14 @@ def _depth(law: TipControlLaw, goal: TipGoal, plane: BendingPlane, depth: float)
     return float(res.x) if res.fun <= scores[i] else float(grid[i])
 
 
-def _polish(law: TipControlLaw, goal: TipGoal, beta: Array, d: float) -> Array:
-    """Both pull components at depth ``d`` so that the model's tip tangent is the goal's
-    direction (bounded least squares from ``beta``)."""
+def _polish(law: TipControlLaw, goal: TipGoal, beta: Array, d: float) -> tuple[Array, float]:
+    """Both pull components at depth ``d`` that bring the model's tip tangent closest to
+    the goal's direction (bounded least squares from ``beta``), and that closest angle."""
     assert goal.direction is not None
     want = goal.direction
 
     def tangent(b: Array):
-        fr = law.predict(Inputs(_tensions(law, b), d), goal)
-        return fr
+        return law.predict(Inputs(_tensions(law, b), d), goal)
 
     def fun(b: Array) -> Array:
         return tangent(b).tip_direction - want
@@ -163,13 +200,7 @@ def _polish(law: TipControlLaw, goal: TipGoal, beta: Array, d: float) -> Array:
 
     sol = least_squares(fun, np.clip(beta, -1.0, 1.0), jac=jac, bounds=([-1.0, -1.0],
                         [1.0, 1.0]), method="trf", xtol=1e-12, ftol=1e-12, gtol=1e-12)
-    err = angle_between(tangent(sol.x).tip_direction, want)
-    if not err <= POLISH_TOL:
-        msg = (f"target outside the workspace: the closest tip direction at depth "
-               f"{d * 1e3:.1f} mm is {math.degrees(err):.2f} deg away (tau_max "
-               f"{law.limits.max_tension:g} N)")
-        raise Unreachable(msg)
-    return np.asarray(sol.x, dtype=float)
+    return np.asarray(sol.x, dtype=float), angle_between(tangent(sol.x).tip_direction, want)
 
 
 def solve_orientation(law: TipControlLaw, goal: TipGoal, depth: float) -> Inputs:
@@ -179,11 +210,8 @@ def solve_orientation(law: TipControlLaw, goal: TipGoal, depth: float) -> Inputs
     Raises:
         Unreachable: no pull within tau_max reaches it at the depths allowed (why).
     """
-    plane = plane_of(goal)
-    d = _depth(law, goal, plane, depth)
-    beta = _beta_for(law, goal, plane, d)
-    assert beta is not None
-    pull = beta * plane.e
-    if goal.direction is not None:
-        pull = _polish(law, goal, pull, d)
+    reach = _Reach(law, goal, plane_of(goal))
+    d = _depth(law, goal, reach, depth)
+    pull = reach.pull(d)
+    assert pull is not None
     return Inputs(_tensions(law, pull), d)

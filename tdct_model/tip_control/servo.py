@@ -91,6 +91,8 @@ class TipServo:
         """True if the average's standard error is at most half the tolerance of each
         component the goal asks for: judged sooner, a check settles on noise or corrects
         on it (which moves the tip away)."""
+        if len(self._window) < 2:  # one estimate says nothing of its noise
+            return False
         pse, dse, ase = standard_errors(self._window)
         g = self.goal
         ose = ase if g.angle is not None else dse

@@ -128,11 +128,11 @@ def test_stiffest_and_least_tension_use_the_insertion_redundancy(model):
     assert soft.depth > 0.001
 
 
-def run_loop(law, truth, goal, start, rng, frames=8, max_frames=400):
+def run_loop(law, truth, goal, start, rng, frames=8, max_steps=400):
     servo = TipServo(law, goal, start, frames=frames)
     servo.command = servo.aim  # ideal actuators: they arrive at once
     k = 0
-    while not (servo.settled or servo.failed) and k < max_frames:
+    while not (servo.settled or servo.failed) and k < max_steps:
         servo.actuation(servo.command.tensions, servo.command.depth, float(k))
         fr = truth.solve(servo.command.tensions, servo.command.depth)
         pts = np.column_stack([np.interp(GRID, fr.s, fr.positions[:, i]) for i in range(3)])
@@ -272,9 +272,44 @@ def test_the_servo_averages_more_instead_of_chasing_noise(model, truth):
     corrections = []
     for seed in range(8):
         servo = run_loop(law, truth, goal, Inputs(np.zeros(4), 0.12),
-                         np.random.default_rng(seed), max_frames=600)
+                         np.random.default_rng(seed), max_steps=600)
         assert servo.settled, (seed, servo.failed)
         corrections.append(servo.corrections)
     assert sum(corrections) <= 3 * len(corrections), corrections
     with pytest.raises(ValueError, match="max_frames must be >= frames"):
         TipServo(law, goal, Inputs(np.zeros(4), 0.12), frames=8, max_frames=4)
+
+
+@pytest.mark.parametrize(("mode", "start"), [("free", 0.16), ("stiffest", 0.0)])
+def test_a_direction_gravity_pulls_out_of_reach_when_deep_is_reached_shallower(model, mode,
+                                                                               start):
+    """20 deg from +y, 50 deg off the axis: near the deepest depth whose in-plane pull
+    reaches the tilt, no pull is left to hold the robot up against gravity (a review found
+    'free' from 160 mm refused it). A depth counts as reaching only if the polished
+    direction is met there."""
+    law = TipControlLaw(model, ControlLimits())
+    want = direction(20, 50)
+    u = law.feed_forward(TipGoal(direction=want, mode=mode), Inputs(np.zeros(4), start))
+    assert angle_between(model.solve(u.tensions, u.depth).tip_direction, want) < 1e-5
+    assert u.tensions.max() <= law.limits.max_tension
+
+
+def test_edge_inputs_of_goals_and_limits(model):
+    # a huge direction is normalised, not overflowed into a zero vector
+    g = TipGoal(direction=[1e308, 1e308, 1.0])
+    assert g.direction == pytest.approx([math.sqrt(0.5), math.sqrt(0.5), 0.0])
+    # tension limits too tight for the warm-up targets: the warm-up skips them
+    law = TipControlLaw(model, ControlLimits(max_tension=1.0))
+    law.warm_up()
+    # frames=1: one estimate says nothing of its noise, so the first check waits for a
+    # second (the noiseless shape of the model at the command: the goal is met at once)
+    law = TipControlLaw(model, ControlLimits())
+    goal = TipGoal(angle=model.solve([3.0, 0, 0, 0], 0.0).tip_angle, mode="fixed", depth=0.0)
+    servo = TipServo(law, goal, Inputs(np.zeros(4), 0.0), frames=1)
+    servo.command = servo.aim
+    servo.actuation(servo.command.tensions, 0.0, 0.0)
+    fr = model.solve(servo.command.tensions, 0.0)
+    servo.measurement(fr.s, fr.positions, 1.0)
+    assert not servo.settled
+    servo.measurement(fr.s, fr.positions, 2.0)
+    assert servo.settled
