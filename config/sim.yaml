@@ -136,6 +136,7 @@
 /tdct/tip_controller:
   ros__parameters:
     insertion_joint: insertion
+    tendon_joints: [tendon_1, tendon_2, tendon_3, tendon_4]
     robot_params_file: ""      # the controller's model (packaged tdct_model parameters)
     feedback: jacobian         # jacobian | resolve (bench/bench_tip_control.py compares them)
     gain: 1.0                  # fraction of the measured error corrected per step

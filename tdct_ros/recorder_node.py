@@ -26,7 +26,7 @@ from pathlib import Path
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped, WrenchStamped
 from rcl_interfaces.msg import ParameterDescriptor
-from rclpy.event_handler import SubscriptionEventCallbacks
+from rclpy.event_handler import SubscriptionEventCallbacks, UnsupportedEventTypeError
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
@@ -147,14 +147,20 @@ class RecorderNode(Node):
             if not offers:
                 continue
             qos = adapted_qos(offers)
-            events = SubscriptionEventCallbacks(
-                incompatible_qos=lambda st, t=full: self._on_incompatible(t, st),
-                message_lost=lambda st, t=full: self._on_lost(t, st))
-            self.create_subscription(self._types[full], full, self._writer_callback(full), qos,
-                                     raw=True, event_callbacks=events)
+            try:
+                self._subscribe(full, qos, lost=True)
+            except UnsupportedEventTypeError:  # a middleware without message-lost events
+                self._subscribe(full, qos, lost=False)
             self._waiting.remove(full)
         if not self._waiting and getattr(self, "_discovery", None) is not None:
             self._discovery.cancel()
+
+    def _subscribe(self, full: str, qos: QoSProfile, *, lost: bool) -> None:
+        events = SubscriptionEventCallbacks(
+            incompatible_qos=lambda st, t=full: self._on_incompatible(t, st),
+            message_lost=(lambda st, t=full: self._on_lost(t, st)) if lost else None)
+        self.create_subscription(self._types[full], full, self._writer_callback(full), qos,
+                                 raw=True, event_callbacks=events)
 
     def _on_incompatible(self, topic: str, status) -> None:
         why = (f"{topic}: a publisher's QoS does not match the recording's (policy "

@@ -25,9 +25,9 @@ Node ``tip_controller`` (namespace /tdct), a thin adapter over
   position in its joint states, joint states older than ``state_timeout``, or an ERROR on
   /diagnostics), or the target turns out to need inputs beyond the limits. The reaction
   time is the timeout plus one control period (:class:`tdct_model.tip_control.Watchdog`;
-  0.3 s + 20 ms in config/sim.yaml and config/rig.yaml). Receipts are timed in the control
-  thread that acts on them, so a controller that was itself descheduled takes the shapes
-  queued meanwhile before it judges their age.
+  shapes 0.3 s + 20 ms in config/sim.yaml and config/rig.yaml; joint states 0.4 / 0.3 s).
+  Receipts are timed in the control thread that acts on them, so a controller that was
+  itself descheduled takes the shapes queued meanwhile before it judges their age.
 
 All the work runs on the node's control thread (``rate`` Hz); callbacks only store the latest
 message, so the executor never waits on a solve.
@@ -154,6 +154,11 @@ class TipControllerNode(Node):
         params = load_params(Path(robot_file))
         self.n = params.n_tendons
         _check_choices(p)
+        self._tendon_joints = [str(x) for x in p["tendon_joints"]]
+        if len(self._tendon_joints) != self.n:
+            msg = (f"tendon_joints lists {len(self._tendon_joints)} names but the robot has "
+                   f"{self.n}")
+            raise ValueError(msg)
         self.limits = ControlLimits(
             max_tension=p["max_tension"], min_depth=p["min_depth"],
             max_depth=min(p["max_depth"], params.length), tension_rate=p["tension_rate"],
@@ -199,7 +204,8 @@ class TipControllerNode(Node):
         # until the first measured shape the controller cannot close the loop: say so, so a
         # user (or a test) knows when goals can succeed
         self._ready = False
-        self._diag.update(WARN, "waiting for " + ", ".join(self._watchdog.missing()))
+        self._awaited = self._watchdog.missing()
+        self._diag.update(WARN, "waiting for " + ", ".join(self._awaited))
         self._action = ActionServer(
             self, MoveTip, "tip_controller/move_tip", self._execute,
             goal_callback=self._on_goal, cancel_callback=lambda _g: CancelResponse.ACCEPT,
@@ -262,8 +268,10 @@ class TipControllerNode(Node):
         declare("state_timeout", 0.3, descriptor(
             "Joint states older than this are a driver fault [s]", fmin=0.01, fmax=10.0, **ro))
         declare("insertion_joint", "insertion", descriptor(
-            "Joint of the depth in insertion/joint_states (its only joint is taken if it "
-            "is unnamed)", **ro))
+            "JointState name of the depth in insertion/joint_states (a one-joint message is "
+            "taken whatever its name)", **ro))
+        declare("tendon_joints", ["tendon_1", "tendon_2", "tendon_3", "tendon_4"], descriptor(
+            "JointState names of the tendons in tendons/joint_states, tendon 1 first", **ro))
         declare("stream_orientation", "angle", descriptor(
             "What the orientation of a tip/target pose asks for: angle (its tangent R e3 as "
             "theta_tip, with the position) | direction (R e3 as the tip direction; the "
@@ -284,16 +292,22 @@ class TipControllerNode(Node):
         self._note_ready()
 
     def _note_ready(self) -> None:
-        """Say 'idle' once every input arrived: until then a goal fails as stale, so a user
-        (or a test) knows when goals can succeed."""
+        """Say 'idle' once every input arrived, and until then which are still awaited (a
+        goal fails as stale before), so a user (or a test) knows when goals can succeed."""
         with self._lock:
-            first = not self._ready and not self._watchdog.missing()
-            self._ready = self._ready or first
-        if first:
+            if self._ready:
+                return
+            missing = self._watchdog.missing()
+            self._ready = not missing
+            changed = missing != self._awaited
+            self._awaited = missing
+        if not missing:
             self._diag.update(OK, "idle")
+        elif changed:
+            self._diag.update(WARN, "waiting for " + ", ".join(missing))
 
     def _on_tendons(self, msg: JointState) -> None:
-        efforts, bad = joint_values(msg, [f"tendon_{k + 1}" for k in range(self.n)], "effort")
+        efforts, bad = joint_values(msg, self._tendon_joints, "effort")
         tau = np.array([math.nan if e is None else e for e in efforts])
         pos_ok = all(math.isfinite(x) for x in msg.position)
         with self._lock:

@@ -37,6 +37,7 @@ raises :class:`DeviceDisconnected`, otherwise :class:`DriverTimeout`.
 from __future__ import annotations
 
 import contextlib
+import logging
 import threading
 import time
 from dataclasses import dataclass
@@ -50,6 +51,8 @@ from hw_drivers.errors import (
     DeviceFault,
     DriverTimeout,
 )
+
+_LOG = logging.getLogger(__name__)
 
 __all__ = ["Canopen402Axis", "Canopen402Config", "make_object_dictionary", "state_name"]
 
@@ -417,13 +420,26 @@ class Canopen402Axis(AxisBase):
             # holding (and would follow a stray setpoint) with nobody watching. Best effort:
             # a dead bus is already as safe as it gets.
             with contextlib.suppress(Exception):
-                sent = self._controlword(CW_SHUTDOWN)
-                self._wait_status(lambda sw: state_name(sw) != "OPERATION ENABLED",
-                                  "power stage off", self.config.timeout, after=sent)
+                self._power_off()
         network, self._network, self._node = self._network, None, None
         if network is not None:
             with contextlib.suppress(Exception):  # a dead bus may fail to shut down
                 network.disconnect()
+
+    def _power_off(self) -> None:
+        """Controlword "shutdown", then read the statusword (SDO: the PDO cache is already
+        closed) until the drive left OPERATION ENABLED, at most ``timeout``; a drive that
+        does not is logged (the close goes on: nothing else can be done from here)."""
+        cfg = self.config
+        self._controlword(CW_SHUTDOWN)
+        deadline = time.monotonic() + cfg.timeout
+        state = state_name(self._sdo(0x6041))
+        while state == "OPERATION ENABLED" and time.monotonic() < deadline:
+            time.sleep(cfg.poll_period / 5)  # the close's own wait is already released
+            state = state_name(self._sdo(0x6041))
+        if state == "OPERATION ENABLED":
+            _LOG.warning("%s: still OPERATION ENABLED %.3g s after the shutdown command",
+                         cfg.name, cfg.timeout)
 
     def _enable(self) -> None:
         cfg = self.config

@@ -88,14 +88,20 @@ def test_subscribes_with_the_qos_its_publishers_offer(ros_context, tmp_path):
     from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: PLC0415
     from std_msgs.msg import Float64  # noqa: PLC0415
 
+    from tdct_ros.node_support import LATCHED_QOS  # noqa: PLC0415
+
     feeder = Node("qos_feeder", context=ros_context)
     reliable = feeder.create_publisher(Float64, "/tdct/insertion/setpoint", 10)
     sensor = feeder.create_publisher(
         WrenchStamped, "/tdct/force/tendon_1",
         QoSProfile(depth=5, reliability=ReliabilityPolicy.BEST_EFFORT))
+    # a latched value published once, before the recorder exists: recorded all the same
+    latched = feeder.create_publisher(WrenchStamped, "/tdct/model/tip_wrench", LATCHED_QOS)
+    latched.publish(WrenchStamped())
     node = RecorderNode(context=ros_context, parameter_overrides=[
         Parameter("output_dir", value=str(tmp_path)), Parameter("bag_name", value="qos"),
-        Parameter("topics", value=["insertion/setpoint", "force/tendon_1"])])
+        Parameter("topics", value=["insertion/setpoint", "force/tendon_1",
+                                   "model/tip_wrench"])])
     diags = Collector()
     feeder.create_subscription(DiagnosticArray, "/diagnostics", diags, 50)
 
@@ -116,7 +122,8 @@ def test_subscribes_with_the_qos_its_publishers_offer(ros_context, tmp_path):
         t.start()
         try:
             assert diags.wait_for(lambda _m: node.counts.get("/tdct/insertion/setpoint", 0) >= 5
-                                  and node.counts.get("/tdct/force/tendon_1", 0) >= 5)
+                                  and node.counts.get("/tdct/force/tendon_1", 0) >= 5
+                                  and node.counts.get("/tdct/model/tip_wrench", 0) == 1)
             assert recorder_reliability("/tdct/insertion/setpoint") == ReliabilityPolicy.RELIABLE
             assert recorder_reliability("/tdct/force/tendon_1") == ReliabilityPolicy.BEST_EFFORT
             # a best-effort publisher joins the reliable recording: named on /diagnostics
@@ -136,3 +143,4 @@ def test_subscribes_with_the_qos_its_publishers_offer(ros_context, tmp_path):
     feeder.destroy_node()
     topics = BagReader(tmp_path / "qos").topics()
     assert topics["/tdct/insertion/setpoint"] >= 5 and topics["/tdct/force/tendon_1"] >= 5
+    assert topics["/tdct/model/tip_wrench"] == 1

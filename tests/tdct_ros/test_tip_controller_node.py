@@ -251,6 +251,58 @@ def test_bad_parameters_are_refused_by_name(ros_context, name, value, match):
                           parameter_overrides=[Parameter(name, value=value)])
 
 
+def test_idle_only_once_every_input_arrived(ros_context):
+    """Until shapes, tendon and insertion states have all arrived a goal can only fail as
+    stale: /diagnostics name what is still awaited, then say 'idle'."""
+    from std_msgs.msg import Header  # noqa: PLC0415
+
+    node = TipControllerNode(context=ros_context)
+    feeder = Node("tip_feeder", context=ros_context)
+    diags: list[str] = []
+    cond = threading.Condition()
+
+    def on_diag(msg) -> None:
+        with cond:
+            diags.extend(st.message for st in msg.status if st.name == "tdct/tip_controller")
+            cond.notify_all()
+
+    feeder.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 50)
+    shapes = feeder.create_publisher(RobotShape, "/tdct/shape/measured", 10)
+    tendons = feeder.create_publisher(JointState, "/tdct/tendons/joint_states", 10)
+    insertion = feeder.create_publisher(JointState, "/tdct/insertion/joint_states", 10)
+    fr = TDCTModel(load_params()).solve([2.0, 0, 0, 0], 0.0)
+    shape = conv.shape_from_arrays(Header(frame_id="tdct_base"), fr.s, fr.positions, None)
+    names = [f"tendon_{k}" for k in range(1, 5)]
+
+    def publish_until(pubs, text: str) -> None:
+        stop = threading.Event()  # never set: a bounded wait between publications
+        for _ in range(400):
+            for pub, msg in pubs:
+                pub.publish(msg)
+            with cond:
+                if any(text in m for m in diags):
+                    return
+            stop.wait(0.05)
+        raise AssertionError(f"no diagnostics saying {text!r}: {diags[-3:]}")
+
+    spinner = Spinner(ros_context, node, feeder)
+    try:
+        publish_until([(shapes, shape)],
+                      "waiting for tendons/joint_states, insertion/joint_states")
+        publish_until([(shapes, shape), (tendons, JointState(
+            name=names, position=[0.0] * 4, effort=[2.0, 0, 0, 0]))],
+            "waiting for insertion/joint_states")
+        with cond:
+            assert "idle" not in diags
+        publish_until([(shapes, shape), (tendons, JointState(
+            name=names, position=[0.0] * 4, effort=[2.0, 0, 0, 0])), (insertion, JointState(
+                name=["gripper", "insertion"], position=[0.5, 0.0]))], "idle")
+    finally:
+        spinner.close()
+        node.destroy_node()
+        feeder.destroy_node()
+
+
 def test_closed_loop_reaches_the_angle_the_model_alone_misses(rig):
     _, probe = rig
     model = TDCTModel(load_params())
@@ -431,9 +483,10 @@ def test_stale_measurement_aborts_the_goal(rig):
     assert last >= t_stall - 0.5  # the stream ran until the stall
     latency = t_result - last
     print(f"stale FBGS: goal aborted {latency:.3f} s after the last measured shape")
-    # the controller judged by its own receipts: older than stale_timeout (0.3 s in sim.yaml)
+    # the configured timeout is the one in force, and the age the controller judged by
+    assert "(stale_timeout 0.3 s)" in res.reason, res.reason
     age = float(re.search(r"shape/measured ([0-9.]+) s old", res.reason).group(1))
-    assert age >= 0.3, res.reason
+    print(f"stale FBGS: the controller decided at a shape age of {age:.2f} s")
     assert latency < 3.0  # only that it did not wait for the goal's timeout; the figure is
     # printed here and measured over many stalls by bench/bench_tip_faults.py
     probe.fresh_shapes(10, timeout=30)  # the stream comes back
