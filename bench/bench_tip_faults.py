@@ -41,6 +41,7 @@ from tdct_msgs.msg import RobotShape
 from tdct_ros.action_calls import ActionCaller, ExecutorCalls
 from tdct_ros.bringup import DEFAULT_PARAMS, Suite
 from tdct_ros.graph_check import choose_domain
+from tdct_ros.tip_controller_node import DRIVER_PREFIXES
 
 QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.BEST_EFFORT)
 
@@ -76,7 +77,7 @@ class Probe(Node):
     def _on_diag(self, msg) -> None:
         now = time.monotonic()
         for st in msg.status:
-            if st.name.startswith(("tdct/tendon_driver/", "tdct/insertion_driver/")):
+            if st.name.startswith(DRIVER_PREFIXES):
                 with self.cond:
                     self.drivers[st.name] = (st.level, now)
                     self.cond.notify_all()

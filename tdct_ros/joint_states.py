@@ -15,9 +15,19 @@ from typing import Literal
 
 from sensor_msgs.msg import JointState
 
-__all__ = ["Field", "joint_values", "single_joint"]
+__all__ = ["Field", "joint_values", "single_joint", "tendon_joint_names"]
 
 Field = Literal["position", "velocity", "effort"]
+
+
+def tendon_joint_names(names: Sequence[object], n_tendons: int) -> list[str]:
+    """A ``tendon_joints`` parameter (one JointState name per tendon, tendon 1 first),
+    checked against the robot. Raises: ValueError naming the parameter."""
+    out = [str(x) for x in names]
+    if len(out) != n_tendons:
+        msg = f"tendon_joints lists {len(out)} names but the robot has {n_tendons} tendons"
+        raise ValueError(msg)
+    return out
 
 
 def joint_values(msg: JointState, names: Sequence[str], field: Field,

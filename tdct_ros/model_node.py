@@ -41,7 +41,7 @@ from . import cdr
 from . import conversions as conv
 from .client import SERVICE_QOS
 from .diagnostics import ERROR, OK, WARN, DiagnosticsUpdater
-from .joint_states import joint_values, single_joint
+from .joint_states import joint_values, single_joint, tendon_joint_names
 from .node_support import LATCHED_QOS, descriptor, run_node
 from .thread_served import ThreadServedGroup
 from .tip_load_estimator import TipLoadEstimator
@@ -108,7 +108,8 @@ class ModelNode(Node):
         self._inverse = InverseSolver(self.model)
         self._inverse_lock = threading.Lock()
         self._frame = str(self.get_parameter("frame_id").value)
-        self._tendon_joints = list(self.get_parameter("tendon_joints").value)
+        self._tendon_joints = tendon_joint_names(self.get_parameter("tendon_joints").value,
+                                                 self.model.n_tendons)
         self._insertion_joint = str(self.get_parameter("insertion_joint").value)
         self._viz_period = 1.0 / float(self.get_parameter("viz_rate").value)
         self._ellipsoid_scale = float(self.get_parameter("ellipsoid_scale").value)
@@ -134,10 +135,6 @@ class ModelNode(Node):
         self._last_seq: dict[str, int] = {}
         self._last_prediction = math.nan  # monotonic time of the last prediction
         self._stopped_reported = False
-        if len(self._tendon_joints) != nt:
-            msg = (f"tendon_joints lists {len(self._tendon_joints)} names but the robot has "
-                   f"{nt} tendons")
-            raise ValueError(msg)
 
         self._noise_floor = float(self.get_parameter("tension_noise_floor").value)
         self._stream_tol = float(self.get_parameter("stream_tolerance").value)
@@ -200,10 +197,11 @@ class ModelNode(Node):
         for p in changes:
             if p.name == "frame_id" and (p.type_ != ParameterType.PARAMETER_STRING or not p.value):
                 return SetParametersResult(successful=False, reason="frame_id must be non-empty")
-            if p.name == "tendon_joints" and len(p.value or []) != self.model.n_tendons:
-                return SetParametersResult(
-                    successful=False,
-                    reason=f"tendon_joints needs {self.model.n_tendons} names")
+            if p.name == "tendon_joints":
+                try:
+                    tendon_joint_names(p.value or [], self.model.n_tendons)
+                except ValueError as exc:
+                    return SetParametersResult(successful=False, reason=str(exc))
         for p in changes:
             if p.name == "frame_id":
                 self._frame = p.value
@@ -216,7 +214,7 @@ class ModelNode(Node):
             elif p.name == "stream_tolerance":
                 self._stream_tol = p.value
             elif p.name == "tendon_joints":
-                self._tendon_joints = list(p.value)
+                self._tendon_joints = tendon_joint_names(p.value, self.model.n_tendons)
             elif p.name == "insertion_joint":
                 self._insertion_joint = p.value
         return SetParametersResult(successful=True)

@@ -127,8 +127,8 @@ class RecorderNode(Node):
             full = self.resolve_topic_name(topic)
             self._types[full] = DEFAULT_TOPICS[topic]
             self._waiting.append(full)
-        self._discover()
         self._discovery = self.create_timer(DISCOVERY_PERIOD, self._discover)
+        self._discover()  # the publishers already known: subscribed now
         self._thread = threading.Thread(target=self._write_loop, name="recorder-writer",
                                         daemon=True)
         self._thread.start()
@@ -152,7 +152,7 @@ class RecorderNode(Node):
             except UnsupportedEventTypeError:  # a middleware without message-lost events
                 self._subscribe(full, qos, lost=False)
             self._waiting.remove(full)
-        if not self._waiting and getattr(self, "_discovery", None) is not None:
+        if not self._waiting:
             self._discovery.cancel()
 
     def _subscribe(self, full: str, qos: QoSProfile, *, lost: bool) -> None:

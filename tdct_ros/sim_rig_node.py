@@ -41,7 +41,7 @@ from tdct_model import DEFAULT_PARAMS_FILE, load_params
 
 from . import conversions as conv
 from .diagnostics import OK, WARN, DiagnosticsUpdater
-from .joint_states import joint_values, single_joint
+from .joint_states import joint_values, single_joint, tendon_joint_names
 from .node_support import LATCHED_QOS, descriptor, run_node
 
 __all__ = ["DEFAULT_OVERRIDES", "SimRigNode", "main"]
@@ -66,10 +66,7 @@ class SimRigNode(Node):
             shape_noise=float(p("shape_noise")), force_noise=float(p("force_noise")),
             payload_mass=float(p("payload_mass")), seed=int(p("seed")))
         n = self.rig.params.n_tendons
-        self._tendon_joints = [str(x) for x in p("tendon_joints")]
-        if len(self._tendon_joints) != n:
-            msg = f"tendon_joints lists {len(self._tendon_joints)} names but the robot has {n}"
-            raise ValueError(msg)
+        self._tendon_joints = tendon_joint_names(p("tendon_joints"), n)
         self._insertion_joint = str(p("insertion_joint"))
         rpy = [float(x) for x in p("fbgs_rotation_rpy")]
         translation = [float(x) for x in p("fbgs_translation")]

@@ -36,7 +36,7 @@ from tdct_model.scheduling import Hysteresis, payload_depth, slew
 from tdct_model.stiffness import DepthProfile, depth_for_compliance
 
 from .diagnostics import OK, WARN, DiagnosticsUpdater
-from .joint_states import joint_values, single_joint
+from .joint_states import joint_values, single_joint, tendon_joint_names
 from .node_support import descriptor, run_node
 
 __all__ = ["MODES", "StiffnessSchedulerNode", "main"]
@@ -139,10 +139,7 @@ class StiffnessSchedulerNode(Node):
                                descriptor("JointState names of the tendons in "
                                           "tendons/joint_states, tendon 1 first",
                                           read_only=True))
-        names = [str(x) for x in self.get_parameter("tendon_joints").value]
-        if len(names) != nt:
-            msg = f"tendon_joints lists {len(names)} names but the robot has {nt}"
-            raise ValueError(msg)
+        names = tendon_joint_names(self.get_parameter("tendon_joints").value, nt)
         return str(self.get_parameter("insertion_joint").value), names
 
     def _current(self) -> dict:

@@ -70,11 +70,11 @@ from tdct_model.tip_control import (
 
 from . import conversions as conv
 from .diagnostics import ERROR, OK, WARN, DiagnosticsUpdater
-from .joint_states import joint_values, single_joint
+from .joint_states import joint_values, single_joint, tendon_joint_names
 from .node_support import LATCHED_QOS, descriptor, run_node
 from .thread_served import ThreadServedGroup
 
-__all__ = ["TipControllerNode", "goal_from_pose", "main"]
+__all__ = ["DRIVER_PREFIXES", "TipControllerNode", "goal_from_pose", "main"]
 
 INPUT_QOS = QoSProfile(depth=5, reliability=ReliabilityPolicy.BEST_EFFORT)
 DRIVER_PREFIXES = ("tdct/tendon_driver/", "tdct/insertion_driver/")
@@ -154,11 +154,7 @@ class TipControllerNode(Node):
         params = load_params(Path(robot_file))
         self.n = params.n_tendons
         _check_choices(p)
-        self._tendon_joints = [str(x) for x in p["tendon_joints"]]
-        if len(self._tendon_joints) != self.n:
-            msg = (f"tendon_joints lists {len(self._tendon_joints)} names but the robot has "
-                   f"{self.n}")
-            raise ValueError(msg)
+        self._tendon_joints = tendon_joint_names(p["tendon_joints"], self.n)
         self.limits = ControlLimits(
             max_tension=p["max_tension"], min_depth=p["min_depth"],
             max_depth=min(p["max_depth"], params.length), tension_rate=p["tension_rate"],
@@ -203,8 +199,7 @@ class TipControllerNode(Node):
                                         callback_group=MutuallyExclusiveCallbackGroup())
         # until the first measured shape the controller cannot close the loop: say so, so a
         # user (or a test) knows when goals can succeed
-        self._ready = False
-        self._awaited = self._watchdog.missing()
+        self._awaited = self._watchdog.missing()  # inputs never received; [] = ready
         self._diag.update(WARN, "waiting for " + ", ".join(self._awaited))
         self._action = ActionServer(
             self, MoveTip, "tip_controller/move_tip", self._execute,
@@ -295,16 +290,17 @@ class TipControllerNode(Node):
         """Say 'idle' once every input arrived, and until then which are still awaited (a
         goal fails as stale before), so a user (or a test) knows when goals can succeed."""
         with self._lock:
-            if self._ready:
+            if not self._awaited:  # every input arrived before: said already
                 return
             missing = self._watchdog.missing()
-            self._ready = not missing
             changed = missing != self._awaited
             self._awaited = missing
-        if not missing:
-            self._diag.update(OK, "idle")
-        elif changed:
+        if not changed:
+            return
+        if missing:
             self._diag.update(WARN, "waiting for " + ", ".join(missing))
+        else:
+            self._diag.update(OK, "idle")
 
     def _on_tendons(self, msg: JointState) -> None:
         efforts, bad = joint_values(msg, self._tendon_joints, "effort")

@@ -10,7 +10,7 @@ pytest.importorskip("rclpy")
 
 from sensor_msgs.msg import JointState  # noqa: E402
 
-from tdct_ros.joint_states import joint_values, single_joint  # noqa: E402
+from tdct_ros.joint_states import joint_values, single_joint, tendon_joint_names  # noqa: E402
 
 
 def test_values_by_name_in_any_order_with_the_missing_named():
@@ -34,3 +34,9 @@ def test_single_joint_by_name_or_the_only_one():
     assert single_joint(JointState(name=["insertion"], position=[math.inf]), "insertion",
                         "position") is None
     assert single_joint(JointState(name=["insertion"]), "insertion", "position") is None
+
+
+def test_tendon_joint_names_must_name_every_tendon():
+    assert tendon_joint_names(["a", "b", "c", "d"], 4) == ["a", "b", "c", "d"]
+    with pytest.raises(ValueError, match="tendon_joints lists 3 names but the robot has 4"):
+        tendon_joint_names(["a", "b", "c"], 4)

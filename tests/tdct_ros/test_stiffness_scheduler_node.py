@@ -173,6 +173,16 @@ def test_payload_mode_moves_to_the_optimum_for_the_estimate_and_holds_on_a_bad_o
     client.destroy_node()
 
 
+def publish_until(pub, msg: JointState, done, timeout: float = 20.0) -> bool:
+    """Publish ``msg`` every 50 ms until ``done()`` (discovery, best-effort input)."""
+    stop = threading.Event()  # never set: a bounded wait between publications
+    for _ in range(int(timeout / 0.05)):
+        pub.publish(msg)
+        if done() or stop.wait(0.05):
+            return True
+    return done()
+
+
 def test_insertion_depth_is_read_by_joint_name(ros_context):
     """insertion/joint_states is read by the joint's name (parameter insertion_joint), not
     by index: the depth of 'insertion' among other joints is taken, a message without it is
@@ -193,31 +203,22 @@ def test_insertion_depth_is_read_by_joint_name(ros_context):
         return any(st.name == "tdct/stiffness_scheduler" and st.level == DiagnosticStatus.WARN
                    and "'insertion'" in st.message for m in msgs for st in m.status)
 
-    def publish_until(msg: JointState, done, timeout: float = 20.0) -> bool:
-        """Publish ``msg`` every 50 ms until ``done()`` (discovery, best-effort input)."""
-        stop = threading.Event()  # never set: a bounded wait between publications
-        for _ in range(int(timeout / 0.05)):
-            pub.publish(msg)
-            if done() or stop.wait(0.05):
-                return True
-        return done()
-
     with Spinner(ros_context, node, client):
         # 'insertion' second: the old position[0] read took the gripper's 0.5
-        assert publish_until(JointState(name=["gripper", "insertion"], position=[0.5, 0.04]),
+        assert publish_until(pub, JointState(name=["gripper", "insertion"], position=[0.5, 0.04]),
                              lambda: measured() is not None)
         assert measured() == pytest.approx(0.04)
         # no 'insertion' among several joints: ignored, WARN, no crash
-        assert publish_until(JointState(name=["gripper", "wrist"], position=[0.5, 0.6]),
+        assert publish_until(pub, JointState(name=["gripper", "wrist"], position=[0.5, 0.6]),
                              lambda: warned(diags.messages))
         assert measured() == pytest.approx(0.04)
         # 'insertion' present but without a position: the same
         seen = node._insertion_rejected
-        assert publish_until(JointState(name=["insertion"]),
+        assert publish_until(pub, JointState(name=["insertion"]),
                              lambda: node._insertion_rejected > seen)
         assert measured() == pytest.approx(0.04)
         # one joint under another name (a single axis): that joint
-        assert publish_until(JointState(name=["axis"], position=[0.07]),
+        assert publish_until(pub, JointState(name=["axis"], position=[0.07]),
                              lambda: measured() == pytest.approx(0.07))
     node.destroy_node()
     client.destroy_node()
@@ -255,23 +256,15 @@ def test_tensions_are_read_by_joint_name(ros_context):
         with node._cond:
             return None if node._tensions is None else node._tensions.tolist()
 
-    def publish_until(msg: JointState, done, timeout: float = 20.0) -> bool:
-        stop = threading.Event()  # never set: a bounded wait between publications
-        for _ in range(int(timeout / 0.05)):
-            pub.publish(msg)
-            if done() or stop.wait(0.05):
-                return True
-        return done()
-
     names = ["tendon_4", "tendon_3", "tendon_2", "tendon_1"]
     with Spinner(ros_context, node, client):
-        assert publish_until(JointState(name=names, effort=[4.0, 3.0, 2.0, 1.0]),
+        assert publish_until(pub, JointState(name=names, effort=[4.0, 3.0, 2.0, 1.0]),
                              lambda: tensions() is not None)
         assert tensions() == [1.0, 2.0, 3.0, 4.0]
         seen = node._tensions_rejected
-        assert publish_until(JointState(name=names, effort=[4.0, 3.0, float("nan"), 9.0]),
+        assert publish_until(pub, JointState(name=names, effort=[4.0, 3.0, float("nan"), 9.0]),
                              lambda: node._tensions_rejected > seen)
-        assert publish_until(JointState(name=names[:3], effort=[4.0, 3.0, 2.0]),
+        assert publish_until(pub, JointState(name=names[:3], effort=[4.0, 3.0, 2.0]),
                              lambda: node._tensions_rejected > seen + 1)
         assert tensions() == [1.0, 2.0, 3.0, 4.0]
         assert diags.wait_for(lambda msgs: any(

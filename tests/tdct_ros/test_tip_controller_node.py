@@ -37,7 +37,7 @@ from tdct_model.tip_control import angle_between, measure_tip
 from tdct_ros import conversions as conv
 from tdct_ros.action_calls import ActionCaller
 from tdct_ros.bringup import DEFAULT_PARAMS, Suite
-from tdct_ros.tip_controller_node import TipControllerNode, goal_from_pose
+from tdct_ros.tip_controller_node import DRIVER_PREFIXES, TipControllerNode, goal_from_pose
 
 from .conftest import _reserve_domain
 from .ros_helpers import Spinner
@@ -71,7 +71,7 @@ class Probe(Node):
     def _on_diag(self, msg) -> None:
         now = time.monotonic()
         for st in msg.status:
-            if st.name.startswith(("tdct/tendon_driver/", "tdct/insertion_driver/")):
+            if st.name.startswith(DRIVER_PREFIXES):
                 with self.cond:
                     self.drivers[st.name] = (st.level, now)
                     self.cond.notify_all()
