@@ -126,6 +126,9 @@ def main(argv: list[str] | None = None) -> int:
     report("warm forward solve (guess 1 mm away)", warm)
     report("cold, without the stability verdict", cold_nv)
     report("warm, without the stability verdict", warm_nv)
+    print(f"  warm / cold (median): {statistics.median(warm) / statistics.median(cold):.2f} "
+          f"(goal <= 0.35); without the verdict "
+          f"{statistics.median(warm_nv) / statistics.median(cold_nv):.2f}")
     print(f"  stability verdict overhead (median): cold "
           f"{100 * (statistics.median(cold) / statistics.median(cold_nv) - 1):+.1f} %, warm "
           f"{100 * (statistics.median(warm) / statistics.median(warm_nv) - 1):+.1f} % "

@@ -835,3 +835,110 @@ def node_strains(traj, vus, first, tau, r, c):
         if local_strains(b, a, tau, r, c, vu, A, piv, tvec, res):
             for j in range(6):
                 vus[node, j] = vu[j]
+
+
+@njit(cache=True, nogil=True)
+def _residual(yL, f, mt, L, res):
+    """Tip-balance residual (37)-(38) of a pass' final state: N - F, (M - M_tip) / L."""
+    for i in range(3):
+        res[i] = yL[IN + i] - f[i]
+        res[3 + i] = (yL[IM + i] - mt[i]) / L
+    n2 = 0.0
+    for i in range(6):
+        n2 += res[i] * res[i]
+    return math.sqrt(n2)
+
+
+@njit(cache=True, nogil=True)
+def broyden(w, J, tau, r, c, g, d, L, n2, n1, traj, vus, f, mt, tol, max_steps, kink, res):
+    """Quasi-Newton on the base wrench from ``w`` with the Jacobian estimate ``J`` (the
+    last solve's), Broyden's good rank-one update after each step, residual-only passes
+    (no tangent columns): a warm solve without the tangents' cost or Python per step.
+
+    ``w``, ``J``, ``traj``, ``vus`` and ``res`` are updated in place: on success they hold
+    the solution, its pass and its residual. Returns ``(status, steps, |res|)``: status 1
+    converged; 0 gave up (a failed pass, a step that did not halve the residual, or
+    ``max_steps`` steps: ``w`` is then the best iterate, ``traj`` may be a rejected one's).
+    """
+    nt = tau.shape[0]
+    seed_w = np.zeros((6, 0))
+    seed_t = np.zeros((nt, 0))
+    ok, yL, _ = shoot(w, seed_w, seed_t, tau, r, c, g, d, L, n2, n1, traj, vus, -1, None,
+                      kink, None)
+    if not ok:
+        return 0, 0, math.inf
+    rn = _residual(yL, f, mt, L, res)
+    if not math.isfinite(rn):
+        return 0, 0, math.inf
+    A = np.empty((6, 6))
+    piv = np.zeros(6, dtype=np.int64)
+    dw = np.empty(6)
+    w_new = np.empty(6)
+    res_new = np.empty(6)
+    steps = 0
+    while rn > tol:
+        if steps >= max_steps:
+            return 0, steps, rn
+        for i in range(6):
+            dw[i] = -res[i]
+            for j in range(6):
+                A[i, j] = J[i, j]
+        if not _lu6(A, piv):
+            return 0, steps, rn
+        _lusolve6(A, piv, dw)
+        for i in range(6):
+            w_new[i] = w[i] + dw[i]
+        ok, yL, _ = shoot(w_new, seed_w, seed_t, tau, r, c, g, d, L, n2, n1, traj, vus, -1,
+                          None, kink, None)
+        steps += 1
+        if not ok:
+            return 0, steps, rn
+        rn_new = _residual(yL, f, mt, L, res_new)
+        if not rn_new <= 0.5 * rn:
+            return 0, steps, rn
+        # J += (dr - J dw) dw^T / (dw . dw)
+        dd = 0.0
+        for j in range(6):
+            dd += dw[j] * dw[j]
+        for i in range(6):
+            jd = 0.0
+            for j in range(6):
+                jd += J[i, j] * dw[j]
+            u = (res_new[i] - res[i] - jd) / dd
+            for j in range(6):
+                J[i, j] += u * dw[j]
+        for i in range(6):
+            w[i] = w_new[i]
+            res[i] = res_new[i]
+        rn = rn_new
+    return 1, steps, rn
+
+
+@njit(cache=True, nogil=True)
+def rod_wrench(traj, vus, first, c, nf, nm):
+    """Rod internal force and moment (world frame, body + backbone, tendons excluded) at
+    every node: segment 2's nodes (< ``first``) hold them in the state; from ``first`` on
+    (segment-1 form) they follow from the strains, ``n = R K_se (v - e3)``, ``m = R K_bt u``.
+    """
+    nodes = traj.shape[0]
+    kse0 = ga1(c)
+    kse2 = ea1(c)
+    kbt0 = ei1(c)
+    kbt2 = gj1(c)
+    for k in range(nodes):
+        if k < first:
+            for j in range(3):
+                nf[k, j] = traj[k, IN + j]
+                nm[k, j] = traj[k, IM + j]
+            continue
+        b0 = kse0 * vus[k, 0]
+        b1 = kse0 * vus[k, 1]
+        b2 = kse2 * (vus[k, 2] - 1.0)
+        m0 = kbt0 * vus[k, 3]
+        m1 = kbt0 * vus[k, 4]
+        m2 = kbt2 * vus[k, 5]
+        for i in range(3):
+            nf[k, i] = traj[k, IR + 3 * i] * b0 + traj[k, IR + 3 * i + 1] * b1 \
+                + traj[k, IR + 3 * i + 2] * b2
+            nm[k, i] = traj[k, IR + 3 * i] * m0 + traj[k, IR + 3 * i + 1] * m1 \
+                + traj[k, IR + 3 * i + 2] * m2

@@ -63,13 +63,30 @@ class ForwardResult:
     tip_moment: Array
     base_wrench: Array
     solve_time: float
-    # exact derivatives at the solution (scaled residual rows): d residual / d base wrench
-    # and d (tip p, tip R) / d base wrench
-    jacobian: Array = field(repr=False)
-    tip_tangents: Array = field(repr=False)
     # stability verdict (None: not checked, or not converged); s of the conjugate point, m
     stable: bool | None = None
     conjugate_point: float | None = None
+    # the exact derivatives at the solution, computed on first use (a warm solve converges
+    # on residual-only passes and never needs them unless asked), and what the next warm
+    # solve reuses (its Jacobian estimate, the last full stability check)
+    _derivs: _Derivatives = field(default=None, repr=False, compare=False)  # type: ignore[assignment]
+
+    @property
+    def jacobian(self) -> Array:
+        """Exact d residual / d base wrench at the solution (scaled residual rows)."""
+        return self._derivs.exact()[0]
+
+    @property
+    def tip_tangents(self) -> Array:
+        """Exact d (tip p, tip R) / d base wrench at the solution (12 x 6)."""
+        return self._derivs.exact()[1]
+
+    @property
+    def stability_margin(self) -> float | None:
+        """min over s of det J(s) at the last full conjugate-point check this verdict rests
+        on (1 for a straight, unloaded rod; 0 at a conjugate point); None if unchecked."""
+        ref = self._derivs.verdict_ref if self._derivs is not None else None
+        return None if ref is None else ref.margin
 
     @property
     def tip_position(self) -> Array:
@@ -119,6 +136,65 @@ class ForwardResult:
         return out
 
 
+@dataclass
+class _VerdictRef:
+    """A full conjugate-point check: its margin and the inputs it was made at."""
+
+    stable: bool
+    s: float | None
+    margin: float
+    tensions: Array
+    depth: float
+    tip_force: Array
+    tip_moment: Array
+
+    def covers(self, tau: Array, d: float, f: Array, mt: Array, length: float) -> bool:
+        """Whether the verdict still holds at these inputs without a new check.
+
+        ``det J(s)`` moves continuously with the inputs; over the paper's workspace its
+        minimum falls by about 0.06 per N of tension (1 at rest, >= 0.4 at 10 N and 50 g).
+        A stable verdict with a margin of at least ``VERDICT_MARGIN`` is carried within
+        ``VERDICT_REACH`` of the inputs it was checked at (never chained: always measured
+        from the full check itself); anything else is checked anew."""
+        if not self.stable or self.margin < VERDICT_MARGIN or tau.shape != self.tensions.shape:
+            return False
+        reach = VERDICT_REACH
+        if abs(d - self.depth) > reach["depth"] * length:
+            return False
+        dev = np.abs(np.concatenate([tau - self.tensions, f - self.tip_force,
+                                     mt - self.tip_moment]))
+        nt = tau.shape[0]
+        return bool(dev[:nt].max(initial=0.0) <= reach["tension"]
+                    and dev[nt:nt + 3].max() <= reach["force"]
+                    and dev[nt + 3:].max() <= reach["moment"] * length)
+
+
+# a stable verdict is carried (no new conjugate-point check) only from a check with this
+# margin (min det J(s)), and only this close to the inputs of that check (see _VerdictRef)
+VERDICT_MARGIN = 0.25
+VERDICT_REACH = {"tension": 0.5, "depth": 0.03, "force": 0.05, "moment": 0.05}
+
+
+class _Derivatives:
+    """The derivative data of one result: the exact Jacobian and tip tangents (on demand),
+    the Jacobian estimate a warm start reuses, and the full check its verdict rests on."""
+
+    __slots__ = ("_compute", "chord", "jac", "tip", "verdict_ref")
+
+    def __init__(self, jac: Array | None, tip: Array | None, chord: Array,
+                 verdict_ref: _VerdictRef | None, compute) -> None:
+        self.jac = jac
+        self.tip = tip
+        self.chord = chord
+        self.verdict_ref = verdict_ref
+        self._compute = compute
+
+    def exact(self) -> tuple[Array, Array]:
+        if self.jac is None or self.tip is None:
+            self.jac, self.tip = self._compute()
+        return self.jac, self.tip
+
+
 def _vec(name: str, value: ArrayLike | None, size: int | None, default: float = 0.0) -> Array:
     if value is None:
         return np.full(size or 0, default)
@@ -142,12 +218,13 @@ def _vec(name: str, value: ArrayLike | None, size: int | None, default: float = 
 class _Eval:
     ok: bool
     res: Array
-    jac: Array
+    jac: Array  # (6, 0) for a residual-only pass (``full`` False)
     y_tip: Array
     Y_tip: Array
     traj: Array
     vus: Array
-    jw: Array
+    jw: Array | None
+    full: bool = True
 
 
 class TDCTModel:
@@ -177,6 +254,9 @@ class TDCTModel:
         self.length = p.length
         self._seed_w = np.eye(6)
         self._seed_t = np.zeros((p.n_tendons, 6))
+        self._seed_w0 = np.zeros((6, 0))  # a residual-only pass: no tangent columns
+        self._seed_t0 = np.zeros((p.n_tendons, 0))
+        self._s_nodes: dict[tuple[float, int, int], Array] = {}
 
     # ------------------------------------------------------------------ validation
     def check_inputs(self, tensions: ArrayLike, depth: float, tip_force: ArrayLike | None = None,
@@ -220,14 +300,38 @@ class TDCTModel:
         n2 = min(max(round(steps * depth / L), 1), steps - 1)
         return n2, steps - n2
 
+    def s_nodes(self, d: float, split: tuple[int, int]) -> Array:
+        """Arc length of every node for depth ``d`` (cached: a hot path; read-only)."""
+        key = (d, *split)
+        s = self._s_nodes.get(key)
+        if s is None:
+            n2, n1 = split
+            s = np.concatenate([np.linspace(0.0, d, n2 + 1),
+                                np.linspace(d, self.length, n1 + 1)[1:]])
+            s.flags.writeable = False
+            if len(self._s_nodes) > 512:
+                self._s_nodes.clear()
+            self._s_nodes[key] = s
+        return s
+
     def _evaluate(self, w: Array, tau: Array, d: float, f: Array, mt: Array, g: Array,
                   split: tuple[int, int], seed_tau: Array | None = None,
-                  depth_column: bool = False, ptan: Array | None = None) -> _Eval:
+                  depth_column: bool = False, ptan: Array | None = None,
+                  tangents: bool = True) -> _Eval:
         n2, n1 = split
         nodes = n2 + n1 + 1
         traj = np.zeros((nodes, 18))
         vus = np.zeros((nodes, 6))
         nt = self.n_tendons
+        if not tangents:  # the residual and the shape only (about 60 % of a full pass)
+            ok, yL, YL = kernels.shoot(w, self._seed_w0, self._seed_t0, tau, self._r, self._c,
+                                       g, d, self.length, n2, n1, traj, vus, -1, None,
+                                       self._kink, None)
+            res = np.empty(6)
+            res[:3] = yL[12:15] - f
+            res[3:] = (yL[15:18] - mt) / self.length
+            ok = bool(ok) and bool(np.all(np.isfinite(res)))
+            return _Eval(ok, res, YL[12:18], yL, YL, traj, vus, None, full=False)
         if seed_tau is None and not depth_column:
             seed_w = self._seed_w
             seed_t = self._seed_t
@@ -256,17 +360,24 @@ class TDCTModel:
         """Base wrench from the equilibrium of the straight robot.
 
         n(0) = tip force + weight - tendon pull; m(0) = tip moment + moment of tip force and
-        weight about the base - tendon moments (``sum tau_i r_i x e3``).
+        weight about the base - tendon moments (``sum tau_i r_i x e3``). (Scalar arithmetic:
+        on 3-vectors numpy's dispatch costs more than the sums; this runs twice per warm
+        solve.)
         """
         p = self.params
         L = self.length
         rho1 = p.body_linear_density
         rho2 = p.backbone_linear_density
-        N0 = f + g * (rho1 * L + rho2 * d)
-        M0 = mt + _cross(E3, f * L + g * (rho1 * L**2 / 2 + rho2 * d**2 / 2))
-        n0 = N0 - tau.sum() * E3
-        m0 = M0 - _cross(tau @ self._r, E3)
-        return np.concatenate([n0, m0])
+        fx, fy, fz = f.tolist()
+        gx, gy, gz = g.tolist()
+        mx, my, mz = mt.tolist()
+        a = rho1 * L + rho2 * d  # weight / g
+        b = rho1 * L * L / 2 + rho2 * d * d / 2  # its moment arm integral
+        vx, vy = fx * L + gx * b, fy * L + gy * b  # (E3 x v = (-v_y, v_x, 0))
+        rx, ry = (tau @ self._r).tolist()[:2]  # (r x E3 = (r_y, -r_x, 0))
+        ts = float(tau.sum())
+        return np.array([fx + gx * a, fy + gy * a, fz + gz * a - ts,
+                         mx - vy - ry, my + vx + rx, mz])
 
     def _newton(self, w: Array, tau: Array, d: float, f: Array, mt: Array, g: Array,
                 split: tuple[int, int], tol: float, max_iter: int) -> tuple[bool, _Eval, Array, int, str]:
@@ -345,7 +456,24 @@ class TDCTModel:
         else:
             w0 = _vec("guess", guess, 6)
             warm = True
-        ok, ev, w, iters, msg = self._newton(w0, tau, d, f, mt, g, split, tol, max_iter)
+        ok = False
+        iters = 0
+        chord = None
+        ev = None
+        if (prev is not None and prev.converged and prev._derivs is not None
+                and prev.tensions.shape == tau.shape):
+            # warm: Broyden steps from the previous solution's Jacobian on residual-only
+            # passes; anything but a fast contraction falls back to Newton
+            ok, ev, w, iters, chord = self._broyden(w0, prev._derivs.chord, tau, d, f, mt, g,
+                                                    split, tol)
+            if not ok:
+                w0 = w  # (the best iterate: Newton starts there)
+        if not ok:
+            ok, ev, w, more, msg = self._newton(w0, tau, d, f, mt, g, split, tol, max_iter)
+            iters += more
+            chord = None
+        else:
+            msg = "converged"
         if not ok and warm:
             w0 = self.initial_guess(tau, d, f, mt, g)
             ok, ev, w, more, msg = self._newton(w0, tau, d, f, mt, g, split, tol, max_iter)
@@ -353,7 +481,17 @@ class TDCTModel:
         if not ok and continuation:
             ok, ev, w, more, msg = self._continuation(tau, d, f, mt, split, tol, max_iter)
             iters += more
-        verdict = self._verdict(ev, d, split) if ok and stability else None
+        verdict = None
+        ref = None
+        if ok and stability:
+            carried = prev._derivs.verdict_ref if chord is not None else None
+            if carried is not None and carried.covers(tau, d, f, mt, self.length):
+                verdict, ref = carried, carried  # the last full check still holds here
+            else:
+                if not ev.full:  # the full pass at the solution: its J and the check
+                    ev = self._evaluate(w, tau, d, f, mt, g, split)
+                    chord = None
+                verdict = self._verdict(ev, d, split)
         if verdict is not None and not verdict.stable and continuation:
             tries = []
             if prev is not None and prev.stable:
@@ -368,19 +506,47 @@ class TDCTModel:
                 v2 = self._verdict(ev2, d, split) if ok2 else None
                 if v2 is not None and v2.stable:
                     ev, w, verdict, msg = ev2, w2, v2, f"converged ({why})"
+                    chord = None
                     break
         if verdict is not None and not verdict.stable:
             where = (f" (conjugate point near s = {verdict.s * 1e3:.1f} mm)"
                      if verdict.s is not None else "")
             msg = f"{msg}; UNSTABLE equilibrium{where}"
+        if verdict is not None and ref is None:
+            ref = _VerdictRef(bool(verdict.stable), verdict.s, verdict.margin, tau, d, f, mt)
         return self._result(ok, msg, ev, w, iters, tau, d, f, mt, time.perf_counter() - t0,
-                            verdict)
+                            verdict, chord, ref)
+
+    def _broyden(self, w: Array, J: Array, tau: Array, d: float, f: Array, mt: Array,
+                 g: Array, split: tuple[int, int], tol: float,
+                 max_steps: int = 6) -> tuple[bool, _Eval | None, Array, int, Array]:
+        """Quasi-Newton from ``w`` with the Jacobian estimate ``J`` (the last solve's),
+        updated by Broyden's (good) rank-one formula on residual-only passes
+        (:func:`kernels.broyden`: the whole loop compiled).
+
+        Returns (converged, evaluation at the solution or None, best iterate, steps,
+        Jacobian estimate). Gives up (converged False) on a failed pass, a step that does not
+        halve the residual, or ``max_steps`` steps: near the last solution one step gains
+        3-4 digits."""
+        n2, n1 = split
+        nodes = n2 + n1 + 1
+        traj = np.zeros((nodes, 18))
+        vus = np.zeros((nodes, 6))
+        w = np.array(w, dtype=float)
+        J = np.array(J, dtype=float)
+        res = np.empty(6)
+        status, steps, _ = kernels.broyden(w, J, tau, self._r, self._c, g, d, self.length,
+                                           n2, n1, traj, vus, f, mt, tol, max_steps,
+                                           self._kink, res)
+        if status != 1:
+            return False, None, w, steps, J
+        ev = _Eval(True, res, np.zeros((6, 0)), traj[-1], np.zeros((18, 0)), traj, vus, None,
+                   full=False)
+        return True, ev, w, steps, J
 
     def _verdict(self, ev: _Eval, d: float, split: tuple[int, int]):
         """The conjugate-point test on the shooting pass of a converged solution."""
-        n2, n1 = split
-        s = np.concatenate([np.linspace(0.0, d, n2 + 1), np.linspace(d, self.length, n1 + 1)[1:]])
-        return conjugate_point(ev.jw, s, n2)
+        return conjugate_point(ev.jw, self.s_nodes(d, split), split[0])
 
     def _continuation(self, tau: Array, d: float, f: Array, mt: Array, split: tuple[int, int],
                       tol: float, max_iter: int, start: ForwardResult | None = None,
@@ -437,39 +603,48 @@ class TDCTModel:
         return True, ev, w, total, "converged (after load continuation)"
 
     def _result(self, ok: bool, msg: str, ev: _Eval, w: Array, iters: int, tau: Array, d: float,
-                f: Array, mt: Array, elapsed: float, verdict=None) -> ForwardResult:
-        n2, n1 = self.split(d)
-        L = self.length
-        s = np.concatenate([np.linspace(0.0, d, n2 + 1), np.linspace(d, L, n1 + 1)[1:]])
+                f: Array, mt: Array, elapsed: float, verdict=None, chord: Array | None = None,
+                ref: _VerdictRef | None = None) -> ForwardResult:
+        split = self.split(d)
+        n2, n1 = split
+        s = self.s_nodes(d, split)
         traj, vus = ev.traj, ev.vus
         if n1 > 0:
             kernels.node_strains(traj, vus, n2, tau, self._r, self._c)
         pos = traj[:, 0:3].copy()
         rot = traj[:, 3:12].reshape(-1, 3, 3).copy()
-        c = self._c
-        kse = np.array([c[kernels.C_GA1], c[kernels.C_GA1], c[kernels.C_EA1]])
-        kbt = np.array([c[kernels.C_EI1], c[kernels.C_EI1], c[kernels.C_GJ1]])
-        nf = traj[:, 12:15].copy()
-        nm = traj[:, 15:18].copy()
-        # segment-1 nodes hold N, M: recover the rod wrench from the strains
-        # the transition node onward is in segment-1 form (d = L: none, the tip keeps n, m)
-        seg1 = slice(n2, None) if n1 > 0 else slice(0, 0)
-        v = vus[seg1, 0:3] - E3
-        u = vus[seg1, 3:6]
-        nf[seg1] = np.einsum("kij,kj->ki", rot[seg1], kse * v)
-        nm[seg1] = np.einsum("kij,kj->ki", rot[seg1], kbt * u)
+        # segment-1 nodes hold N, M: the rod wrench follows from the strains; the transition
+        # node onward is in segment-1 form (d = L: none, the tip keeps n, m)
+        nf = np.empty((traj.shape[0], 3))
+        nm = np.empty((traj.shape[0], 3))
+        kernels.rod_wrench(traj, vus, n2 if n1 > 0 else traj.shape[0], self._c, nf, nm)
         residual = float(np.linalg.norm(ev.res)) if ev.ok else math.inf
         if not ok and ev.ok is False:
             msg = msg or "integration failed"
+        w = np.asarray(w, dtype=float).copy()
+        if ev.full:
+            jac, tip = ev.jac, ev.Y_tip[0:12].copy()
+            chord = jac
+        else:
+            jac = tip = None
+        derivs = _Derivatives(jac, tip, chord if chord is not None else np.eye(6), ref,
+                              lambda: self._exact_derivatives(w, tau, d, f, mt, split))
         return ForwardResult(
             converged=bool(ok), message=msg, residual=residual, iterations=int(iters), s=s,
             positions=pos, rotations=rot, internal_force=nf, internal_moment=nm,
             strains=vus.copy(), tensions=tau, depth=d, tip_force=f, tip_moment=mt,
-            base_wrench=np.asarray(w, dtype=float).copy(), solve_time=elapsed,
-            jacobian=ev.jac, tip_tangents=ev.Y_tip[0:12].copy(),
+            base_wrench=w, solve_time=elapsed,
             stable=None if verdict is None else bool(verdict.stable),
             conjugate_point=None if verdict is None else verdict.s,
+            _derivs=derivs,
         )
+
+    def _exact_derivatives(self, w: Array, tau: Array, d: float, f: Array, mt: Array,
+                           split: tuple[int, int]) -> tuple[Array, Array]:
+        """The exact Jacobian and tip tangents at ``w`` (one full pass), on first use."""
+        with np.errstate(all="ignore"):
+            ev = self._evaluate(w, tau, d, f, mt, self._g, split)
+        return ev.jac, ev.Y_tip[0:12].copy()
 
     # ------------------------------------------------------------------ stability
     def check_stability(self, result: ForwardResult) -> tuple[bool, float | None]:

@@ -38,10 +38,12 @@ WINDOW = 2  # nodes either side of a dip whose eigenvalues are compared
 
 @dataclass(frozen=True)
 class Verdict:
-    """``stable``; ``s`` of the first conjugate point (m) or None."""
+    """``stable``; ``s`` of the first conjugate point (m) or None; ``margin`` the smallest
+    ``det J(s)`` along the rod (1 at the base; <= 0 past a conjugate point)."""
 
     stable: bool
     s: float | None
+    margin: float = float("nan")
 
 
 def _negative_real(m: Array) -> int:
@@ -64,9 +66,10 @@ def conjugate_point(jw: Array, s_nodes: Array, n2: int) -> Verdict:
     seq = jw[order]
     s = np.concatenate([s_nodes[:n2], s_nodes[n2:n2 + 1], s_nodes[n2:]])
     det = np.linalg.det(seq)
+    margin = float(det.min()) if det.size else float("nan")
     bad = np.flatnonzero(~(det > 0.0))
     if bad.size:
-        return Verdict(False, float(s[max(int(bad[0]) - 1, 0):int(bad[0]) + 1].mean()))
+        return Verdict(False, float(s[max(int(bad[0]) - 1, 0):int(bad[0]) + 1].mean()), margin)
     # touching zero: two eigenvalues through zero at once (the last point counts: a crossing
     # in the last step leaves det J(L) small and J(L)'s eigenvalues negative)
     inner = np.flatnonzero((det[1:-1] < det[:-2]) & (det[1:-1] <= det[2:])) + 1
@@ -76,5 +79,5 @@ def conjugate_point(jw: Array, s_nodes: Array, n2: int) -> Verdict:
         lo, hi = max(k - WINDOW, 0), min(k + WINDOW, len(det) - 1)
         if det[k] < DIP * det[lo:hi + 1].max() and \
                 _negative_real(seq[lo]) != _negative_real(seq[hi]):
-            return Verdict(False, float(s[k]))
-    return Verdict(True, None)
+            return Verdict(False, float(s[k]), margin)
+    return Verdict(True, None, margin)

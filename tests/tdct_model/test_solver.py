@@ -109,13 +109,38 @@ def test_full_insertion_is_the_papers_tip_condition_for_both_transition_models(m
     assert jump > 1e-3
 
 
-def test_warm_start_converges_to_the_cold_solution_in_fewer_iterations(model):
-    cold = model.solve([6, 0, 0, 0], 0.05, tip_force=(0, -0.3, 0))
-    nearby = model.solve([6.2, 0, 0, 0], 0.052, tip_force=(0, -0.3, 0))
-    warm = model.solve([6, 0, 0, 0], 0.05, tip_force=(0, -0.3, 0), guess=nearby)
+def _integration_work(monkeypatch, model, *args, **kwargs):
+    """The solve's result and its integration work: shooting passes weighted by their
+    measured cost (a pass with the 6 base-wrench tangent columns and the stability
+    Jacobians costs about 2.5 residual-only passes: 170 vs 70 us here)."""
+    from tdct_model import kernels
+
+    calls = []
+    shoot = kernels.shoot
+
+    def counted(*a):
+        calls.append(a[1].shape[1])  # tangent columns
+        return shoot(*a)
+    monkeypatch.setattr(kernels, "shoot", counted)
+    res = model.solve(*args, **kwargs)
+    monkeypatch.setattr(kernels, "shoot", shoot)
+    return res, sum(1.0 if nc == 0 else 2.5 for nc in calls)
+
+
+def test_warm_start_converges_to_the_cold_solution_with_less_work(model, monkeypatch):
+    args = ([6, 0, 0, 0], 0.05)
+    kw = {"tip_force": (0, -0.3, 0)}
+    cold, cold_work = _integration_work(monkeypatch, model, *args, **kw)
+    nearby = model.solve([6.2, 0, 0, 0], 0.052, **kw)
+    warm, warm_work = _integration_work(monkeypatch, model, *args, guess=nearby, **kw)
     assert warm.converged and cold.converged
-    assert warm.iterations <= cold.iterations
+    assert warm.stable is True
+    assert warm_work <= 0.6 * cold_work  # (Broyden on residual-only passes)
     np.testing.assert_allclose(warm.positions, cold.positions, atol=1e-9)
+    # the derivatives a warm solve skipped are exact when asked for
+    np.testing.assert_allclose(warm.jacobian, cold.jacobian, rtol=1e-7, atol=1e-9)
+    np.testing.assert_allclose(model.compliance_matrix(warm), model.compliance_matrix(cold),
+                               rtol=1e-7, atol=1e-12)
     same = model.solve([6, 0, 0, 0], 0.05, tip_force=(0, -0.3, 0), guess=cold)
     assert same.iterations == 0
 

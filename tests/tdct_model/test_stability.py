@@ -133,3 +133,40 @@ def test_tendon_kink_model_is_stable_on_the_paper_grid_corners(params):
         for d in (0.0, 0.08, 0.15, 0.16):
             res = model.solve(tau, d, tip_force=(0, -9.81 * 0.05, 0))
             assert res.converged and res.stable is True, (tau, d, res.message)
+
+
+@pytest.mark.parametrize("full", [False, True], ids=["d=0", "d=L"])
+def test_a_warm_ramp_through_the_buckling_load_gets_the_closed_form_verdict(
+        model_no_gravity, params, full):
+    """Warm solves carry a stable verdict from the last full check only while its margin
+    allows (stability.py, solver._VerdictRef): pushed in 1 % steps through the closed-form
+    critical load, every step's verdict is the closed form's, and the carried ones agree
+    with a full check of the same shape."""
+    Pc, _ = _buckling(params, full)
+    d = params.length if full else 0.0
+    prev = None
+    for frac in np.arange(0.5, 1.06, 0.01):
+        if abs(frac - 1.0) < 0.005:
+            continue  # (at the critical load itself either verdict is right)
+        res = model_no_gravity.solve([0, 0, 0, 0], d, tip_force=(0, 0, -frac * Pc),
+                                     guess=prev, continuation=False)
+        assert res.converged
+        assert res.stable is bool(frac < 1.0), (frac, res.message)
+        assert model_no_gravity.check_stability(res)[0] is res.stable
+        prev = res
+
+
+def test_carried_verdicts_agree_with_a_full_check_along_a_random_walk(model):
+    """A stream of warm solves (tension, depth and tip load wandering over the paper's
+    range): each verdict, carried or not, is the full conjugate-point check's."""
+    rng = np.random.default_rng(3)
+    tau, d, m = 5.0, 0.08, 0.02
+    prev = None
+    for _ in range(150):
+        tau = float(np.clip(tau + rng.normal(0, 0.3), 0, 10))
+        d = float(np.clip(d + rng.normal(0, 0.004), 0, 0.16))
+        m = float(np.clip(m + rng.normal(0, 0.003), 0, 0.06))
+        res = model.solve([tau, 0, 0, 0], d, tip_force=(0, -9.81 * m, 0), guess=prev)
+        assert res.converged
+        assert model.check_stability(res)[0] is res.stable
+        prev = res
