@@ -46,7 +46,7 @@
     simulate: true
     tendon_count: 4
     serials: ["SIM-1", "SIM-2", "SIM-3", "SIM-4"]
-    period: 0.01               # s, 100 Hz
+    period: 0.02               # s, 50 Hz: the tension loop's rate (faster samples only cost CPU)
     sign: 1.0
     stale_timeout: 0.5         # s, watchdog
     garbled_streak: 5          # bad packets in a row reported as ERROR
@@ -65,6 +65,7 @@
     arc_offset: 0.05           # m of fiber lead-in before the robot base
     grid_step: 0.002           # m, resampling along 0..L
     tangent_window: 0.006      # m, half chord for the pose orientations
+    path_rate: 10.0            # Hz, shape/measured_path (RViz); shape/measured has every frame
     robot_params_file: ""      # packaged tdct_model parameters
     frame_id: tdct_base
     stale_timeout: 1.0         # s, watchdog
@@ -76,7 +77,7 @@
   ros__parameters:
     robot_params_file: ""      # packaged tdct_model parameters (config/tdct_paper.yaml)
     frame_id: tdct_base
-    viz_rate: 30.0             # Hz, nav_msgs/Path and MarkerArray (shape and tip follow the input)
+    viz_rate: 10.0             # Hz, nav_msgs/Path and MarkerArray for RViz (shape and tip follow the input)
     ellipsoid_scale: 0.1       # N, force whose tip displacement the ellipsoid marker shows
     tendon_joints: [tendon_1, tendon_2, tendon_3, tendon_4]
     insertion_joint: insertion

@@ -59,7 +59,9 @@ MAX_FRAME_BYTES = 1_000_000
 POINT_SPACING = 0.001  # m between shape points along the fiber
 _LEN = struct.Struct(">i")
 _INT_RE = re.compile(r"[+-]?\d{1,10}")
-_FLOAT_RE = re.compile(r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d{1,3})?")
+_FLOAT = r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d{1,3})?"
+_FLOAT_RE = re.compile(_FLOAT)
+_FLOATS_RE = re.compile(f"{_FLOAT}(?:\t{_FLOAT})*")
 MAX_CHANNELS = 256
 MAX_GRATINGS = 10_000
 MAX_POINTS = 200_000
@@ -124,12 +126,15 @@ class _Tokens:
             msg = f"{what}: {n} values announced, {self.remaining()} fields left"
             raise ProtocolError(msg)
         toks = self.t[self.i : self.i + n]
-        for k, tok in enumerate(toks):
-            if not _FLOAT_RE.fullmatch(tok):
-                msg = f"{what}[{k}] {tok[:20]!r} is not a decimal number"
-                raise ProtocolError(msg)
+        # one regex over the block (the frame's hot path: ~1000 numbers at 50 Hz); only a
+        # bad block is searched token by token, for the message
+        if n and not _FLOATS_RE.fullmatch("\t".join(toks)):
+            for k, tok in enumerate(toks):
+                if not _FLOAT_RE.fullmatch(tok):
+                    msg = f"{what}[{k}] {tok[:20]!r} is not a decimal number"
+                    raise ProtocolError(msg)
         self.i += n
-        out = np.array([float(x) for x in toks], dtype=np.float64)
+        out = np.array(toks, dtype=np.float64)
         if not np.all(np.isfinite(out)):
             msg = f"{what} holds a value out of float range"
             raise ProtocolError(msg)

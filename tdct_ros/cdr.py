@@ -67,3 +67,40 @@ def pose_stamped_bytes(sec: int, nanosec: int, frame_id: str, *, position: np.nd
                                   np.asarray(quaternion, dtype=float).ravel()]),
              align_empty=False)
     return bytes(buf)
+
+
+def robot_shape_from_bytes(data: bytes) -> tuple[int, int, str, np.ndarray, np.ndarray,
+                                                  np.ndarray]:
+    """Read a serialized ``tdct_msgs/RobotShape`` (little-endian CDR, as received from a
+    raw subscription) into ``(sec, nanosec, frame_id, s (N,), positions (M, 3),
+    quaternions (M, 4))`` without building 2 M message objects.
+
+    Raises:
+        ValueError: not a little-endian CDR RobotShape (truncated, wrong sizes).
+    """
+    buf = memoryview(data)
+    if len(buf) < 16 or bytes(buf[:2]) != b"\x00\x01":
+        msg = "not a little-endian CDR message"
+        raise ValueError(msg)
+    try:
+        sec, nanosec, n_name = struct.unpack_from("<iII", buf, 4)
+        pos = 16
+        frame_id = bytes(buf[pos:pos + n_name]).rstrip(b"\x00").decode("utf-8")
+        pos += n_name
+        pos += -(pos - 4) % 4
+        (n_s,) = struct.unpack_from("<I", buf, pos)
+        pos += 4
+        if n_s:  # (rclpy does not align an empty sequence)
+            pos += -(pos - 4) % 8
+        s = np.frombuffer(buf, dtype="<f8", count=n_s, offset=pos).astype(float)
+        pos += 8 * n_s
+        pos += -(pos - 4) % 4
+        (n_p,) = struct.unpack_from("<I", buf, pos)
+        pos += 4
+        if n_p:
+            pos += -(pos - 4) % 8
+        poses = np.frombuffer(buf, dtype="<f8", count=7 * n_p, offset=pos).reshape(n_p, 7)
+    except (struct.error, ValueError, UnicodeDecodeError) as exc:
+        msg = f"truncated or malformed RobotShape: {exc}"
+        raise ValueError(msg) from None
+    return sec, nanosec, frame_id, s, poses[:, :3].astype(float), poses[:, 3:].astype(float)

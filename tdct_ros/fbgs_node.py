@@ -48,6 +48,7 @@ from hw_drivers.errors import (
 from hw_drivers.interfaces import StreamingShapeSensor
 from tdct_model import DEFAULT_PARAMS_FILE, load_params
 
+from . import cdr
 from . import conversions as conv
 from .diagnostics import ERROR, OK, WARN, DiagnosticsUpdater
 from .node_support import LATCHED_QOS, Backoff, descriptor, run_node
@@ -157,6 +158,8 @@ class FbgsNode(Node):
         self._level: bytes | None = None
         self._pub_shape = self.create_publisher(RobotShape, "shape/measured", OUTPUT_QOS)
         self._pub_path = self.create_publisher(PathMsg, "shape/measured_path", 1)
+        self._path_period = 1.0 / float(self.get_parameter("path_rate").value)
+        self._last_path = -math.inf
         self._diag = DiagnosticsUpdater(
             self, "tdct/fbgs", f"fbgs {self._endpoint()}", float(p("diagnostics_period")),
             callback_group=MutuallyExclusiveCallbackGroup())
@@ -197,6 +200,9 @@ class FbgsNode(Node):
             "Watchdog: no frame for this long is stale (ERROR) [s]", fmin=0.01, fmax=60.0))
         self.declare_parameter("reconnect_backoff", [0.1, 2.0], descriptor(
             "First and largest delay between reconnect attempts [s]", **ro))
+        self.declare_parameter("path_rate", 10.0, descriptor(
+            "Rate of the nav_msgs/Path display copy shape/measured_path [Hz] (shape/measured "
+            "itself carries every frame)", fmin=0.1, fmax=1000.0, read_only=True))
         self.declare_parameter("diagnostics_period", 1.0, descriptor(
             "Period of /diagnostics [s]", fmin=0.01, fmax=60.0, **ro))
 
@@ -308,9 +314,15 @@ class FbgsNode(Node):
         header.stamp.sec, header.stamp.nanosec = divmod(stamp, 1_000_000_000)
         pos = np.asarray(frame.positions, dtype=float)
         rot = tangent_frames(pos, self._half_window)
-        shape = conv.shape_from_arrays(header, frame.arc_length, pos, rot)
-        self._guarded(self._pub_shape.publish, shape)
-        self._guarded(self._pub_path.publish, conv.path_from_shape(shape))
+        # the CDR bytes straight from the arrays (cdr.py: no per-pose message objects)
+        self._guarded(self._pub_shape.publish, cdr.robot_shape_bytes(
+            header.stamp.sec, header.stamp.nanosec, self._frame, s=frame.arc_length,
+            positions=pos, quaternions=conv.quaternions(rot)))
+        now = time.monotonic()
+        if now - self._last_path >= self._path_period:  # the display copy, at path_rate
+            self._last_path = now
+            shape = conv.shape_from_arrays(header, frame.arc_length, pos, rot)
+            self._guarded(self._pub_path.publish, conv.path_from_shape(shape))
 
     def _guarded(self, fn: Callable[..., Any], *args: Any) -> None:
         """Publish from the reader thread; stop quietly if the context went away (Ctrl-C

@@ -185,6 +185,10 @@ class InsertionDriverNode(Node):
         declare("heartbeat_period", 0.1, descriptor(
             "CANopen heartbeat producer time [s], 0 = off (canopen402)", fmin=0.0, fmax=10.0,
             **ro))
+        declare("tpdo_period", 0.02, descriptor(
+            "Event timer of the drive's state TPDOs [s], set at connect; 0 = the drive's own "
+            "(canopen402). The state is read at the loop rate: faster TPDOs only cost CPU",
+            fmin=0.0, fmax=0.049, **ro))
         declare("port", "/dev/ttyUSB0", descriptor(
             "Serial port (zaber; prefer /dev/serial/by-id/...)", **ro))
         declare("baudrate", 115200, descriptor(
@@ -230,7 +234,8 @@ class InsertionDriverNode(Node):
                       max_position=self.max_position)
         if self.backend == "canopen402":
             config.update(interface=p["can_interface"], channel=p["can_channel"],
-                          node_id=p["node_id"], heartbeat_period=p["heartbeat_period"])
+                          node_id=p["node_id"], heartbeat_period=p["heartbeat_period"],
+                          tpdo_period=p["tpdo_period"])
         else:
             config.update(port=p["port"], baudrate=p["baudrate"], device=p["device_number"],
                           axis=p["axis_number"], home_on_enable=p["home_on_enable"])

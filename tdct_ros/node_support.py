@@ -22,6 +22,8 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
+from hw_drivers import thread_names
+
 from . import stop_signals
 
 __all__ = ["LATCHED_QOS", "Backoff", "descriptor", "run_node"]
@@ -95,6 +97,7 @@ def run_node(factory: Callable[[], Node], args: list[str] | None = None, *,
     so nodes keep callbacks short and do slow work on their own threads; only a node whose
     callbacks must block (an action execute loop) asks for more threads."""
     stop = stop_signals.install()
+    thread_names.install()  # per-thread CPU in /proc (bench/bench_suite.py)
     node = None
     spinning = False
     code = 0

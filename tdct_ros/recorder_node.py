@@ -1,8 +1,10 @@
 """Recorder node: writes the rig's topics to a rosbag2 MCAP bag and publishes shape error.
 
-Messages arrive already serialized (``raw=True`` subscriptions); the callback only stamps
-them and queues them, and a writer thread of the node puts them in the bag unchanged
-(:class:`~tdct_ros.bag_io.BagWriter`, rosbag2 Jazzy's MCAP layout). A topic's channel is
+Messages arrive already serialized (``raw=True`` subscriptions) and are taken by the node's
+writer thread itself (:mod:`tdct_ros.thread_served`: no executor, no hand-off, every queued
+message of a topic per wake), which puts them in the bag unchanged
+(:class:`~tdct_ros.bag_io.BagWriter`, rosbag2 Jazzy's MCAP layout): the recorder takes
+~600 messages/s of the idle suite, and rclpy's executor cost ~0.45 ms for each. A topic's channel is
 created at its first message, with the QoS its publishers offer and its type hash, as
 ``ros2 bag record`` does, so ``ros2 bag play`` offers the same QoS again. Chunks close every
 ``chunk_duration`` (0.1 s) or ``chunk_size`` bytes and are flushed to disk as they close: a
@@ -17,7 +19,7 @@ closed on every clean exit path (Ctrl-C, SIGTERM, ``~/close``).
 
 from __future__ import annotations
 
-import queue
+import collections
 import threading
 import time
 from datetime import UTC, datetime
@@ -36,11 +38,12 @@ from tdct_msgs.msg import Actuation, ExperimentCase, RobotShape, ShapeError, Ten
 
 from tdct_model.shape_error import shape_error
 
-from . import conversions as conv
+from . import cdr
 from .bag_io import BagWriter, qos_dicts
 from .diagnostics import ERROR, OK, WARN, DiagnosticsUpdater
 from .node_support import descriptor, run_node
 from .record_qos import adapted_qos
+from .thread_served import ThreadServedGroup
 
 __all__ = ["DEFAULT_TOPICS", "RecorderNode", "main"]
 
@@ -66,8 +69,9 @@ DEFAULT_TOPICS: dict[str, type] = {
     "/diagnostics": DiagnosticArray,
 }
 
-# the live shape comparison (not the recording): the newest prediction is all it needs
+# the live shape comparison (not the recording): predictions kept to pair frames by stamp
 COMPARE_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.BEST_EFFORT)
+PREDICTIONS_KEPT = 64  # ~1 s of predictions at the FBGS rate
 DISCOVERY_PERIOD = 0.1  # s, how often topics not yet published are looked for (as rosbag2)
 
 
@@ -112,11 +116,14 @@ class RecorderNode(Node):
                                  chunk_duration=float(self.get_parameter("chunk_duration").value),
                                  fsync=bool(self.get_parameter("fsync").value))
         self._types: dict[str, type] = {}
-        self._queue: queue.SimpleQueue = queue.SimpleQueue()
+        self._group = ThreadServedGroup(self.context)  # served by the writer thread
+        self._taken: list[tuple[str, int, bytes]] = []  # (writer thread only)
         self._closing = False
         self._counts: dict[str, int] = {}
-        self._latest_prediction: RobotShape | None = None
-        self._prediction_time = 0.0
+        # (stamp ns, s, positions) of recent predictions; frames waiting for their pair
+        self._predictions: collections.deque = collections.deque(maxlen=PREDICTIONS_KEPT)
+        self._frames: collections.deque = collections.deque(maxlen=PREDICTIONS_KEPT)
+        self._unpaired = 0
         self._pub_error = self.create_publisher(ShapeError, "shape/error", 10)
         self._diag = DiagnosticsUpdater(self, "tdct/recorder", str(self.bag_path))
         self._status = (OK, "recording")
@@ -132,8 +139,10 @@ class RecorderNode(Node):
         self._thread = threading.Thread(target=self._write_loop, name="recorder-writer",
                                         daemon=True)
         self._thread.start()
-        self.create_subscription(RobotShape, "shape/predicted", self._on_predicted, COMPARE_QOS)
-        self.create_subscription(RobotShape, "shape/measured", self._on_measured, COMPARE_QOS)
+        self._group.subscribe(self, RobotShape, "shape/predicted", self._on_predicted,
+                              COMPARE_QOS, raw=True)
+        self._group.subscribe(self, RobotShape, "shape/measured", self._on_measured,
+                              COMPARE_QOS, raw=True)
         self.create_service(Trigger, "~/close", self._srv_close)
         self._set_status(OK, "recording", bag=str(self.bag_path))
         self.get_logger().info(f"recording {len(topics)} topics to {self.bag_path}")
@@ -159,8 +168,9 @@ class RecorderNode(Node):
         events = SubscriptionEventCallbacks(
             incompatible_qos=lambda st, t=full: self._on_incompatible(t, st),
             message_lost=(lambda st, t=full: self._on_lost(t, st)) if lost else None)
-        self.create_subscription(self._types[full], full, self._writer_callback(full), qos,
-                                 raw=True, event_callbacks=events)
+        self._group.subscribe(self, self._types[full], full, self._writer_callback(full), qos,
+                              raw=True, event_callbacks=events)
+        self._group.wake()  # the writer thread waits on the new subscription from now on
 
     def _on_incompatible(self, topic: str, status) -> None:
         why = (f"{topic}: a publisher's QoS does not match the recording's (policy "
@@ -176,41 +186,44 @@ class RecorderNode(Node):
         self._set_status(WARN, why)
 
     def _writer_callback(self, topic: str):
-        put = self._queue.put
+        taken = self._taken
 
-        def receive(data: bytes) -> None:  # executor thread: stamp and queue, nothing more
-            if not self._closing:
-                put((topic, time.time_ns(), data))
+        def receive(data: bytes) -> None:  # writer thread: stamp, write after the batch
+            taken.append((topic, time.time_ns(), data))
         return receive
 
     def _write_loop(self) -> None:
-        """The writer thread: queued messages into the bag; the open chunk flushed when due
-        even if no message comes."""
+        """The writer thread: takes the subscribed messages itself and writes them into the
+        bag; the open chunk flushed when due even if no message comes."""
         writer = self._writer
         while True:
+            closing = self._closing  # (once set: one more round takes what is queued)
             due = writer.seconds_to_flush()
             try:
-                item = self._queue.get(timeout=0.5 if due is None else max(due, 0.001))
-            except queue.Empty:
-                item = None
-            if item is None:
-                if self._closing:
+                self._group.spin_once(0.0 if closing else 0.5 if due is None
+                                      else max(due, 0.001))
+            except Exception as exc:  # a bad message or a callback's error: say so, go on
+                if not self.context.ok():
                     return
-                with self._lock:
+                self.get_logger().error(f"recording failed: {exc!r}", throttle_duration_sec=2.0)
+            batch, self._taken[:] = list(self._taken), []
+            with self._lock:
+                for topic, stamp, data in batch:
+                    if writer.closed:
+                        break
+                    if not writer.has_topic(topic) and not self._guarded(self._add_channel,
+                                                                          topic):
+                        continue
+                    chunks = writer.chunks_flushed
+                    if self._guarded(writer.write, topic, stamp, data):
+                        self._counts[topic] = self._counts.get(topic, 0) + 1
+                    if writer.chunks_flushed != chunks:
+                        self._set_status(None, None)
+                if not batch and not writer.closed:
                     self._guarded(writer.maybe_flush)
                     self._set_status(None, None)
-                continue
-            topic, stamp, data = item
-            with self._lock:
-                if writer.closed:
-                    continue
-                if not writer.has_topic(topic) and not self._guarded(self._add_channel, topic):
-                    continue
-                chunks = writer.chunks_flushed
-                if self._guarded(writer.write, topic, stamp, data):
-                    self._counts[topic] = self._counts.get(topic, 0) + 1
-                if writer.chunks_flushed != chunks:
-                    self._set_status(None, None)
+            if closing:
+                return
 
     def _set_status(self, level: bytes | None, message: str | None, **values: object) -> None:
         """Update /diagnostics; level None keeps the level and message (figures only)."""
@@ -248,33 +261,64 @@ class RecorderNode(Node):
             return False
         return True
 
-    def _on_predicted(self, msg: RobotShape) -> None:
-        self._latest_prediction = msg
-        self._prediction_time = time.monotonic()
-
-    def _on_measured(self, msg: RobotShape) -> None:
-        pred = self._latest_prediction
-        if pred is None:
-            return
-        age = time.monotonic() - self._prediction_time
-        if age > float(self.get_parameter("max_prediction_age").value):
-            # the model stopped predicting (rejected input, failed solve): a stale prediction
-            # would give a wrong error
-            self._set_status(WARN, f"no fresh prediction ({age:.1f} s old): shape error skipped")
-            return
+    def _on_predicted(self, data: bytes) -> None:
         try:
-            s_m, p_m = conv.shape_arrays(msg)
-            s_p, p_p = conv.shape_arrays(pred)
-            err = shape_error(s_m, p_m, s_p, p_p)
+            sec, nsec, _, s, pos, _ = cdr.robot_shape_from_bytes(data)
         except ValueError as exc:
-            self._set_status(WARN, f"shape error not computed: {exc}")
+            self._set_status(WARN, f"shape/predicted not readable: {exc}")
             return
-        out = ShapeError(rmse=err.rmse, tip_error=err.tip_error, max_error=err.max_error,
-                         point_count=err.point_count)
-        out.header = msg.header
-        self._pub_error.publish(out)
-        self._set_status(OK, "recording", rmse=err.rmse, tip_error=err.tip_error,
-                          )
+        self._predictions.append((sec * 1_000_000_000 + nsec, s, pos))
+        self._pair_frames()
+
+    def _on_measured(self, data: bytes) -> None:
+        try:
+            sec, nsec, frame_id, s, pos, _ = cdr.robot_shape_from_bytes(data)
+        except ValueError as exc:
+            self._set_status(WARN, f"shape/measured not readable: {exc}")
+            return
+        if len(self._frames) == self._frames.maxlen:
+            self._unpaired += 1  # (the oldest waited too long: no prediction came)
+        self._frames.append((sec, nsec, frame_id, s, pos))
+        self._pair_frames()
+
+    def _pair_frames(self) -> None:
+        """Compare every waiting frame whose prediction is known: the newest one stamped at
+        or before the frame, once a prediction stamped after it has arrived (predictions
+        arrive in stamp order; a later one means no other can still come for the frame)."""
+        preds = self._predictions
+        if not preds:
+            return
+        newest = preds[-1][0]
+        max_age = int(float(self.get_parameter("max_prediction_age").value) * 1e9)
+        while self._frames:
+            sec, nsec, frame_id, s_m, p_m = self._frames[0]
+            t = sec * 1_000_000_000 + nsec
+            if newest < t:
+                return  # the prediction in force at the frame may still be on its way
+            self._frames.popleft()
+            before = [p for p in preds if p[0] <= t]
+            if not before or t - before[-1][0] > max_age:
+                # the model stopped predicting (rejected input, failed solve): no prediction
+                # of the inputs in force, so no error for this frame
+                self._unpaired += 1
+                self._set_status(WARN, "no prediction for the inputs in force at a measured "
+                                 f"frame ({self._unpaired} frames unpaired): shape error "
+                                 "skipped", unpaired=self._unpaired)
+                continue
+            _, s_p, p_p = before[-1]
+            try:
+                err = shape_error(s_m, p_m, s_p, p_p)
+            except ValueError as exc:
+                self._set_status(WARN, f"shape error not computed: {exc}")
+                continue
+            out = ShapeError(rmse=err.rmse, tip_error=err.tip_error, max_error=err.max_error,
+                             point_count=err.point_count)
+            out.header.stamp.sec, out.header.stamp.nanosec = sec, nsec
+            out.header.frame_id = frame_id
+            if not self.context.ok():
+                return
+            self._pub_error.publish(out)
+            self._set_status(OK, "recording", rmse=err.rmse, tip_error=err.tip_error)
 
     def _srv_close(self, _req, resp):
         self.close()
@@ -290,7 +334,7 @@ class RecorderNode(Node):
     def close(self) -> None:
         """Write what is queued, then finish the bag (summary, footer, metadata.yaml)."""
         self._closing = True
-        self._queue.put(None)
+        self._group.wake()
         if threading.current_thread() is not self._thread:
             self._thread.join(timeout=10.0)
         with self._lock:
@@ -300,6 +344,8 @@ class RecorderNode(Node):
 
     def destroy_node(self) -> None:
         self.close()
+        if not self._thread.is_alive():
+            self._group.destroy()
         super().destroy_node()
 
 

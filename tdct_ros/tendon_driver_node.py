@@ -235,6 +235,10 @@ class TendonDriverNode(Node):
         declare("heartbeat_period", 0.1, descriptor(
             "CANopen heartbeat producer time [s], 0 = off (canopen402)", fmin=0.0, fmax=10.0,
             **ro))
+        declare("tpdo_period", 0.02, descriptor(
+            "Event timer of the drive's state TPDOs [s], set at connect; 0 = the drive's own "
+            "(canopen402). The state is read at the loop rate: faster TPDOs only cost CPU",
+            fmin=0.0, fmax=0.049, **ro))
         declare("ports", [f"/dev/ttyACM{i}" for i in range(4)], descriptor(
             "Serial port per tendon (tmcl; prefer /dev/serial/by-id/...)", **ro))
         declare("baudrate", 9600, descriptor(
@@ -301,7 +305,8 @@ class TendonDriverNode(Node):
             for i, node_id in enumerate(ids):
                 configs.append({**common, "name": self.names[i], "interface": p["can_interface"],
                                 "channel": p["can_channel"], "node_id": node_id,
-                                "heartbeat_period": p["heartbeat_period"]})
+                                "heartbeat_period": p["heartbeat_period"],
+                                "tpdo_period": p["tpdo_period"]})
         else:
             ports = ["sim"] * n if p["simulate"] else per_axis("ports")
             addresses = per_axis("module_addresses")

@@ -49,6 +49,8 @@ class ThreadServedGroup(CallbackGroup):
     after that thread has ended.
     """
 
+    max_batch = 64  # messages taken per subscription per wake
+
     def __init__(self, context: Context) -> None:
         super().__init__()
         self._context = context
@@ -71,10 +73,12 @@ class ThreadServedGroup(CallbackGroup):
     # -- the worker's side -----------------------------------------------------------------
     def subscribe(self, node: Node, msg_type: type, topic: str,
                   callback: Callable[[object], None], qos: QoSProfile | int, *,
-                  event_callbacks: SubscriptionEventCallbacks | None = None) -> Subscription:
-        """Create a subscription on ``node`` served by this group's worker thread."""
+                  event_callbacks: SubscriptionEventCallbacks | None = None,
+                  raw: bool = False) -> Subscription:
+        """Create a subscription on ``node`` served by this group's worker thread (``raw``:
+        the callback gets the serialized bytes)."""
         sub = node.create_subscription(msg_type, topic, callback, qos, callback_group=self,
-                                       event_callbacks=event_callbacks)
+                                       event_callbacks=event_callbacks, raw=raw)
         with self._lock:
             self._subs.append(sub)
             self._wait_set = None  # sized for the subscriptions: rebuilt on next spin_once
@@ -148,11 +152,16 @@ class ThreadServedGroup(CallbackGroup):
             ready = set(wait_set.get_ready_entities("subscription"))
             taken = []
             for sub in (s for s in subs if s.handle.pointer in ready):
-                with errors:
-                    msg_info = sub.handle.take_message(sub.msg_type, sub.raw)
-                    if msg_info is not None:  # the arguments rclpy's executor passes
-                        only = sub._callback_type is Subscription.CallbackType.MessageOnly
-                        taken.append((sub.callback, (msg_info[0],) if only else msg_info))
+                only = sub._callback_type is Subscription.CallbackType.MessageOnly
+                # every message already queued, not one per wake: a burst (or a fast topic)
+                # costs one wait-set round, not one each (in arrival order per topic)
+                for _ in range(self.max_batch):
+                    with errors:
+                        msg_info = sub.handle.take_message(sub.msg_type, sub.raw)
+                    if msg_info is None:
+                        break
+                    # (the arguments rclpy's executor passes)
+                    taken.append((sub.callback, (msg_info[0],) if only else msg_info))
             events = []
             for handler in handlers:
                 with errors:

@@ -195,7 +195,10 @@ class Canopen402Config(AxisConfig):
     ``interface``/``channel``/``bitrate`` go to :func:`can.Bus` (``socketcan``/``can0`` on the
     rig, ``virtual``/<name> for the simulator); ``node_id`` 1..127; ``heartbeat_period`` s
     (0 disables heartbeat supervision); ``use_pdos`` reads state and position from the
-    drive's TPDOs (``pdo_max_age`` s: older values are read by SDO instead).
+    drive's TPDOs (``pdo_max_age`` s: older values are read by SDO instead); ``tpdo_period``
+    s, when > 0, sets those TPDOs' event timer (0x1800+n sub 5) at connect, so the drive
+    sends state at the rate the driver reads it (0: keep the drive's own timer). A
+    statusword change is still sent at once.
     """
 
     interface: str = "socketcan"
@@ -205,6 +208,7 @@ class Canopen402Config(AxisConfig):
     heartbeat_period: float = 0.1
     use_pdos: bool = True
     pdo_max_age: float = 0.05
+    tpdo_period: float = 0.0
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -220,6 +224,12 @@ class Canopen402Config(AxisConfig):
             msg = f"use_pdos must be a bool, got {self.use_pdos!r}"
             raise ConfigError(msg)
         _positive(self, "pdo_max_age")
+        if self.tpdo_period != 0:
+            _positive(self, "tpdo_period")
+            if self.tpdo_period >= self.pdo_max_age:
+                msg = (f"tpdo_period ({self.tpdo_period} s) must be shorter than pdo_max_age "
+                       f"({self.pdo_max_age} s), or every read falls back to SDO")
+                raise ConfigError(msg)
 
 
 class Canopen402Axis(AxisBase):
@@ -410,6 +420,10 @@ class Canopen402Axis(AxisBase):
             mapped = {v.index for v in pdo_map} & wanted
             if not (pdo_map.enabled and mapped and (pdo_map.trans_type or 0) >= 254):
                 continue
+            if self.config.tpdo_period > 0:  # (applied when the node enters OPERATIONAL)
+                ms = max(1, round(self.config.tpdo_period * 1000))
+                self._sdo(pdo_map.com_record.od.index, 5, value=ms)
+                pdo_map.event_timer = ms
             pdo_map.add_callback(self._on_tpdo)
             self._pdo_indices |= mapped
 

@@ -246,7 +246,7 @@ class Canopen402Simulator:
         self._last_sw = None
         self._pdo_stop.clear()
         self._pdo_thread = threading.Thread(target=self._pdo_loop, daemon=True,
-                                            name=f"cia402-sim-{self.node_id}-tpdo")
+                                            name=f"sim-cia402-{self.node_id}")
         self._pdo_thread.start()
 
     def _stop_pdos(self) -> None:

@@ -103,11 +103,16 @@ def build_frame(
 ) -> bytes:
     """One FBGS frame body (no length prefix) for a single sensor."""
     stamp = stamp or _dt.datetime.now()
+    def nums(values) -> str:  # one % over the tuple: the frame's hot path (~1000 numbers)
+        values = tuple(np.asarray(values, dtype=float).ravel().tolist())
+        return "\t".join([fmt] * len(values)) % values
+
     f = [stamp.strftime("%d/%m/%Y"), stamp.strftime("%H:%M:%S.%f")[:-3], str(sample), str(channels)]
+    g = np.arange(n_gratings)
     for c in range(channels):
         f += [str(c + 1), str(n_gratings), "0", "0", "0", "0"]
-        f += [fmt % (1530.0 + 2.5 * g + 0.1 * c) for g in range(n_gratings)]
-        f += [fmt % (-20.0 - 0.1 * g) for g in range(n_gratings)]
+        if n_gratings:
+            f += [nums(1530.0 + 2.5 * g + 0.1 * c), nums(-20.0 - 0.1 * g)]
     # curvature magnitude (1/cm) from the points, sampled at the grating positions
     n = len(points_cm)
     d2 = np.zeros(n)
@@ -117,12 +122,15 @@ def build_frame(
         d2[1:-1] = np.linalg.norm(acc, axis=1)
     idx = np.linspace(0, n - 1, n_gratings).astype(int)
     f.append(CURVATURE_LABEL)
-    f += [fmt % v for v in d2[idx]]
+    if n_gratings:
+        f.append(nums(d2[idx]))
     f.append("Angle [rad]")
-    f += [fmt % 0.0] * n_gratings
+    if n_gratings:
+        f.append(nums(np.zeros(n_gratings)))
     for ax, label in enumerate(("Shape x [cm]", "Shape y [cm]", "Shape z [cm]")):
         f += [label, str(n)]
-        f += [fmt % v for v in points_cm[:, ax]]
+        if n:
+            f.append(nums(points_cm[:, ax]))
     return ("\t".join(f) + "\r\n").encode("ascii")
 
 
@@ -202,7 +210,7 @@ class FbgsSimulator:
         if self._thread is not None:
             return self.port
         self._ready.clear()
-        self._thread = threading.Thread(target=self._run, name="fbgs-sim", daemon=True)
+        self._thread = threading.Thread(target=self._run, name="sim-fbgs", daemon=True)
         self._thread.start()
         if not self._ready.wait(5.0) or self._error is not None:
             msg = f"FBGS simulator failed to start: {self._error}"

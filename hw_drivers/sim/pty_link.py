@@ -119,7 +119,7 @@ class SerialDeviceSim:
         self.link.plug()
         if self._thread is None:
             self._stop.clear()
-            self._thread = threading.Thread(target=self._run, name=type(self).__name__,
+            self._thread = threading.Thread(target=self._run, name=f"sim-{type(self).__name__}",
                                             daemon=True)
             self._thread.start()
         return self

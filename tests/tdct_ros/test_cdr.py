@@ -52,3 +52,27 @@ def test_pose_stamped_bytes_are_rclpy_bytes(frame):
                                   quaternion=conv.quaternions(rot)[0])
     assert same_but_padding(mine, serialize_message(ref_msg))
     assert deserialize_message(mine, PoseStamped) == ref_msg
+
+
+@pytest.mark.parametrize("n", [0, 1, 2, 51])
+@pytest.mark.parametrize("frame", FRAMES)
+def test_robot_shape_read_from_rclpy_bytes(n, frame):
+    """rclpy's own serialisation of a RobotShape (arc lengths and pose counts that differ,
+    too) is read back exactly."""
+    s, pos, rot = arrays(n, n + 3)
+    header = Header(stamp=Time(sec=-3, nanosec=42), frame_id=frame)
+    msg = conv.shape_from_arrays(header, s, pos, rot) if n else RobotShape(header=header)
+    msg.arc_length = list(s[: max(n - 1, 0)])  # a sender may send fewer arc lengths
+    sec, nsec, frame_id, s2, p2, q2 = cdr.robot_shape_from_bytes(serialize_message(msg))
+    assert (sec, nsec, frame_id) == (-3, 42, frame)
+    np.testing.assert_array_equal(s2, s[: max(n - 1, 0)])
+    np.testing.assert_array_equal(p2, pos.reshape(-1, 3))
+    np.testing.assert_array_equal(q2, conv.quaternions(rot) if n else np.zeros((0, 4)))
+
+
+def test_a_truncated_robot_shape_is_refused_with_a_reason():
+    s, pos, rot = arrays(5, 1)
+    data = serialize_message(conv.shape_from_arrays(Header(frame_id="tdct_base"), s, pos, rot))
+    for cut in (0, 3, 20, len(data) - 9):
+        with pytest.raises(ValueError, match="CDR|truncated|malformed"):
+            cdr.robot_shape_from_bytes(data[:cut])

@@ -72,6 +72,54 @@ def test_records_shapes_and_publishes_shape_error(ros_context, tmp_path):
     assert list((tmp_path / "run1").glob("*.mcap"))
 
 
+def test_a_frame_is_compared_with_the_prediction_for_the_inputs_in_force(ros_context,
+                                                                       tmp_path):
+    """Pairing by stamps, not arrival: predictions A (t = 1 s) and B (t = 2 s) arrive before
+    a frame measured at t = 1.5 s that equals A's shape: it is compared with A (error 0),
+    although B was the newest prediction when it arrived; a frame at t = 2.5 s waits for a
+    prediction stamped after it (C, t = 3 s) and is then compared with B."""
+    from builtin_interfaces.msg import Time  # noqa: PLC0415
+
+    node = RecorderNode(context=ros_context, parameter_overrides=[
+        Parameter("output_dir", value=str(tmp_path)), Parameter("bag_name", value="pair"),
+        Parameter("max_prediction_age", value=5.0)])
+    client = Node("feeder_pair", context=ros_context)
+    model = TDCTModel(load_params())
+    a, b = model.solve([0, 0, 0, 0], 0.05), model.solve([8, 0, 0, 0], 0.05)
+
+    def shape(res, sec, nsec=0):
+        header = Header(frame_id="tdct_base", stamp=Time(sec=sec, nanosec=nsec))
+        return shape_from_arrays(header, res.s, res.positions, res.rotations)
+
+    errors = Collector()
+    client.create_subscription(ShapeError, "/tdct/shape/error", errors, 10)
+    qos = 50
+    pub_p = client.create_publisher(RobotShape, "/tdct/shape/predicted", qos)
+    pub_m = client.create_publisher(RobotShape, "/tdct/shape/measured", qos)
+    with Spinner(ros_context, node, client):
+        ticker, deadline = threading.Event(), 200
+        while min(pub_p.get_subscription_count(), pub_m.get_subscription_count()) < 1:
+            assert deadline > 0, "the recorder never subscribed"
+            deadline -= 1
+            ticker.wait(0.05)  # (discovery: no message to wait on yet)
+        pub_p.publish(shape(a, 1))
+        pub_p.publish(shape(b, 2))
+        pub_m.publish(shape(a, 1, 500_000_000))
+        errors.wait_for(lambda m: len(m) >= 1)
+        pub_m.publish(shape(b, 2, 500_000_000))
+        pub_p.publish(shape(a, 3))
+        errors.wait_for(lambda m: len(m) >= 2)
+    node.destroy_node()
+    client.destroy_node()
+    first, second = errors.messages[:2]
+    assert (first.header.stamp.sec, first.header.stamp.nanosec) == (1, 500_000_000)
+    assert first.rmse == pytest.approx(0.0, abs=1e-12)
+    assert (second.header.stamp.sec, second.header.stamp.nanosec) == (2, 500_000_000)
+    assert second.rmse == pytest.approx(0.0, abs=1e-12)
+    gap = shape_error(a.s, a.positions, b.s, b.positions).rmse
+    assert gap > 1e-3  # (pairing by arrival would have reported this)
+
+
 def test_unknown_topic_is_a_clear_error(ros_context, tmp_path):
     with pytest.raises(ValueError, match="unknown topic"):
         RecorderNode(context=ros_context, parameter_overrides=[
