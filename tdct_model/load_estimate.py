@@ -68,6 +68,9 @@ class LoadEstimate:
     points: int
     solve_time: float
     result: ForwardResult | None = field(default=None, repr=False)
+    # the model linearised at this estimate, for the next frame's estimate (see _Linear)
+    _linear: _Linear | None = field(default=None, repr=False, compare=False)
+    reused: bool = False  # True: from the previous estimate's linearisation, no new solve
 
     @property
     def force_std(self) -> Array:
@@ -201,6 +204,81 @@ def _linearise(model: TDCTModel, tau: Array, d: float, x: Array, load: _Load, s:
     return _Fit(res, A, (pos - pred).reshape(-1))
 
 
+# the previous estimate's linearisation is reused while the tensions stay this close (N; the
+# depth must be the same) and the load moves less than this (equivalent N): there the
+# shape is linear in both to far below the sensor noise (tests/tdct_model/test_load_estimate)
+REUSE_TENSION = 0.1
+# N m: below this net tendon moment (~15 mN of pull at the paper's 7 mm offset) there is no
+# tendon-moment nuisance
+MOMENT_AXIS_MIN = 1e-4
+REUSE_DEPTH = 1e-9
+REUSE_STEP = 0.02
+
+
+@dataclass(frozen=True)
+class _Linear:
+    """The measured points' model positions at one estimate (load ``x0``, tensions
+    ``tau0``, depth ``d0``) and their exact derivatives with respect to the load parameters
+    (``A``, 3N x p) and the tensions (``Bt``, 3N x nt): a stream of frames at unchanged
+    actuation is estimated by one linear least-squares step each, no solve."""
+
+    key: tuple
+    s: Array
+    x0: Array
+    tau0: Array
+    d0: float
+    pred0: Array
+    A: Array
+    Bt: Array
+    load: _Load
+    prior: Array
+    result: ForwardResult
+
+    def usable(self, key: tuple, s: Array, tau: Array, d: float, load: _Load) -> bool:
+        """Same settings, points, depth and parameterisation (the tendon-moment nuisance
+        along the same axis, or absent in both), tensions within ``REUSE_TENSION``."""
+        if not (key == self.key and s.shape == self.s.shape and bool(np.all(s == self.s))
+                and abs(d - self.d0) <= REUSE_DEPTH and tau.shape == self.tau0.shape
+                and float(np.max(np.abs(tau - self.tau0), initial=0.0)) <= REUSE_TENSION
+                and load.Bm.shape == self.load.Bm.shape):
+            return False
+        return load.k == 0 or float(abs(np.sum(load.Bm * self.load.Bm))) >= 0.9999
+
+
+def _linearise_full(model: TDCTModel, result: ForwardResult, x: Array, load: _Load,
+                    s: Array, key: tuple, prior: Array) -> _Linear | None:
+    """The :class:`_Linear` model at a converged fit (one pass with the tension columns)."""
+    tau, d = result.tensions, result.depth
+    nt = model.n_tendons
+    split = model.split(d)
+    nodes = split[0] + split[1] + 1
+    ptan = np.zeros((nodes, 3, 6 + nt))
+    with np.errstate(all="ignore"):
+        ev = model._evaluate(result.base_wrench, tau, d, result.tip_force, result.tip_moment,
+                             model._g, split, seed_tau=np.eye(nt), ptan=ptan)
+    if not ev.ok:
+        return None
+    J = ev.jac  # rows: residual; columns: base wrench (6), tensions (nt)
+    rhs = np.zeros((6, 6))
+    rhs[:3, :3] = np.eye(3)
+    rhs[3:, 3:] = np.eye(3) / model.length
+    try:
+        dw_load = np.linalg.solve(J[:, :6], rhs)
+        dw_tau = -np.linalg.solve(J[:, :6], J[:, 6:])
+    except np.linalg.LinAlgError:
+        return None
+    S_load = load.columns(ptan[:, :, :6] @ dw_load)
+    S_tau = ptan[:, :, :6] @ dw_tau + ptan[:, :, 6:]
+    i, w = _interp_index(result.s, s)
+    n = s.size
+    pos = ev.traj[:, 0:3]
+    pred = pos[i] * (1 - w)[:, None] + pos[i + 1] * w[:, None]
+    A = (S_load[i] * (1 - w)[:, None, None] + S_load[i + 1] * w[:, None, None]).reshape(3 * n, -1)
+    Bt = (S_tau[i] * (1 - w)[:, None, None] + S_tau[i + 1] * w[:, None, None]).reshape(3 * n, nt)
+    return _Linear(key, s.copy(), x.copy(), tau.copy(), float(d), pred.reshape(-1), A, Bt,
+                   load, prior, result)
+
+
 def _check_shape(s: ArrayLike, positions: ArrayLike, length: float) -> tuple[Array, Array, str]:
     try:
         s = np.asarray(s, dtype=float).reshape(-1)
@@ -273,7 +351,9 @@ def estimate_tip_load(model: TDCTModel, s: ArrayLike, positions: ArrayLike,
     # tendon offset or bending stiffness errs in; a moment nuisance only along it
     tm = np.cross(tau @ np.asarray(model.params.tendon_positions, dtype=float), [0.0, 0.0, 1.0])
     tmn = float(np.linalg.norm(tm))
-    axes = (tm / tmn).reshape(3, 1) if tmn > 1e-9 else np.zeros((3, 0))
+    # (a net pull of a few mN, the force sensors' noise around slack tendons, has no
+    # direction: no nuisance then, rather than one along the noise)
+    axes = (tm / tmn).reshape(3, 1) if tmn > MOMENT_AXIS_MIN else np.zeros((3, 0))
     try:
         par = _Load(load, moment, np.asarray(model.params.gravity, dtype=float), model.length,
                     axes)
@@ -299,7 +379,28 @@ def estimate_tip_load(model: TDCTModel, s: ArrayLike, positions: ArrayLike,
     if par.moment:
         stds[par.q:] = (moment_std + offset_std * float(np.sum(tau))) / L
     prior = np.diag((noise * par.scale / stds) ** 2)  # noise-normalised units
-    state = _linearise(model, tau, d, x, par, s, pos, None)
+    key = (id(model), load, bool(moment), float(noise), float(prior_std), float(moment_std),
+           float(offset_std))
+    lin = guess._linear if isinstance(guess, LoadEstimate) else None
+    if lin is not None and lin.usable(key, s, tau, d, par):
+        # the stream's case: the actuation as at the last estimate, a new frame: one linear
+        # least-squares step in the previous linearisation, if the load moved little
+        r0 = pos.reshape(-1) - (lin.pred0 + lin.Bt @ (tau - lin.tau0))
+        H = lin.A.T @ lin.A + lin.prior
+        try:
+            dx = np.linalg.solve(H, lin.A.T @ r0 - lin.prior @ lin.x0)
+        except np.linalg.LinAlgError:
+            dx = None
+        if dx is not None and float(np.linalg.norm(dx * lin.load.scale)) <= REUSE_STEP:
+            return _assemble(lin.A, r0 - lin.A @ dx, lin.result, lin.x0 + dx, lin.load,
+                             lin.prior, noise, n, True, "converged (linearised at the last "
+                             "estimate)", 0, t0, min_information, prior_std, g, lin,
+                             reused=True)
+        if dx is not None and np.all(np.isfinite(dx)) and lin.load.p == p:
+            x = lin.x0 + dx  # a better start for the full fit
+    state = _linearise(model, tau, d, x, par, s, pos, guess.result
+                       if isinstance(guess, LoadEstimate) and guess.result is not None
+                       and guess.result.converged else None)
     if isinstance(state, str):
         return _failed(state, n, t0, p)
     mu = 1e-3
@@ -341,6 +442,20 @@ def estimate_tip_load(model: TDCTModel, s: ArrayLike, positions: ArrayLike,
         state = trial
         mu = max(mu / 4.0, 1e-7)
     A, r_fit, result = state.A, state.resid, state.result
+    message = "converged" if converged else why
+    linear = (_linearise_full(model, result, x, par, s, key, prior) if converged else None)
+    return _assemble(A, r_fit, result, x, par, prior, noise, n, converged, message, it, t0,
+                     min_information, prior_std, g, linear)
+
+
+def _assemble(A: Array, r_fit: Array, result: ForwardResult, x: Array, par: _Load,
+              prior: Array, noise: float, n: int, converged: bool, message: str, it: int,
+              t0: float, min_information: float, prior_std: float, g: Array,
+              linear: _Linear | None, *, reused: bool = False) -> LoadEstimate:
+    """The estimate at ``x`` from the fit's sensitivity ``A`` and residual ``r_fit``:
+    covariance, mass, identifiability."""
+    p = par.p
+    gn2 = float(g @ g)
     rms_point = float(np.sqrt(np.sum(r_fit**2) / n))
     dof = max(3 * n - p, 1)
     sigma = max(noise, float(np.sqrt(np.sum(r_fit**2) / dof)))
@@ -354,7 +469,6 @@ def estimate_tip_load(model: TDCTModel, s: ArrayLike, positions: ArrayLike,
     cov_f = par.B @ cov[:par.q, :par.q] @ par.B.T
     mass = float(f @ g / gn2) if gn2 > 0 else math.nan
     std = np.sqrt(np.clip(np.diag(cov), 0.0, None)) * par.scale
-    message = "converged" if converged else why
     weak = [k for k in range(par.q) if std[k] * min_information > prior_std]
     if converged and weak:
         converged = False
@@ -363,4 +477,5 @@ def estimate_tip_load(model: TDCTModel, s: ArrayLike, positions: ArrayLike,
                    + " (std " + ", ".join(f"{std[k]:.3g}" for k in weak)
                    + f" N-equivalent vs prior {prior_std:g})")
     return LoadEstimate(converged, message, f, mt, cov_f, cov, rms_point, mass, it, n,
-                        time.perf_counter() - t0, result)
+                        time.perf_counter() - t0, result,
+                        _linear=linear if converged else None, reused=reused)

@@ -55,6 +55,9 @@ def input_qos(depth: int) -> QoSProfile:
     return QoSProfile(depth=depth, reliability=ReliabilityPolicy.BEST_EFFORT)
 
 
+# m: an insertion state closer than this to the last depth triggers no prediction of its own
+DEPTH_TRIGGER = 1e-7
+
 # Predictions are recorded: reliable, a short queue.
 OUTPUT_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 
@@ -235,8 +238,13 @@ class ModelNode(Node):
             self._reject(f"insertion/joint_states lacks a finite position of "
                          f"{self._insertion_joint!r}")
             return
+        moved = self._depth is None or abs(depth - self._depth) > DEPTH_TRIGGER
         self._depth = depth
-        self._request(msg.header)
+        # The tendon states (one message per tension sample) trigger the predictions; the
+        # insertion state triggers one only when the depth moved: two unsynchronised 50 Hz
+        # streams would otherwise double the predictions of a robot at rest
+        if moved or self._tensions is None:
+            self._request(msg.header)
 
     def _on_actuation(self, msg: Actuation) -> None:
         self._tensions = np.asarray(msg.tendon_tensions, dtype=float)

@@ -27,7 +27,7 @@ from tdct_msgs.msg import RobotShape
 from tdct_model import TDCTModel
 from tdct_model.load_estimate import LoadEstimate, estimate_tip_load
 
-from . import conversions as conv
+from . import cdr
 from .diagnostics import OK, WARN, DiagnosticsUpdater
 from .node_support import descriptor
 from .thread_served import ThreadServedGroup
@@ -80,7 +80,8 @@ class TipLoadEstimator:
         self._group = ThreadServedGroup(node.context)
         self._pub = node.create_publisher(WrenchStamped, "model/tip_wrench_estimate",
                                           ESTIMATE_QOS)
-        self._group.subscribe(node, RobotShape, "shape/measured", self._on_shape, SHAPE_QOS)
+        self._group.subscribe(node, RobotShape, "shape/measured", self._on_shape, SHAPE_QOS,
+                              raw=True)  # (read straight from the CDR: cdr.py)
         self._diag = DiagnosticsUpdater(node, "tdct/model/tip_load_estimate", "tdct_model")
         self._diag.update(WARN, "waiting for shape/measured and the actuation", mode=self._mode)
         self._thread = threading.Thread(target=self._loop, name="model-estimate", daemon=True)
@@ -107,7 +108,13 @@ class TipLoadEstimator:
             start, shapes, estimates = now, 0, 0
         self._window = (start, shapes, estimates)
 
-    def _on_shape(self, msg: RobotShape) -> None:
+    def _on_shape(self, data: bytes) -> None:
+        try:
+            sec, nsec, frame_id, s, pos, _ = cdr.robot_shape_from_bytes(data)
+        except ValueError as exc:
+            self._count(False)
+            self._diag.update(WARN, f"shape/measured not readable: {exc}")
+            return
         tensions, depth = self._actuation()
         if tensions is None or depth is None or not self._node.context.ok():
             self._count(False)
@@ -116,7 +123,6 @@ class TipLoadEstimator:
         floor = float(self._node.get_parameter("tension_noise_floor").value)
         if tensions.size and np.all(tensions >= -floor):  # slack-tendon noise counts as 0
             tensions = np.maximum(tensions, 0.0)
-        s, pos = conv.shape_arrays(msg)
         est = estimate_tip_load(self._model, s, pos, tensions, depth, noise=self._noise,
                                 load=self._mode, moment=self._moment, guess=self._last)
         self._count(est.converged)
@@ -130,8 +136,8 @@ class TipLoadEstimator:
             return
         self._last = est
         out = WrenchStamped()
-        out.header.stamp = msg.header.stamp
-        out.header.frame_id = msg.header.frame_id or self._frame()
+        out.header.stamp.sec, out.header.stamp.nanosec = sec, nsec
+        out.header.frame_id = frame_id or self._frame()
         f = est.tip_force
         out.wrench.force = Vector3(x=float(f[0]), y=float(f[1]), z=float(f[2]))
         self._pub.publish(out)
@@ -142,7 +148,7 @@ class TipLoadEstimator:
             rmse=float(f"{est.rmse:.4g}"), iterations=est.iterations, points=est.points,
             estimate_time=round(est.solve_time, 5), failures=self._failures,
             shapes_per_s=round(shapes_per_s, 1), estimates_per_s=round(estimates_per_s, 1),
-            moment_nuisance=(est.tip_moment.round(6).tolist()
+            reused=est.reused, moment_nuisance=(est.tip_moment.round(6).tolist()
                              if np.all(np.isfinite(est.tip_moment)) else [math.nan] * 3))
 
     def stop(self) -> None:

@@ -152,3 +152,40 @@ def test_cli_estimate_load_reads_a_csv_and_prints_the_json_keys(truth, tmp_path,
     assert main(["estimate-load", "--shape", str(f), "--tensions", "0,0,0,0",
                  "--depth", "0"]) == 2
     assert "s,x,y,z" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(("tension", "depth", "mass"),
+                         [(0.0, 0.0, 0.0), (5.0, 0.04, 0.02), (10.0, 0.08, 0.05)])
+def test_a_stream_of_frames_reuses_the_linearisation_and_equals_full_fits(
+        model, truth, tension, depth, mass):
+    """The FBGS stream's case: frames at the same actuation (tensions jittering by the
+    force sensors' few mN) are estimated from the previous estimate's linearisation, one
+    linear step each, and give the full fit's estimate to far below its deviation."""
+    rng = np.random.default_rng(7)
+    kw = {"noise": NOISE, "load": "mass", "moment": True}
+    prev = None
+    reused = 0
+    for _ in range(12):
+        tau = list(np.maximum(0.0, np.array([tension, 0, 0, 0]) + rng.normal(0, 0.005, 4)))
+        s, pos = measured(truth, [tension, 0, 0, 0], depth, mass, rng)
+        est = estimate_tip_load(model, s, pos, tau, depth, guess=prev, **kw)
+        full = estimate_tip_load(model, s, pos, tau, depth, **kw)
+        assert est.converged and full.converged
+        reused += est.reused
+        std = float(np.sqrt(full.covariance_full[0, 0]))
+        assert abs(est.tip_mass - full.tip_mass) <= 0.1 * std, (est.tip_mass, full.tip_mass)
+        np.testing.assert_allclose(est.covariance_full, full.covariance_full, rtol=0.02)
+        prev = est
+    assert reused >= 10  # (the first is a full fit, then the stream reuses it)
+
+
+def test_the_linearisation_is_not_reused_across_a_change_of_actuation(model, truth):
+    rng = np.random.default_rng(8)
+    kw = {"noise": NOISE, "load": "mass", "moment": True}
+    s, pos = measured(truth, [5.0, 0, 0, 0], 0.04, 0.02, rng)
+    first = estimate_tip_load(model, s, pos, [5.0, 0, 0, 0], 0.04, **kw)
+    s, pos = measured(truth, [6.0, 0, 0, 0], 0.04, 0.02, rng)
+    moved = estimate_tip_load(model, s, pos, [6.0, 0, 0, 0], 0.04, guess=first, **kw)
+    assert first.converged and moved.converged and not moved.reused
+    full = estimate_tip_load(model, s, pos, [6.0, 0, 0, 0], 0.04, **kw)
+    assert abs(moved.tip_mass - full.tip_mass) < 1e-5
