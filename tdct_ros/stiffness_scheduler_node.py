@@ -38,6 +38,7 @@ from tdct_model.stiffness import DepthProfile, depth_for_compliance
 from .diagnostics import OK, WARN, DiagnosticsUpdater
 from .joint_states import joint_values, single_joint, tendon_joint_names
 from .node_support import descriptor, run_node
+from .thread_served import InputThread
 
 __all__ = ["MODES", "StiffnessSchedulerNode", "main"]
 
@@ -116,11 +117,16 @@ class StiffnessSchedulerNode(Node):
         self._t0 = time.monotonic()
         self._last_tick = time.monotonic()
         self._pub = self.create_publisher(Float64, "insertion/setpoint", 10)
-        self.create_subscription(JointState, "tendons/joint_states", self._on_tendons, SENSOR_QOS)
-        self.create_subscription(JointState, "insertion/joint_states", self._on_insertion,
-                                 SENSOR_QOS)
-        self.create_subscription(WrenchStamped, "model/tip_wrench_estimate", self._on_estimate,
-                                 10)
+        # the inputs on a thread of their own (thread_served.InputThread): ~150 messages/s
+        # through the executor cost 0.1 core; the callbacks only store under self._cond
+        self._inputs = InputThread(self, "scheduler-in", on_error=lambda exc: self.get_logger()
+                                   .error(f"input failed: {exc!r}", throttle_duration_sec=2.0))
+        self._inputs.subscribe(JointState, "tendons/joint_states", self._on_tendons, SENSOR_QOS)
+        self._inputs.subscribe(JointState, "insertion/joint_states", self._on_insertion,
+                               SENSOR_QOS)
+        self._inputs.subscribe(WrenchStamped, "model/tip_wrench_estimate", self._on_estimate,
+                               10)
+        self._inputs.start()
         self._diag = DiagnosticsUpdater(self, "tdct/stiffness_scheduler")
         self._diag.update(OK, f"mode {self.get_parameter('mode').value}")
         self._planner = threading.Thread(target=self._plan_loop, name="scheduler-plan",
@@ -329,6 +335,7 @@ class StiffnessSchedulerNode(Node):
         self._stop.set()
         self._replan.set()
         self._planner.join(timeout=5.0)
+        self._inputs.stop()
         super().destroy_node()
 
 

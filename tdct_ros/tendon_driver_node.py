@@ -52,6 +52,7 @@ from hw_drivers.tension_control import PIGains, TensionController, TensionCutoff
 from .axis_worker import AxisWorker
 from .diagnostics import ERROR, WARN, DiagnosticsUpdater
 from .node_support import Backoff, descriptor, run_node
+from .thread_served import InputThread
 
 __all__ = [
     "BACKENDS",
@@ -180,12 +181,19 @@ class TendonDriverNode(Node):
                 on_failure=lambda reason, i=i: self._on_axis_failure(i, reason)))
 
         self._pub = self.create_publisher(JointState, "tendons/joint_states", 10)
-        self.create_subscription(TensionSetpoint, "tendons/tension_setpoint",
-                                 self._on_setpoint, 10)
+        # setpoints and the force stream on a thread of their own (InputThread: through
+        # the executor the 4 x 50 Hz force samples cost ~0.1 core); the callbacks only
+        # store, under locks
+        self._inputs = InputThread(self, "tendon-inputs", on_error=lambda exc: self
+                                   .get_logger().error(f"input failed: {exc!r}",
+                                                       throttle_duration_sec=2.0))
+        self._inputs.subscribe(TensionSetpoint, "tendons/tension_setpoint", self._on_setpoint,
+                               10)
         for i in range(self.count):
-            self.create_subscription(WrenchStamped, f"force/tendon_{i + 1}",
-                                     lambda msg, i=i: self._on_force(i, msg),
-                                     qos_profile_sensor_data)
+            self._inputs.subscribe(WrenchStamped, f"force/tendon_{i + 1}",
+                                   lambda msg, i=i: self._on_force(i, msg),
+                                   qos_profile_sensor_data)
+        self._inputs.start()
         group = ReentrantCallbackGroup()
         self.create_service(Trigger, "~/enable", self._on_enable, callback_group=group)
         self.add_on_set_parameters_callback(self._on_set_parameters)
@@ -468,6 +476,8 @@ class TendonDriverNode(Node):
         if getattr(self, "_closed", True):
             return
         self._closed = True
+        if getattr(self, "_inputs", None) is not None:
+            self._inputs.stop()
         for worker in self.workers:
             worker.signal_stop()
         for worker in self.workers:

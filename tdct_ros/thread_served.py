@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import contextlib
 import threading
+import time
 from collections.abc import Callable
 
 from rclpy.callback_groups import CallbackGroup
@@ -51,8 +52,14 @@ class ThreadServedGroup(CallbackGroup):
 
     max_batch = 64  # messages taken per subscription per wake
 
-    def __init__(self, context: Context) -> None:
+    def __init__(self, context: Context, *, event_period: float = 0.5) -> None:
+        """``event_period``: the subscriptions' QoS events (incompatible QoS, messages
+        lost: status changes a person reads) are looked at this often, not on every wake:
+        adding 2 event handlers per subscription to each wait cost the recorder (18
+        topics) more than taking its 600 messages/s (py-spy --gil). 0: on every wake."""
         super().__init__()
+        self._event_period = event_period
+        self._events_due = 0.0
         self._context = context
         self._subs: list[Subscription] = []
         self._services: list[Service] = []
@@ -135,6 +142,11 @@ class ThreadServedGroup(CallbackGroup):
                 self._wait_set = _rclpy.WaitSet(len(subs), 1, 0, 0, len(services), n_events,
                                                 self._context.handle)
             wait_set = self._wait_set
+        now = time.monotonic()
+        if now >= self._events_due:  # (a pending event then ends the wait at once)
+            self._events_due = now + self._event_period
+        else:
+            handlers = []
         with contextlib.ExitStack() as held:  # keep the handles alive while waited on
             held.enter_context(self._context.handle)
             subs = _hold(held, subs, lambda e: e.handle)
@@ -244,3 +256,50 @@ def _run_to_end(coroutine) -> None:
     except StopIteration:
         return
     coroutine.close()
+
+
+class InputThread:
+    """A :class:`ThreadServedGroup` with a thread of its own that takes its messages and
+    runs their callbacks, for a node's high-rate inputs: rclpy's executor cost ~0.5 ms of
+    Python per callback here (its wait set holds every timer, service and parameter service
+    of the node), this ~0.05-0.1 ms. Callbacks run in this thread: they must be
+    thread-safe against the executor's (locks, or values replaced whole).
+
+    ``start()`` after creating the subscriptions (more may follow); ``stop()`` ends the
+    thread and releases the group (from ``destroy_node``).
+    """
+
+    def __init__(self, node: Node, name: str, *, on_error: Callable[[Exception], None]
+                 | None = None) -> None:
+        self.group = ThreadServedGroup(node.context)
+        self._node = node
+        self._stopping = threading.Event()
+        self._on_error = on_error
+        self._thread = threading.Thread(target=self._run, name=name, daemon=True)
+
+    def subscribe(self, *args, **kwargs) -> Subscription:
+        """:meth:`ThreadServedGroup.subscribe` on this thread's group."""
+        sub = self.group.subscribe(self._node, *args, **kwargs)
+        self.group.wake()
+        return sub
+
+    def start(self) -> None:
+        self._thread.start()
+
+    def _run(self) -> None:
+        while not self._stopping.is_set():
+            try:
+                self.group.spin_once(0.5)
+            except Exception as exc:  # a callback's error must not end the inputs
+                if self._stopping.is_set() or not self._node.context.ok():
+                    return
+                if self._on_error is not None:
+                    self._on_error(exc)
+
+    def stop(self, timeout: float = 5.0) -> None:
+        self._stopping.set()
+        self.group.wake()
+        if self._thread.is_alive() and self._thread is not threading.current_thread():
+            self._thread.join(timeout)
+        if not self._thread.is_alive():
+            self.group.destroy()

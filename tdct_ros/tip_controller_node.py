@@ -68,6 +68,7 @@ from tdct_model.tip_control import (
     Watchdog,
 )
 
+from . import cdr
 from . import conversions as conv
 from .diagnostics import ERROR, OK, WARN, DiagnosticsUpdater
 from .joint_states import joint_values, single_joint, tendon_joint_names
@@ -186,7 +187,8 @@ class TipControllerNode(Node):
         # left the 50 Hz shape stream 1.9 s behind under load
         self._inputs = ThreadServedGroup(self.context)
         g = self._inputs
-        g.subscribe(self, RobotShape, "shape/measured", self._on_shape, INPUT_QOS)
+        g.subscribe(self, RobotShape, "shape/measured", self._on_shape, INPUT_QOS,
+                    raw=True)  # (read straight from the CDR: cdr.py)
         g.subscribe(self, JointState, "tendons/joint_states", self._on_tendons, INPUT_QOS)
         g.subscribe(self, JointState, "insertion/joint_states", self._on_insertion, INPUT_QOS)
         g.subscribe(self, DiagnosticArray, "/diagnostics", self._on_diagnostics, 50)
@@ -278,10 +280,15 @@ class TipControllerNode(Node):
         return values
 
     # ------------------------------------------------------------------ callbacks (store)
-    def _on_shape(self, msg: RobotShape) -> None:
-        s, pos = conv.shape_arrays(msg)
+    def _on_shape(self, data: bytes) -> None:
+        try:
+            sec, nsec, _, s, pos, _ = cdr.robot_shape_from_bytes(data)
+        except ValueError as exc:
+            self.get_logger().warn(f"shape/measured not readable: {exc}",
+                                   throttle_duration_sec=5.0)
+            return
         with self._lock:
-            self._shape = (s, pos, conv.stamp_seconds(msg.header.stamp), time.monotonic())
+            self._shape = (s, pos, sec + nsec * 1e-9, time.monotonic())
             self._new_shapes.append(self._shape)
             self._watchdog.feed(SHAPE, self._shape[3])
         self._note_ready()
