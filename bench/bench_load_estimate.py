@@ -73,6 +73,36 @@ def main() -> None:
           f"{statistics.median(iters):.0f}")
     print(f"  mass error over the grid    median {np.median(errs) * 1e3:.2f} g   "
           f"worst {np.max(errs) * 1e3:.2f} g   (48 cases x {2 * args.repeat} noise draws)")
+    coverage(model, truth, s, rng)
+
+
+def coverage(model: TDCTModel, truth: TDCTModel, s: np.ndarray, rng) -> None:
+    """Is the reported std honest? 0-160 mm x 1-10 N x 0-60 g on the perturbed robot."""
+    grid = []
+    for d in (0.0, 0.04, 0.08, 0.12, 0.16):
+        for t in (1.0, 4.0, 7.0, 10.0):
+            for m in (0.0, 0.02, 0.04, 0.06):
+                r = truth.solve([t, 0, 0, 0], d, tip_force=(0, -9.81 * m, 0))
+                clean = np.column_stack([np.interp(s, r.s, r.positions[:, i]) for i in range(3)])
+                grid.append((d, t, m, clean + rng.normal(0.0, 2e-4, clean.shape)))
+    print(f"honesty over {len(grid)} cases (0-160 mm x 1-10 N x 0-60 g, perturbed robot): "
+          "true mass within 2 reported std | worst error where std <= 1 g | median std")
+    for load, moment in (("mass", True), ("mass", False), ("force", False), ("force", True)):
+        z, small, stds, refused = [], [], [], 0
+        for d, t, m, pos in grid:
+            est = estimate_tip_load(model, s, pos, [t, 0, 0, 0], d, noise=2e-4, load=load,
+                                    moment=moment)
+            if not est.converged:
+                refused += 1
+                continue
+            z.append(abs(est.tip_mass - m) / est.tip_mass_std)
+            stds.append(est.tip_mass_std)
+            if est.tip_mass_std <= 1e-3:
+                small.append(abs(est.tip_mass - m))
+        name = f"{load}{' + moment' if moment else ''}"
+        print(f"  {name:<16s} {100 * np.mean(np.asarray(z) <= 2):5.1f} %   "
+              f"{max(small, default=0) * 1e3:5.2f} g ({len(small)} cases)   "
+              f"{np.median(stds) * 1e3:.2f} g   refused {refused}")
 
 
 if __name__ == "__main__":

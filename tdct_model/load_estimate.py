@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import math
 import time
+import weakref
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -71,6 +72,8 @@ class LoadEstimate:
     # the model linearised at this estimate, for the next frame's estimate (see _Linear)
     _linear: _Linear | None = field(default=None, repr=False, compare=False)
     reused: bool = False  # True: from the previous estimate's linearisation, no new solve
+    tip_mass_std: float = math.nan  # kg, the std of tip_mass (noise and model error)
+    model_error: str = ""  # non-empty: the fit residual shows model error (what it means)
 
     @property
     def force_std(self) -> Array:
@@ -83,6 +86,8 @@ class LoadEstimate:
             "tip_force": self.tip_force.tolist(),
             "tip_moment": self.tip_moment.tolist(),
             "tip_mass": self.tip_mass,
+            "tip_mass_std": self.tip_mass_std,
+            "model_error": self.model_error,
             "covariance": self.covariance.tolist(),
             "force_std": self.force_std.tolist(),
             "rmse": self.rmse,
@@ -233,6 +238,11 @@ class _Linear:
     load: _Load
     prior: Array
     result: ForwardResult
+    stiffness: Array | None = None  # d pred / d ln(E_body) (see _stiffness_column)
+    # d pred / d (tip moment along the tendons' moment) and that moment's prior std (N m):
+    # the tendon-moment error a fit without the nuisance cannot absorb, marginalised instead
+    moment_col: Array | None = None
+    moment_std: float = 0.0
 
     def usable(self, key: tuple, s: Array, tau: Array, d: float, load: _Load) -> bool:
         """Same settings, points, depth and parameterisation (the tendon-moment nuisance
@@ -246,7 +256,8 @@ class _Linear:
 
 
 def _linearise_full(model: TDCTModel, result: ForwardResult, x: Array, load: _Load,
-                    s: Array, key: tuple, prior: Array) -> _Linear | None:
+                    s: Array, key: tuple, prior: Array, axis: Array | None = None,
+                    axis_std: float = 0.0) -> _Linear | None:
     """The :class:`_Linear` model at a converged fit (one pass with the tension columns)."""
     tau, d = result.tensions, result.depth
     nt = model.n_tendons
@@ -267,7 +278,8 @@ def _linearise_full(model: TDCTModel, result: ForwardResult, x: Array, load: _Lo
         dw_tau = -np.linalg.solve(J[:, :6], J[:, 6:])
     except np.linalg.LinAlgError:
         return None
-    S_load = load.columns(ptan[:, :, :6] @ dw_load)
+    S_wrench = ptan[:, :, :6] @ dw_load
+    S_load = load.columns(S_wrench)
     S_tau = ptan[:, :, :6] @ dw_tau + ptan[:, :, 6:]
     i, w = _interp_index(result.s, s)
     n = s.size
@@ -275,8 +287,40 @@ def _linearise_full(model: TDCTModel, result: ForwardResult, x: Array, load: _Lo
     pred = pos[i] * (1 - w)[:, None] + pos[i + 1] * w[:, None]
     A = (S_load[i] * (1 - w)[:, None, None] + S_load[i + 1] * w[:, None, None]).reshape(3 * n, -1)
     Bt = (S_tau[i] * (1 - w)[:, None, None] + S_tau[i + 1] * w[:, None, None]).reshape(3 * n, nt)
+    moment_col = None
+    if not load.moment and axis is not None and axis_std > 0:
+        Sm = S_wrench[:, :, 3:] @ axis  # (nodes, 3)
+        moment_col = (Sm[i] * (1 - w)[:, None] + Sm[i + 1] * w[:, None]).reshape(-1)
     return _Linear(key, s.copy(), x.copy(), tau.copy(), float(d), pred.reshape(-1), A, Bt,
-                   load, prior, result)
+                   load, prior, result, _stiffness_column(model, result, s), moment_col,
+                   axis_std)
+
+
+STIFFNESS_STEP = 1e-3  # relative step of the body modulus for its shape column
+_stiffer_models: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def _stiffness_column(model: TDCTModel, result: ForwardResult, s: Array) -> Array | None:
+    """d (model positions at ``s``) / d ln(E_body) at ``result`` (3N,), by a forward
+    difference against a copy of the model whose body is ``STIFFNESS_STEP`` stiffer: the
+    shape's sensitivity to the model error no load fit can remove (the sag of load and
+    self-weight both scale with 1/EI)."""
+    stiffer = _stiffer_models.get(model)
+    if stiffer is None:
+        p = model.params
+        stiffer = TDCTModel(p.replace(
+            body_youngs_modulus=p.body_youngs_modulus * (1 + STIFFNESS_STEP)))
+        _stiffer_models[model] = stiffer
+    with np.errstate(all="ignore"):
+        other = stiffer.solve(result.tensions, result.depth, tip_force=result.tip_force,
+                              tip_moment=result.tip_moment, guess=result, stability=False)
+    if not other.converged:
+        return None
+    i, w = _interp_index(result.s, s)
+
+    def at(pos: Array) -> Array:
+        return (pos[i] * (1 - w)[:, None] + pos[i + 1] * w[:, None]).reshape(-1)
+    return (at(other.positions) - at(result.positions)) / STIFFNESS_STEP
 
 
 def _check_shape(s: ArrayLike, positions: ArrayLike, length: float) -> tuple[Array, Array, str]:
@@ -307,7 +351,7 @@ def estimate_tip_load(model: TDCTModel, s: ArrayLike, positions: ArrayLike,
                       guess: LoadEstimate | ArrayLike | None = None, prior_std: float = 5.0,
                       moment_std: float = 2e-4, offset_std: float = 5e-5,
                       max_iter: int = 30, max_step: float = 0.5, min_information: float = 4.0,
-                      chi2_tol: float = 1e-3) -> LoadEstimate:
+                      chi2_tol: float = 1e-3, stiffness_std: float = 0.03) -> LoadEstimate:
     """Estimate the tip load from a measured shape (positions at arc lengths ``s``).
 
     Args:
@@ -332,6 +376,9 @@ def estimate_tip_load(model: TDCTModel, s: ArrayLike, positions: ArrayLike,
             many times the estimate's (the measurement, not the prior, determines it).
         chi2_tol: stop when an iteration improves the fit by less than this (chi-square:
             squared residual / noise^2), far below what the noise can tell apart.
+        stiffness_std: how well the body's stiffness is known (relative, 1 sigma; 3 %
+            uncalibrated silicone): marginalised into the covariance, so ``tip_mass_std``
+            covers the error a stiffer or softer robot makes (0: noise and residual only).
 
     Never raises for bad data: ``converged`` false and ``message`` say what is wrong.
     """
@@ -341,6 +388,8 @@ def estimate_tip_load(model: TDCTModel, s: ArrayLike, positions: ArrayLike,
     n = int(s.size)
     if why:
         return _failed(why, n, t0)
+    if not (math.isfinite(stiffness_std) and stiffness_std >= 0):
+        return _failed(f"stiffness_std must be a number >= 0, got {stiffness_std!r}", n, t0)
     if not (math.isfinite(noise) and noise > 0):
         return _failed(f"noise must be a positive number of metres, got {noise!r}", n, t0)
     try:
@@ -380,7 +429,7 @@ def estimate_tip_load(model: TDCTModel, s: ArrayLike, positions: ArrayLike,
         stds[par.q:] = (moment_std + offset_std * float(np.sum(tau))) / L
     prior = np.diag((noise * par.scale / stds) ** 2)  # noise-normalised units
     key = (id(model), load, bool(moment), float(noise), float(prior_std), float(moment_std),
-           float(offset_std))
+           float(offset_std), float(stiffness_std))
     lin = guess._linear if isinstance(guess, LoadEstimate) else None
     if lin is not None and lin.usable(key, s, tau, d, par):
         # the stream's case: the actuation as at the last estimate, a new frame: one linear
@@ -395,7 +444,7 @@ def estimate_tip_load(model: TDCTModel, s: ArrayLike, positions: ArrayLike,
             return _assemble(lin.A, r0 - lin.A @ dx, lin.result, lin.x0 + dx, lin.load,
                              lin.prior, noise, n, True, "converged (linearised at the last "
                              "estimate)", 0, t0, min_information, prior_std, g, lin,
-                             reused=True)
+                             reused=True, stiffness_std=stiffness_std)
         if dx is not None and np.all(np.isfinite(dx)) and lin.load.p == p:
             x = lin.x0 + dx  # a better start for the full fit
     state = _linearise(model, tau, d, x, par, s, pos, guess.result
@@ -443,31 +492,59 @@ def estimate_tip_load(model: TDCTModel, s: ArrayLike, positions: ArrayLike,
         mu = max(mu / 4.0, 1e-7)
     A, r_fit, result = state.A, state.resid, state.result
     message = "converged" if converged else why
-    linear = (_linearise_full(model, result, x, par, s, key, prior) if converged else None)
+    linear = (_linearise_full(model, result, x, par, s, key, prior,
+                              axes[:, 0] if axes.shape[1] else None,
+                              moment_std + offset_std * float(np.sum(tau)))
+              if converged else None)
     return _assemble(A, r_fit, result, x, par, prior, noise, n, converged, message, it, t0,
-                     min_information, prior_std, g, linear)
+                     min_information, prior_std, g, linear, stiffness_std=stiffness_std)
 
 
 def _assemble(A: Array, r_fit: Array, result: ForwardResult, x: Array, par: _Load,
               prior: Array, noise: float, n: int, converged: bool, message: str, it: int,
               t0: float, min_information: float, prior_std: float, g: Array,
-              linear: _Linear | None, *, reused: bool = False) -> LoadEstimate:
+              linear: _Linear | None, *, reused: bool = False,
+              stiffness_std: float = 0.0) -> LoadEstimate:
     """The estimate at ``x`` from the fit's sensitivity ``A`` and residual ``r_fit``:
-    covariance, mass, identifiability."""
+    covariance, mass, identifiability.
+
+    The covariance covers the model's error as well as the noise: (1) a residual above the
+    sensor noise is model error, smooth along the backbone, so its excess variance counts
+    ``(1 + rho) / (1 - rho)`` times (rho: the residual's correlation between neighbouring
+    points; a white residual adds nothing); (2) the body's stiffness, known to
+    ``stiffness_std`` (relative, 1 sigma), is marginalised: the load shifts by
+    ``H^-1 A^T c`` per unit of its log (``c``: the shape's sensitivity to it), an error no
+    load fit can remove; (3) without the tendon-moment nuisance, that moment error (a tendon
+    offset or a stiffness a little off, with the nuisance's own prior std) is marginalised
+    the same way instead of fitted."""
     p = par.p
     gn2 = float(g @ g)
     rms_point = float(np.sqrt(np.sum(r_fit**2) / n))
     dof = max(3 * n - p, 1)
-    sigma = max(noise, float(np.sqrt(np.sum(r_fit**2) / dof)))
-    H = A.T @ A + prior * (sigma / noise) ** 2
+    s2 = float(np.sum(r_fit**2) / dof)
+    R = r_fit.reshape(n, 3)
+    den = float(np.sum(R * R))
+    rho = min(max(float(np.sum(R[1:] * R[:-1])) / den, 0.0), 0.99) if den > 0 else 0.0
+    sigma2 = noise**2 + max(0.0, s2 - noise**2) * (1 + rho) / (1 - rho)
+    H = A.T @ A + prior * (sigma2 / noise**2)
     try:
-        cov = sigma**2 * np.linalg.inv(H)
+        cov = sigma2 * np.linalg.inv(H)
+        stiff = None
+        col = linear.stiffness if linear is not None else None
+        if col is not None and stiffness_std > 0:
+            stiff = np.linalg.solve(A.T @ A + prior, A.T @ col)
+            cov = cov + stiffness_std**2 * np.outer(stiff, stiff)
+        mcol = linear.moment_col if linear is not None else None
+        if mcol is not None:  # (3) the tendon-moment error, when it is not fitted
+            gm = np.linalg.solve(A.T @ A + prior, A.T @ mcol)
+            cov = cov + linear.moment_std**2 * np.outer(gm, gm)
     except np.linalg.LinAlgError:
         return _failed("singular normal equations: the shape does not identify the load", n,
                        t0, p)
     f, mt = par.wrench(x)
     cov_f = par.B @ cov[:par.q, :par.q] @ par.B.T
     mass = float(f @ g / gn2) if gn2 > 0 else math.nan
+    mass_std = (float(np.sqrt(max(float(g @ cov_f @ g), 0.0))) / gn2 if gn2 > 0 else math.nan)
     std = np.sqrt(np.clip(np.diag(cov), 0.0, None)) * par.scale
     weak = [k for k in range(par.q) if std[k] * min_information > prior_std]
     if converged and weak:
@@ -476,6 +553,20 @@ def _assemble(A: Array, r_fit: Array, result: ForwardResult, x: Array, par: _Loa
                    + ", ".join(par.names[k] for k in weak)
                    + " (std " + ", ".join(f"{std[k]:.3g}" for k in weak)
                    + f" N-equivalent vs prior {prior_std:g})")
+    notes = []
+    if s2 > noise**2 * (1 + 3 * math.sqrt(2 / dof)):  # chi-square well above its spread
+        notes.append(f"the fit residual ({math.sqrt(s2) * 1e3:.3f} mm) is above the sensor "
+                     f"noise ({noise * 1e3:.3f} mm): the model differs from the robot, and "
+                     "the std includes that error")
+    if stiff is not None and gn2 > 0:
+        stiff_f = par.B @ stiff[:par.q]
+        stiff_mass = stiffness_std * abs(float(g @ stiff_f)) / gn2
+        if stiff_mass > 0.5 * mass_std:
+            notes.append(f"the shape cannot tell this load from a {stiffness_std:.0%} error "
+                         f"of the body's stiffness ({stiff_mass * 1e3:.2f} g of the "
+                         f"{mass_std * 1e3:.2f} g std): calibrate the model "
+                         "(tdct-analyze --calibrate) to narrow it")
     return LoadEstimate(converged, message, f, mt, cov_f, cov, rms_point, mass, it, n,
                         time.perf_counter() - t0, result,
-                        _linear=linear if converged else None, reused=reused)
+                        _linear=linear if converged else None, reused=reused,
+                        tip_mass_std=mass_std, model_error="; ".join(notes))

@@ -80,10 +80,16 @@ def add_estimate_load_parser(subparsers: Any, parents: tuple | list = ()) -> arg
     p.add_argument("--depth", required=True, metavar="D", help="insertion depth, m")
     p.add_argument("--noise", default="0.0002", metavar="M",
                    help="sensor noise per coordinate, m (default 0.0002)")
-    p.add_argument("--load", choices=("force", "mass"), default="force",
-                   help="force: 3 components; mass: a payload along gravity (1 parameter)")
-    p.add_argument("--moment", action="store_true",
-                   help="also fit a tendon-moment nuisance (absorbs a tendon offset error)")
+    p.add_argument("--load", choices=("force", "mass"), default="mass",
+                   help="mass (default): a payload along gravity (1 parameter, what the shape "
+                        "tells best); force: 3 components")
+    p.add_argument("--moment", action=argparse.BooleanOptionalAction, default=True,
+                   help="fit a tendon-moment nuisance (default; absorbs a tendon offset or "
+                        "stiffness error that would otherwise read as load); --no-moment: "
+                        "marginalise it into the std instead")
+    p.add_argument("--stiffness-std", default="0.03", metavar="REL",
+                   help="how well the body's stiffness is known, relative 1 sigma (default "
+                        "0.03; lower after calibrating): part of the reported std")
     if "--json" not in p._option_string_actions:
         p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(func=run_estimate_load)
@@ -101,8 +107,12 @@ def run_estimate_load(args: argparse.Namespace, out: Any = None) -> int:
         tau = _numbers(args.tensions, "--tensions")
         depth = _numbers(args.depth, "--depth")
         noise = _numbers(args.noise, "--noise")
-        if len(depth) != 1 or len(noise) != 1:
-            msg = "--depth and --noise take one number each"
+        stiffness_std = _numbers(args.stiffness_std, "--stiffness-std")
+        if len(depth) != 1 or len(noise) != 1 or len(stiffness_std) != 1:
+            msg = "--depth, --noise and --stiffness-std take one number each"
+            raise ValueError(msg)
+        if stiffness_std[0] < 0:
+            msg = f"--stiffness-std must be >= 0, got {stiffness_std[0]!r}"
             raise ValueError(msg)
         if len(tau) != model.n_tendons:
             msg = f"--tensions needs {model.n_tendons} values, got {len(tau)}"
@@ -111,7 +121,7 @@ def run_estimate_load(args: argparse.Namespace, out: Any = None) -> int:
         sys.stderr.write(f"{PROG}: error: {' '.join(str(exc).split())}\n")
         return 2
     est = estimate_tip_load(model, s, pos, tau, depth[0], noise=noise[0], load=args.load,
-                            moment=args.moment)
+                            moment=args.moment, stiffness_std=stiffness_std[0])
     if args.json:
         dump_json(est.to_dict(), out)
     else:
@@ -119,8 +129,11 @@ def run_estimate_load(args: argparse.Namespace, out: Any = None) -> int:
             f = est.tip_force
             out.write(f"tip force {f[0]:+.4f} {f[1]:+.4f} {f[2]:+.4f} N "
                       f"(std {' '.join(f'{v:.4f}' for v in est.force_std)} N)\n"
-                      f"tip mass {est.tip_mass * 1e3:.2f} g, shape RMSE {est.rmse * 1e3:.3f} mm, "
-                      f"{est.points} points, {est.iterations} iterations\n")
+                      f"tip mass {est.tip_mass * 1e3:.2f} g (std {est.tip_mass_std * 1e3:.2f} "
+                      f"g), shape RMSE {est.rmse * 1e3:.3f} mm, {est.points} points, "
+                      f"{est.iterations} iterations\n")
+            if est.model_error:
+                out.write(f"note: {est.model_error}\n")
         else:
             out.write(f"not converged: {est.message}\n")
     return 0 if est.converged else 1

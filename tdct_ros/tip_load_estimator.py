@@ -143,6 +143,7 @@ class TipLoadEstimator:
         self._pub.publish(out)
         self._diag.update(
             OK, "estimating", tip_force=f.round(5).tolist(), tip_mass=round(est.tip_mass, 5),
+            tip_mass_std=round(est.tip_mass_std, 6), model_error=est.model_error,
             force_std=est.force_std.round(5).tolist(),
             covariance=[float(f"{v:.4g}") for v in est.covariance.ravel()],
             rmse=float(f"{est.rmse:.4g}"), iterations=est.iterations, points=est.points,

@@ -65,20 +65,29 @@ def test_payload_mass_within_2_g_over_the_issue_grid(model, truth, depth):
 
 
 def test_force_estimate_covariance_is_consistent_with_its_scatter(model, truth):
-    """Three components; the reported std matches the scatter over noise draws."""
+    """Three components; with no model error (the model's own robot, the stiffness taken as
+    known) the reported std matches the scatter over noise draws; against the perturbed
+    robot it is larger than the scatter (it covers the model error too, which no scatter
+    shows) and covers the bias."""
     tau, depth = [4.0, 0.0, 0.0, 0.0], 0.08
-    res = truth.solve(tau, depth, tip_force=(0.05, -0.2, 0.0))
     s = np.linspace(0.0, truth.length, N_POINTS)
-    clean = np.column_stack([np.interp(s, res.s, res.positions[:, i]) for i in range(3)])
     rng = np.random.default_rng(7)
-    ests = [estimate_tip_load(model, s, clean + rng.normal(0, NOISE, clean.shape), tau, depth)
-            for _ in range(30)]
-    assert all(e.converged for e in ests)
-    f = np.array([e.tip_force for e in ests])
-    assert np.abs(f.mean(axis=0)[:2] - [0.05, -0.2]).max() < 0.01  # lateral: 10 mN
-    scatter = f.std(axis=0)
-    reported = np.mean([e.force_std for e in ests], axis=0)
-    assert np.all(scatter < 2.0 * reported) and np.all(scatter > 0.4 * reported)
+    for robot, stiffness_std in ((model, 0.0), (truth, 0.03)):
+        res = robot.solve(tau, depth, tip_force=(0.05, -0.2, 0.0))
+        clean = np.column_stack([np.interp(s, res.s, res.positions[:, i]) for i in range(3)])
+        ests = [estimate_tip_load(model, s, clean + rng.normal(0, NOISE, clean.shape), tau,
+                                  depth, stiffness_std=stiffness_std) for _ in range(30)]
+        assert all(e.converged for e in ests)
+        f = np.array([e.tip_force for e in ests])
+        assert np.abs(f.mean(axis=0)[:2] - [0.05, -0.2]).max() < 0.01  # lateral: 10 mN
+        scatter = f.std(axis=0)
+        reported = np.mean([e.force_std for e in ests], axis=0)
+        if robot is model:
+            assert np.all(scatter < 2.0 * reported) and np.all(scatter > 0.4 * reported)
+        else:
+            assert np.all(reported > scatter)
+            bias = np.abs(f.mean(axis=0) - [0.05, -0.2, 0.0])
+            assert np.all(bias[:2] <= 2 * reported[:2])
     assert ests[0].covariance.shape == (3, 3)
     assert np.allclose(ests[0].covariance, ests[0].covariance.T)
 
@@ -138,10 +147,13 @@ def test_cli_estimate_load_reads_a_csv_and_prints_the_json_keys(truth, tmp_path,
     assert main(["estimate-load", "--shape", str(f), "--tensions", "6,0,0,0", "--depth",
                  "0.08", "--noise", "0.0002", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
-    for key in ("tip_force", "tip_mass", "covariance", "rmse", "converged"):
+    for key in ("tip_force", "tip_mass", "tip_mass_std", "model_error", "covariance", "rmse",
+                "converged"):
         assert key in out
     assert out["converged"] is True
-    assert out["tip_mass"] == pytest.approx(0.03, abs=3e-3)
+    # the default is the payload mode (mass + tendon-moment nuisance): within its std
+    assert abs(out["tip_mass"] - 0.03) <= 2 * out["tip_mass_std"] <= 2e-3
+    assert out["model_error"]  # the perturbed robot's residual is above the noise: said
     assert np.asarray(out["covariance"]).shape == (3, 3)
     f.write_text("s,x,y,z\n0,0,0,0\n0.1,0,0,0.1\n")
     assert main(["estimate-load", "--shape", str(f), "--tensions", "0,0,0,0", "--depth", "0",
@@ -189,3 +201,54 @@ def test_the_linearisation_is_not_reused_across_a_change_of_actuation(model, tru
     assert first.converged and moved.converged and not moved.reused
     full = estimate_tip_load(model, s, pos, [6.0, 0, 0, 0], 0.04, **kw)
     assert abs(moved.tip_mass - full.tip_mass) < 1e-5
+
+
+GRID_DEPTHS = (0.0, 0.04, 0.08, 0.12, 0.16)
+GRID_TENSIONS = (1.0, 4.0, 7.0, 10.0)
+GRID_MASSES = (0.0, 0.02, 0.04, 0.06)
+
+
+@pytest.fixture(scope="module")
+def grid_shapes(truth):
+    """The issue's grid on the perturbed robot (E +2 %, offset -0.1 mm), 0.2 mm noise."""
+    rng = np.random.default_rng(11)
+    return [(t, d, m, *measured(truth, [t, 0, 0, 0], d, m, rng))
+            for d in GRID_DEPTHS for t in GRID_TENSIONS for m in GRID_MASSES]
+
+
+@pytest.mark.parametrize(("load", "moment"), [("mass", True), ("mass", False),
+                                              ("force", False), ("force", True)])
+def test_the_reported_std_covers_the_model_error_over_the_grid(model, grid_shapes, load,
+                                                               moment):
+    """Honest uncertainty in every mode: against a robot that differs from the model, the
+    true mass lies within 2 reported std in >= 95 % of the converged cases, and where the
+    std is <= 1 g the error is <= 2 g. (Before: the 3-component default covered 67 %,
+    2-5 g off at a reported ~1 g; mass without the nuisance 15 %.)"""
+    z, small = [], []
+    for t, d, m, s, pos in grid_shapes:
+        est = estimate_tip_load(model, s, pos, [t, 0, 0, 0], d, noise=NOISE, load=load,
+                                moment=moment)
+        if not est.converged:
+            continue  # refused, with a reason: never a wrong number
+        err = abs(est.tip_mass - m)
+        z.append(err / est.tip_mass_std)
+        if est.tip_mass_std <= 1e-3:
+            small.append(err)
+    assert len(z) >= 0.9 * len(grid_shapes)
+    assert np.mean(np.asarray(z) <= 2.0) >= 0.95, sorted(z)[-8:]
+    assert max(small, default=0.0) <= 2e-3
+
+
+def test_no_model_error_is_reported_for_a_robot_the_model_knows(model):
+    """The 'model error' word is about the model, not the noise: shapes of the model's own
+    robot (plus noise) fit to the noise and carry no such note."""
+    rng = np.random.default_rng(12)
+    notes = 0
+    for t, d, m in ((1.0, 0.0, 0.02), (7.0, 0.08, 0.04), (10.0, 0.16, 0.0)):
+        s, pos = measured(model, [t, 0, 0, 0], d, m, rng)
+        est = estimate_tip_load(model, s, pos, [t, 0, 0, 0], d, noise=NOISE, load="mass",
+                                moment=True, stiffness_std=0.0)
+        assert est.converged
+        notes += bool(est.model_error)
+        assert abs(est.tip_mass - m) <= 3 * est.tip_mass_std
+    assert notes == 0
