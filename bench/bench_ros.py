@@ -67,6 +67,54 @@ def machine_jitter(seconds: float = 3.0) -> str:
             f"{ms.max():.2f} ms (idle, no ROS)")
 
 
+def estimates_per_frame(node: Node, seconds: float = 10.0, rate: float = 50.0) -> None:
+    """The FBGS case: joint states (tendons, insertion) and a measured shape at ``rate``, as
+    the rig sends them; the share of frames that get a tip-load estimate (matched by stamp)."""
+    from geometry_msgs.msg import WrenchStamped  # noqa: PLC0415
+    from sensor_msgs.msg import JointState  # noqa: PLC0415
+
+    from tdct_model import TDCTModel, load_params  # noqa: PLC0415
+    from tdct_ros import cdr  # noqa: PLC0415
+
+    model = TDCTModel(load_params())
+    res = model.solve([5.0, 0, 0, 0], 0.05, tip_force=(0, -9.81 * 0.02, 0))
+    s = np.linspace(0.0, model.length, 50)
+    clean = np.column_stack([np.interp(s, res.s, res.positions[:, i]) for i in range(3)])
+    quats = np.tile([0.0, 0.0, 0.0, 1.0], (s.size, 1))
+    stamps: set[tuple[int, int]] = set()
+    node.create_subscription(WrenchStamped, "/tdct/model/tip_wrench_estimate",
+                             lambda m: stamps.add((m.header.stamp.sec, m.header.stamp.nanosec)),
+                             100)
+    pub_t = node.create_publisher(JointState, "/tdct/tendons/joint_states", 10)
+    pub_i = node.create_publisher(JointState, "/tdct/insertion/joint_states", 10)
+    pub_s = node.create_publisher(RobotShape, "/tdct/shape/measured", 10)
+    rng = np.random.default_rng(1)
+    sent = []
+    period = 1.0 / rate
+    nxt = time.perf_counter()
+    t_end = nxt + seconds
+    while time.perf_counter() < t_end:
+        stamp = node.get_clock().now().to_msg()
+        tj = JointState(name=[f"tendon_{i}" for i in range(1, 5)], position=[0.0] * 4,
+                        effort=list(np.maximum(0, [5.0, 0, 0, 0] + rng.normal(0, 0.005, 4))))
+        tj.header.stamp = stamp
+        pub_t.publish(tj)
+        ij = JointState(name=["insertion"], position=[0.05])
+        ij.header.stamp = stamp
+        pub_i.publish(ij)
+        pub_s.publish(cdr.robot_shape_bytes(stamp.sec, stamp.nanosec, "tdct_base", s=s,
+                                            positions=clean + rng.normal(0, 2e-4, clean.shape),
+                                            quaternions=quats))
+        sent.append((stamp.sec, stamp.nanosec))
+        nxt += period
+        time.sleep(max(0.0, nxt - time.perf_counter()))
+    time.sleep(1.0)
+    first = len(sent) // 10  # (the first frames: the estimator starts from cold)
+    got = sum(1 for st in sent[first:] if st in stamps)
+    print(f"tip-load estimates: {100 * got / (len(sent) - first):.1f}% of {len(sent) - first} "
+          f"FBGS frames at {rate:g} Hz got one (target >= 98 %)")
+
+
 def main() -> None:
     print(machine_jitter(), flush=True)
     env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
@@ -113,6 +161,7 @@ def main() -> None:
             print(f"streaming: sent {sent / elapsed:.0f} Hz of 4-tendon actuation; node "
                   f"published {in_window / elapsed:.0f} predictions/s meanwhile, "
                   f"{100 * got / sent:.0f}% of inputs answered ({what})")
+        estimates_per_frame(node)
     finally:
         ex.shutdown()
         node.destroy_node()

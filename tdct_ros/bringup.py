@@ -219,18 +219,23 @@ def _run_experiment(suite: Suite, args, out: Path, interrupted: threading.Event)
 
     spin = threading.Thread(target=spin_until_stopped, daemon=True)
     spin.start()
+    reason = ""
     try:
         while not runner.finished.wait(0.5):
             if interrupted.is_set():
+                reason = "stopped by signal"
                 print("tdct-bringup: interrupted", file=sys.stderr)
                 break
             dead = suite.dead()
             if dead:
-                print(f"tdct-bringup: {dead} died during the experiment", file=sys.stderr)
+                reason = ", ".join(f"{n} died (exit code {suite.procs[n].returncode})"
+                                   for n in dead)
+                print(f"tdct-bringup: {reason} during the experiment", file=sys.stderr)
                 break
     finally:
+        runner.stop(reason)  # the running case fails with the reason, finished ones stay
+        runner.finished.wait(10.0)  # (its case ends at the next wait and is recorded)
         stopping.set()
-        runner.stop()
         executor.shutdown(timeout_sec=5.0)
         spin.join(timeout=5.0)
         runner.destroy_node()

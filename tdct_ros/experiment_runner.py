@@ -16,6 +16,7 @@ from __future__ import annotations
 import csv
 import dataclasses
 import math
+import os
 import threading
 import time
 from collections import deque
@@ -114,6 +115,8 @@ class ExperimentRunner(Node):
                 mod.declare(self)
         self.planned = {n: int(m.planned(self)) for n, m in self.modules.items()}
         self.results: dict[str, list] = {n: [] for n in self.names}
+        self._stop_reason = ""  # why the run was stopped (a node died): the case's reason
+        self._started_files: set[Path] = set()  # CSVs this run has begun
         self.current = ""
         self.finished = threading.Event()
         self._cond = threading.Condition()
@@ -204,9 +207,12 @@ class ExperimentRunner(Node):
             self._cond.notify_all()
 
     def wait(self, predicate, timeout: float) -> bool:
-        """Wait (bounded) until ``predicate()`` holds under the runner's lock, or a stop."""
+        """Wait (bounded) until ``predicate()`` holds under the runner's lock; False on
+        timeout or a stop (a stopped wait never reads as a met condition: the case then
+        fails with the stop's reason instead of measuring nothing)."""
         with self._cond:
-            return self._cond.wait_for(lambda: self._stop.is_set() or predicate(), timeout)
+            met = self._cond.wait_for(lambda: self._stop.is_set() or predicate(), timeout)
+            return bool(met) and not self._stop.is_set()
 
     @property
     def condition(self) -> threading.Condition:
@@ -274,6 +280,10 @@ class ExperimentRunner(Node):
         res = run_case(*args)
         with self._cond:
             errors = list(dict.fromkeys(self._driver_errors[mark:]))
+        if self.stopping and self._stop_reason:
+            # a node died or the run was stopped mid-case: the case fails with that reason,
+            # not with whatever its interrupted wait reported ("tension did not settle")
+            return dataclasses.replace(res, ok=False, message=self._stop_reason)
         if errors and res.ok:
             return dataclasses.replace(res, ok=False,
                                        message="driver ERROR during the case: " + errors[0])
@@ -293,7 +303,28 @@ class ExperimentRunner(Node):
             if self.stopping:
                 break
             res = self.checked(run_case, *args)
+        self._record(res)
         return res
+
+    def _record(self, res) -> None:
+        """Keep a finished case at once: in ``results`` (so a crash or a stop later keeps
+        it) and as a row appended to the experiment's CSV, flushed and fsynced."""
+        name = self.current
+        self.results.setdefault(name, []).append(res)
+        path = self.output_file(name)
+        if path is None:
+            return
+        row = asdict(res)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        new = path not in self._started_files
+        with path.open("w" if new else "a", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=list(row))
+            if new:
+                w.writeheader()
+            w.writerow(row)
+            f.flush()
+            os.fsync(f.fileno())
+        self._started_files.add(path)
 
     def close_window(self) -> None:
         """Close the experiment's last case window (once): what follows (loads taken off,
@@ -466,6 +497,8 @@ class ExperimentRunner(Node):
         try:
             self._diag.update(WARN, "waiting for the rig (tension and insertion states)")
             if not self._wait_ready(float(self.get_parameter("ready_timeout").value)):
+                if self.stopping:
+                    return
                 self._diag.update(ERROR, "rig not ready: no finite tendon tensions and "
                                   "insertion position")
                 self.get_logger().error("rig not ready: no finite tendon tensions and "
@@ -477,8 +510,13 @@ class ExperimentRunner(Node):
                 self.current = name
                 self.get_logger().info(f"experiment {name}: {self.planned[name]} cases")
                 self._closed = False
-                self.results[name] = mod.run(self)
-                self.close_window()
+                self.results[name] = []  # filled case by case (_record)
+                try:
+                    out = mod.run(self)
+                finally:
+                    self.close_window()
+                if out is not None and len(out) >= len(self.results[name]):
+                    self.results[name] = list(out)  # (the module's final list)
                 self._write_output(name)
             bad = sum(not r.ok for rs in self.results.values() for r in rs)
             total = sum(len(rs) for rs in self.results.values())
@@ -505,14 +543,22 @@ class ExperimentRunner(Node):
         if path is None or not results:
             return
         path.parent.mkdir(parents=True, exist_ok=True)
-        with path.open("w", newline="") as f:
+        tmp = path.with_name(path.name + ".tmp")  # the rows so far stay until replaced whole
+        with tmp.open("w", newline="") as f:
             w = csv.DictWriter(f, fieldnames=list(asdict(results[0])))
             w.writeheader()
             for r in results:
                 w.writerow(asdict(r))
+            f.flush()
+            os.fsync(f.fileno())
+        tmp.replace(path)
+        self._started_files.add(path)
 
-    def stop(self) -> None:
-        """Ask the sequence to end (it finishes the wait it is in, then returns)."""
+    def stop(self, reason: str = "") -> None:
+        """Ask the sequence to end (it finishes the wait it is in, then returns); a
+        ``reason`` (e.g. "fbgs_node died (exit code -9)") becomes the running case's."""
+        if reason and not self._stop_reason:
+            self._stop_reason = reason
         self._stop.set()
         with self._cond:
             self._cond.notify_all()

@@ -124,3 +124,61 @@ def test_bringup_refuses_a_domain_with_foreign_nodes(ros_context, ros_env, ros_d
     assert proc.returncode == 2, proc.stdout + proc.stderr
     assert "/tdct/model" in proc.stderr
     assert not (tmp_path / "run" / "bag").exists()  # nothing was started
+
+
+def _child_pid(parent: int, name: str) -> int | None:
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            ppid = int((entry / "stat").read_text().rsplit(")", 1)[1].split()[1])
+            argv = (entry / "cmdline").read_bytes().split(b"\0")
+        except (OSError, ValueError, IndexError):
+            continue
+        if ppid == parent and any(Path(a.decode()).name == name for a in argv[:2] if a):
+            return int(entry.name)
+    return None
+
+
+@pytest.mark.parametrize("victim", ["fbgs_node", "model_node"])
+def test_a_node_killed_mid_table3_keeps_the_finished_cases_and_is_named(
+        ros_env, ros_domain_id, tmp_path, victim):
+    """kill -9 of a node during Table 3: every finished case is in summary.csv (written as
+    each case ends) and in the printed table, the running case FAILED naming the node,
+    bringup's exit non-zero naming it, the bag readable."""
+    import os  # noqa: PLC0415
+    import signal  # noqa: PLC0415
+    import threading  # noqa: PLC0415
+
+    exe = Path(sys.executable).parent / "tdct-bringup"
+    out = tmp_path / "run"
+    proc = subprocess.Popen(
+        [str(exe), "--max-cases", "8", "--out", str(out), "--domain-id", str(ros_domain_id)],
+        env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    summary = out / "summary.csv"
+    tick = threading.Event()
+    try:
+        for _ in range(2400):  # until two cases are on disk (a file has no event to wait on)
+            if summary.exists() and len(summary.read_text().splitlines()) >= 3:
+                break
+            assert proc.poll() is None, proc.communicate()
+            tick.wait(0.1)
+        else:
+            pytest.fail("no two cases within 240 s")
+        pid = _child_pid(proc.pid, victim)
+        assert pid is not None
+        os.kill(pid, signal.SIGKILL)
+        stdout, stderr = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode != 0
+    assert f"{victim} died (exit code -9)" in stderr, stderr
+    rows = list(csv.DictReader(summary.open()))
+    done = [r for r in rows if r["ok"] == "True"]
+    failed = [r for r in rows if r["ok"] != "True"]
+    assert len(done) >= 2, rows
+    assert failed and f"{victim} died" in failed[-1]["message"], rows
+    for r in done:
+        assert r["case_id"] in stdout
+    assert BagReader(out / "bag").topics().get("/tdct/shape/measured", 0) > 0
