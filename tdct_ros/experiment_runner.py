@@ -74,6 +74,13 @@ class ExperimentRunner(Node):
             "Tension settled when within this of the setpoint [N]", fmin=1e-4, fmax=5.0))
         self.declare_parameter("settle_time", 0.3, descriptor(
             "...for this long [s]", fmin=0.0, fmax=60.0))
+        self.declare_parameter("min_frame_rate", 20.0, descriptor(
+            "A case's shape errors count only if their frames came at least this fast [1/s] "
+            "(a starved FBGS stream or recorder: the case is retried, then failed)",
+            fmin=0.0, fmax=10000.0))
+        self.declare_parameter("steady_tolerance", 5e-4, descriptor(
+            "... and if their RMSE moved by at most this over the window [m] (the robot still "
+            "moving: 0.2 mm sensor noise moves it by ~0.02 mm)", fmin=0.0, fmax=1.0))
         self.declare_parameter("samples", 5, descriptor(
             "shape/error messages averaged per case", imin=1, imax=1000))
         self.declare_parameter("case_timeout", 30.0, descriptor(
@@ -115,6 +122,7 @@ class ExperimentRunner(Node):
                 mod.declare(self)
         self.planned = {n: int(m.planned(self)) for n, m in self.modules.items()}
         self.results: dict[str, list] = {n: [] for n in self.names}
+        self._hold: tuple[np.ndarray, list[str]] | None = None  # (wait_errors' window)
         self._stop_reason = ""  # why the run was stopped (a node died): the case's reason
         self._started_files: set[Path] = set()  # CSVs this run has begun
         self.current = ""
@@ -166,6 +174,16 @@ class ExperimentRunner(Node):
     def _on_tendons(self, msg: JointState) -> None:
         with self._cond:
             self._tensions = np.asarray(msg.effort, dtype=float)
+            hold = self._hold  # a measurement window: the tensions must stay where they are
+            if hold is not None and not hold[1]:
+                target, left = hold
+                tau = self._tensions
+                tol = float(self.get_parameter("settle_tolerance").value)
+                dev = (np.abs(np.nan_to_num(tau, nan=np.inf) - target) if tau.size ==
+                       target.size else np.array([np.inf]))
+                if np.any(dev > tol):
+                    left.append(f"measured {np.round(tau, 3).tolist()} N, setpoint "
+                                f"{np.round(target, 3).tolist()} N")
             self._cond.notify_all()
 
     def _on_predicted_tip(self, msg: PoseStamped) -> None:
@@ -388,28 +406,60 @@ class ExperimentRunner(Node):
                 since = None
         return False
 
-    def wait_errors(self, n: int, timeout: float) -> tuple[list[ShapeError] | None, str]:
+    def wait_errors(self, n: int, timeout: float, *, hold: Sequence[float] | None = None
+                    ) -> tuple[list[ShapeError] | None, str]:
         """The first ``n`` ``shape/error`` messages measured from now on, and compared with a
-        prediction made from inputs after now; (None, why) after ``timeout``.
+        prediction made from inputs after now; (None, why) after ``timeout`` or when the
+        window's data are not sound: frames slower than ``min_frame_rate``, a shape error
+        that moved by more than ``steady_tolerance`` over the window (the robot was still
+        moving), or (``hold``: the commanded tensions) a measured tension that left
+        ``settle_tolerance`` of them meanwhile.
 
         Call it once the rig has settled: under load, frames measured before may still be on
-        their way (shape/error carries the measured shape's stamp), and the model's stream
-        may still be predicting from older inputs (the recorder compares with the last)."""
+        their way (shape/error carries the measured shape's stamp; the recorder pairs each
+        frame with the prediction for the inputs in force when it was measured)."""
         settled_ns = self.get_clock().now().nanoseconds
         if not self.wait(lambda: self._predicted_ns > settled_ns, timeout):
             return None, "no prediction after the tensions settled (is the model running?)"
         settled_ns = self.get_clock().now().nanoseconds
         with self._cond:
             start = len(self._errors)
+            left_tolerance = []
+            self._hold = (np.asarray(hold, dtype=float), left_tolerance) if hold else None
 
         def after() -> list[ShapeError]:
             return [e for e in self._errors[start:]
                     if e.header.stamp.sec * 1_000_000_000 + e.header.stamp.nanosec > settled_ns]
 
-        if not self.wait(lambda: len(after()) >= n, timeout):
-            return None, "no shape/error (is the recorder running and FBGS streaming?)"
+        try:
+            if not self.wait(lambda: len(after()) >= n, timeout):
+                return None, "no shape/error (is the recorder running and FBGS streaming?)"
+        finally:
+            with self._cond:
+                self._hold = None
         with self._cond:
-            return after()[:n], ""
+            errs = after()[:n]
+        return self._sound(errs, left_tolerance)
+
+    def _sound(self, errs: list[ShapeError], left_tolerance: list[str]
+               ) -> tuple[list[ShapeError] | None, str]:
+        """(errs, '') if the window's data are sound, else (None, why)."""
+        if left_tolerance:
+            return None, f"tension left the setpoint during the window ({left_tolerance[0]})"
+        stamps = sorted(e.header.stamp.sec + e.header.stamp.nanosec * 1e-9 for e in errs)
+        if len(stamps) >= 2:
+            rate = (len(stamps) - 1) / max(stamps[-1] - stamps[0], 1e-9)
+            min_rate = float(self.get_parameter("min_frame_rate").value)
+            if rate < min_rate:
+                return None, (f"FBGS frames at {rate:.1f}/s during the window (below "
+                              f"min_frame_rate {min_rate:g}/s)")
+        rmse = [e.rmse for e in errs]
+        spread = max(rmse) - min(rmse) if rmse else 0.0
+        tol = float(self.get_parameter("steady_tolerance").value)
+        if spread > tol:
+            return None, (f"shape not steady: its error moved {spread * 1e3:.2f} mm over the "
+                          f"window (steady_tolerance {tol * 1e3:g} mm)")
+        return errs, ""
 
     @property
     def model(self) -> TDCTModel:

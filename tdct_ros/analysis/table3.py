@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from tdct_model.case_guard import suspect_cases
+
 __all__ = ["TOPICS", "print_text", "rows", "section"]
 
 TOPICS: list[str] = []
@@ -20,13 +22,17 @@ def rows(windows, samples: int) -> list[dict]:
             "rmse": float(np.mean([e[1] for e in errs])) if errs else float("nan"),
             "tip_error": float(np.mean([e[2] for e in errs])) if errs else float("nan"),
         })
+    why = suspect_cases([r["rmse"] for r in out],  # the runner's guard, on the recording
+                        [(round(r["depth"], 6), round(r["tip_force_y"], 6)) for r in out])
+    for r, w in zip(out, why, strict=True):
+        r["suspect"] = w
     return out
 
 
 def section(windows, samples: int) -> dict:
     table = rows(windows, samples)
     out: dict = {"cases": table}
-    good = [r for r in table if r["samples"]]
+    good = [r for r in table if r["samples"] and not r["suspect"]]
     if good:
         out["mean_rmse"] = float(np.mean([r["rmse"] for r in good]))
         out["mean_tip_error"] = float(np.mean([r["tip_error"] for r in good]))
@@ -39,9 +45,9 @@ def print_text(sec: dict) -> None:
     for r in sec["cases"]:
         print(f"{r['case_id']:<18}{r['tension']:>10.2f}{r['depth'] * 1e3:>10.1f}"
               f"{r['tip_force_y']:>8.3f}{r['rmse'] * 1e3:>10.2f}{r['tip_error'] * 1e3:>9.2f}"
-              f"{r['samples']:>5}")
+              f"{r['samples']:>5}" + (f"  {r['suspect']}" if r.get("suspect") else ""))
     if "mean_rmse" in sec:
-        n = sum(1 for r in sec["cases"] if r["samples"])
+        n = sum(1 for r in sec["cases"] if r["samples"] and not r.get("suspect"))
         print(f"mean over {n} cases: RMSE {sec['mean_rmse'] * 1e3:.2f} mm, "
               f"tip error {sec['mean_tip_error'] * 1e3:.2f} mm")
 

@@ -15,6 +15,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from tdct_model.analyses import TABLE3_DEPTHS, TABLE3_TENSIONS, TABLE3_TIP_MASSES
+from tdct_model.case_guard import suspect_cases
 
 if TYPE_CHECKING:
     from ..experiment_runner import ExperimentRunner
@@ -89,7 +90,8 @@ def run_case(runner: ExperimentRunner, case: Case) -> CaseResult:
     if not runner.settle(case.tensions, timeout):
         return failed("tension did not settle")
     runner.tell_model_load(force)
-    errs, why = runner.wait_errors(int(runner.get_parameter("samples").value), timeout)
+    errs, why = runner.wait_errors(int(runner.get_parameter("samples").value), timeout,
+                                   hold=case.tensions)
     if errs is None:
         return failed(why)
     return CaseResult(case.case_id, tension, case.depth, case.tip_mass,
@@ -111,6 +113,17 @@ def run(runner: ExperimentRunner) -> list[CaseResult]:
         runner.get_logger().info(
             f"{case.case_id}: rmse {res.rmse * 1e3:.2f} mm, tip {res.tip_error * 1e3:.2f}"
             f" mm ({level})")
+    return flag_suspects(results)
+
+
+def flag_suspects(results: list[CaseResult]) -> list[CaseResult]:
+    """The guard on the results themselves (tdct_model.case_guard): a case far above its
+    neighbours (same depth and tip load) is not ok, with the reason."""
+    why = suspect_cases([r.rmse if r.ok else math.nan for r in results],
+                        [(round(r.depth, 6), round(r.tip_mass, 6)) for r in results])
+    for r, w in zip(results, why, strict=True):
+        if w:
+            r.ok, r.message = False, w
     return results
 
 

@@ -55,3 +55,67 @@ def test_driver_error_during_a_case_fails_it(ros_context):
     assert not res.ok
     assert "tdct/tendon_driver/tendon_1" in res.message and "cut-off" in res.message
     assert clean.ok
+
+
+@pytest.mark.parametrize(("period", "jump", "off", "expect"), [
+    (0.02, 0.0, 0.0, ""),
+    (0.2, 0.0, 0.0, "FBGS frames at 5.0/s"),
+    (0.02, 2e-3, 0.0, "shape not steady"),
+    (0.02, 0.0, 0.5, "tension left the setpoint"),
+])
+def test_a_case_s_window_counts_only_if_its_data_are_sound(ros_context, period, jump, off,
+                                                           expect):
+    """wait_errors over a window of shape errors published over DDS with their stamps: a
+    healthy 50 Hz window is taken; frames at 5 Hz (a starved stream), an error that moved
+    by 2 mm (the robot still moving) or a tension 0.5 N off its setpoint are refused with
+    the reason (the case is then retried, then FAILED; never ok)."""
+    from geometry_msgs.msg import PoseStamped  # noqa: PLC0415
+    from sensor_msgs.msg import JointState  # noqa: PLC0415
+    from tdct_msgs.msg import ShapeError  # noqa: PLC0415
+
+    runner = ExperimentRunner(context=ros_context)
+    rig = Node("fake_rig", namespace="/tdct", context=ros_context)
+    pub_tip = rig.create_publisher(PoseStamped, "shape/predicted_tip", 10)
+    pub_err = rig.create_publisher(ShapeError, "shape/error", 50)
+    pub_js = rig.create_publisher(JointState, "tendons/joint_states", 10)
+    idle = threading.Event()
+    stop = threading.Event()
+    result: list = []
+
+    def feed() -> None:
+        k = 0
+        while not stop.is_set():
+            now = rig.get_clock().now()
+            tip = PoseStamped()
+            tip.header.stamp = now.to_msg()
+            pub_tip.publish(tip)
+            js = JointState(name=["tendon_1", "tendon_2", "tendon_3", "tendon_4"],
+                            effort=[5.0 + (off if k > 3 else 0.0), 0.0, 0.0, 0.0])
+            js.header.stamp = now.to_msg()
+            pub_js.publish(js)
+            err = ShapeError(rmse=1e-3 + (jump if k > 3 else 0.0), tip_error=1e-3,
+                             max_error=2e-3, point_count=50)
+            err.header.stamp = now.to_msg()
+            pub_err.publish(err)
+            k += 1
+            stop.wait(period)
+
+    try:
+        with Spinner(ros_context, runner, rig):
+            for _ in range(200):  # discovery
+                if min(pub_err.get_subscription_count(), pub_js.get_subscription_count(),
+                       pub_tip.get_subscription_count()) > 0 or idle.wait(0.05):
+                    break
+            t = threading.Thread(target=feed, daemon=True)
+            t.start()
+            result.append(runner.wait_errors(8, 30.0, hold=[5.0, 0.0, 0.0, 0.0]))
+    finally:
+        stop.set()
+        runner.stop()
+        rig.destroy_node()
+        runner.destroy_node()
+    errs, why = result[0]
+    if not expect:
+        assert errs is not None and len(errs) == 8 and why == ""
+    else:
+        assert errs is None and why.startswith(expect), why
