@@ -19,11 +19,12 @@ import subprocess
 import sys
 import threading
 import time
+import uuid
 from datetime import datetime, timezone
 from pathlib import Path
 
 from . import experiments
-from .graph_check import choose_domain
+from .graph_check import choose_domain, twin_nodes
 
 __all__ = ["NODES", "main"]
 
@@ -42,6 +43,22 @@ NODES: tuple[tuple[str, bool], ...] = (
 )
 # started only when simulating: the simulated rig that owns the truth the drivers measure
 SIM_NODES: tuple[str, ...] = ("sim_rig_node",)
+# the simulated world's topics (namespace /tdct), private to one run: remapped to
+# sim_<run id>/..., so two suites on one domain never read each other's devices
+SIM_TOPICS: tuple[str, ...] = ("sim/tendon_forces", "sim/fbgs_endpoint", "sim/true_tip",
+                               "sim/payload")
+# the full names of the suite's nodes (for the twin check)
+NODE_NAMES: tuple[str, ...] = ("/tdct/model", "/tdct/tendon_driver", "/tdct/insertion_driver",
+                               "/tdct/force_sensor", "/tdct/fbgs", "/tdct/stiffness_scheduler",
+                               "/tdct/tip_controller", "/tdct/recorder", "/tdct/sim_rig")
+
+
+def sim_remaps(run_id: str) -> list[str]:
+    """ROS remapping arguments that make the simulated world's topics private to a run."""
+    out: list[str] = []
+    for topic in SIM_TOPICS:
+        out += ["-r", f"/tdct/{topic}:=/tdct/sim_{run_id}/{topic.split('/', 1)[1]}"]
+    return out
 
 
 def _exe(name: str) -> str:
@@ -58,7 +75,10 @@ def _exe(name: str) -> str:
 class Suite:
     """The child processes of one bringup, started and stopped together."""
 
-    def __init__(self, params: Path, out: Path, simulate: bool, env: dict[str, str]) -> None:
+    def __init__(self, params: Path, out: Path, simulate: bool, env: dict[str, str],
+                 run_id: str = "") -> None:
+        """``run_id``: make the simulated world's topics private to this run (sim_remaps)."""
+        self.run_id = run_id
         self.params = params
         self.out = out
         self.simulate = simulate
@@ -72,6 +92,8 @@ class Suite:
         exes = {name: _exe(name) for name, _ in nodes}  # all found before any starts
         for name, takes_sim in nodes:
             cmd = [exes[name], "--ros-args", "--params-file", str(self.params)]
+            if self.run_id and self.simulate:
+                cmd += sim_remaps(self.run_id)
             if takes_sim:
                 cmd += ["-p", f"simulate:={'true' if self.simulate else 'false'}"]
             if name == "recorder_node":
@@ -147,26 +169,30 @@ def main(argv: list[str] | None = None) -> int:
     env["ROS_DOMAIN_ID"] = str(domain)
     os.environ.update({"ROS_DOMAIN_ID": env["ROS_DOMAIN_ID"],
                        "ROS_AUTOMATIC_DISCOVERY_RANGE": env["ROS_AUTOMATIC_DISCOVERY_RANGE"]})
-    suite = Suite(args.params, out, not args.no_simulate, env)
+    run_id = uuid.uuid4().hex[:8]
+    suite = Suite(args.params, out, not args.no_simulate, env, run_id=run_id)
     interrupted = threading.Event()
 
     def on_signal(_sig, _frm) -> None:
         interrupted.set()
 
     old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
-    print(f"tdct-bringup: domain {domain}, output {out}", flush=True)
+    print(f"tdct-bringup: domain {domain}, run {run_id}, output {out}", flush=True)
     suite.start(bag_name="bag")
+    twins = _watch_for_twins(domain, interrupted)
     status = 0
     try:
         if args.experiment != "none":
-            status = _run_experiment(suite, args, out, interrupted)
+            status = _run_experiment(suite, args, out, interrupted, twins)
         else:
             deadline = time.monotonic() + args.duration if args.duration else None
             while not interrupted.wait(0.5):
-                if suite.dead():
+                if suite.dead() or twins:
                     break
                 if deadline and time.monotonic() > deadline:
                     break
+        if twins:
+            status = 2
         dead = suite.dead()
         if dead and not interrupted.is_set():  # (a group Ctrl-C stops the nodes too)
             for name in dead:
@@ -184,6 +210,10 @@ def main(argv: list[str] | None = None) -> int:
     bag = out / "bag"
     if bag.exists():
         print(f"tdct-bringup: bag {bag}")
+    if twins:
+        print(f"tdct-bringup: refused: another suite on the domain ({', '.join(twins)})",
+              file=sys.stderr, flush=True)
+        return 2
     if interrupted.is_set():  # Ctrl-C/SIGTERM is how a user ends a run: 0 unless a node failed
         print("tdct-bringup: stopped by signal" + ("" if bad else "; every node exited cleanly"),
               flush=True)
@@ -191,7 +221,26 @@ def main(argv: list[str] | None = None) -> int:
     return status
 
 
-def _run_experiment(suite: Suite, args, out: Path, interrupted: threading.Event) -> int:
+def _watch_for_twins(domain: int, interrupted: threading.Event) -> list[str]:
+    """Look (in a thread, for the first 30 s) for a second suite that started with this one:
+    the list fills with the names found twice, and the run is refused."""
+    twins: list[str] = []
+
+    def look() -> None:
+        found = twin_nodes(domain, list(NODE_NAMES), 30.0, interrupted)
+        if found:
+            print(f"tdct-bringup: another suite runs on ROS_DOMAIN_ID {domain} (two of each "
+                  f"of {', '.join(found)}): refusing (results would mix); use --domain-id",
+                  file=sys.stderr, flush=True)
+            twins.extend(found)
+            interrupted.set()  # ends the run's wait loops; the exit is not 0
+
+    threading.Thread(target=look, name="twin-check", daemon=True).start()
+    return twins
+
+
+def _run_experiment(suite: Suite, args, out: Path, interrupted: threading.Event,
+                    twins: list[str] | None = None) -> int:
     import rclpy  # noqa: PLC0415 - only this path needs ROS in-process
     from rclpy.executors import SingleThreadedExecutor  # noqa: PLC0415
     from rclpy.parameter import Parameter  # noqa: PLC0415
@@ -201,7 +250,9 @@ def _run_experiment(suite: Suite, args, out: Path, interrupted: threading.Event)
     ctx = rclpy.Context()
     rclpy.init(context=ctx, signal_handler_options=rclpy.SignalHandlerOptions.NO)
     summary = out / "summary.csv"
-    runner = ExperimentRunner(context=ctx, parameter_overrides=[
+    remaps = (["--ros-args", *sim_remaps(suite.run_id)] if suite.run_id and suite.simulate
+              else None)
+    runner = ExperimentRunner(context=ctx, cli_args=remaps, parameter_overrides=[
         Parameter("experiment", value=str(args.experiment)),
         Parameter("output", value=str(summary)),
         Parameter("max_cases", value=int(args.max_cases)),
@@ -223,8 +274,9 @@ def _run_experiment(suite: Suite, args, out: Path, interrupted: threading.Event)
     try:
         while not runner.finished.wait(0.5):
             if interrupted.is_set():
-                reason = "stopped by signal"
-                print("tdct-bringup: interrupted", file=sys.stderr)
+                reason = ("another suite on the domain: " + ", ".join(twins) if twins
+                          else "stopped by signal")
+                print(f"tdct-bringup: {reason}", file=sys.stderr)
                 break
             dead = suite.dead()
             if dead:

@@ -13,7 +13,7 @@ import random
 import sys
 import threading
 
-__all__ = ["choose_domain", "foreign_nodes"]
+__all__ = ["choose_domain", "foreign_nodes", "twin_nodes"]
 
 BRINGUP_DOMAINS = range(101, 150)  # the tests use 1..100, manual runs 150..230
 
@@ -59,3 +59,35 @@ def choose_domain(requested: int | None) -> int | None:
     print("tdct-bringup: refusing to run on a shared domain (results would mix); pick a free "
           "one with --domain-id", file=sys.stderr)
     return None
+
+
+def twin_nodes(domain_id: int, names: list[str], window: float, stop: threading.Event
+               ) -> list[str]:
+    """Full names among ``names`` that two nodes on ``domain_id`` carry at once, looked for
+    until ``window`` seconds pass or ``stop`` is set (returns as soon as one is seen).
+
+    Why: two bringups started within the same discovery window each find the domain empty
+    and start; once both suites are up, every name of theirs is there twice. A bringup
+    that sees that refuses (both do), instead of mixing two suites' results."""
+    import rclpy  # noqa: PLC0415
+
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=domain_id,
+               signal_handler_options=rclpy.SignalHandlerOptions.NO)
+    try:
+        node = rclpy.create_node("tdct_bringup_twin_check", context=ctx,
+                                 start_parameter_services=False)
+        wanted = set(names)
+        twins: list[str] = []
+        for _ in range(max(1, int(window / 0.25))):
+            seen: dict[str, int] = {}
+            for name, ns in node.get_node_names_and_namespaces():
+                full = ns.rstrip("/") + "/" + name
+                seen[full] = seen.get(full, 0) + 1
+            twins = sorted(n for n, c in seen.items() if c > 1 and n in wanted)
+            if twins or stop.wait(0.25):
+                break
+        node.destroy_node()
+        return twins
+    finally:
+        rclpy.try_shutdown(context=ctx)

@@ -182,3 +182,36 @@ def test_a_node_killed_mid_table3_keeps_the_finished_cases_and_is_named(
     for r in done:
         assert r["case_id"] in stdout
     assert BagReader(out / "bag").topics().get("/tdct/shape/measured", 0) > 0
+
+
+def test_two_bringups_started_together_on_one_domain_never_share_devices(ros_env,
+                                                                        ros_domain_id,
+                                                                        tmp_path):
+    """Two suites started at once on one domain (each sees it empty before it starts): at
+    least one refuses, naming the nodes it found twice; each simulated world's topics are
+    private to its run (sim_<run id>/...), so neither FBGS driver reads the other's rig."""
+    import re  # noqa: PLC0415
+
+    exe = Path(sys.executable).parent / "tdct-bringup"
+    runs = [tmp_path / "a", tmp_path / "b"]
+    procs = [subprocess.Popen([str(exe), "--experiment", "none", "--duration", "45", "--out",
+                               str(out), "--domain-id", str(ros_domain_id)], env=ros_env,
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+             for out in runs]
+    results = [p.communicate(timeout=180) for p in procs]
+    codes = [p.returncode for p in procs]
+    refused = [i for i, (_, err) in enumerate(results) if "another suite runs on" in err]
+    assert refused, results
+    from tdct_ros.bringup import NODE_NAMES  # noqa: PLC0415
+
+    for i in refused:
+        assert codes[i] == 2
+        named = re.search(r"two of each of ([^)]*)\)", results[i][1]).group(1).split(", ")
+        assert named and set(named) <= set(NODE_NAMES), results[i][1]
+    for out, (stdout, _) in zip(runs, results, strict=True):
+        run_id = re.search(r"run ([0-9a-f]{8})", stdout).group(1)
+        fbgs = (out / "logs" / "fbgs_node.log").read_text()
+        sim = (out / "logs" / "sim_rig_node.log").read_text()
+        served = re.findall(r"FBGS server on port (\d+)", sim)
+        used = re.findall(r"FBGS server at [\d.]+:(\d+)", fbgs)
+        assert set(used) <= set(served), (run_id, used, served)
