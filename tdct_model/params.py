@@ -9,6 +9,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass, field
+from importlib import resources
 from pathlib import Path
 from typing import Any
 
@@ -17,7 +18,10 @@ import yaml
 
 __all__ = ["DEFAULT_PARAMS_FILE", "RobotParams", "load_params", "parse_override"]
 
-DEFAULT_PARAMS_FILE = Path(__file__).resolve().parent.parent / "config" / "tdct_paper.yaml"
+# Table 2 of the paper, shipped inside the package (package data), so a colcon install, a wheel
+# and the venv all find it without the source tree; config/tdct_paper.yaml is the copy a user
+# edits (tests/tdct_model/test_params.py keeps the two identical).
+DEFAULT_PARAMS_FILE = Path(str(resources.files("tdct_model") / "data" / "tdct_paper.yaml"))
 
 
 def _finite(name: str, value: Any) -> float:
@@ -232,7 +236,7 @@ def parse_override(text: str) -> tuple[str, str]:
 
 
 def load_params(path: str | Path | None = None, overrides: dict[str, str] | list[str] | None = None) -> RobotParams:
-    """Load robot parameters from YAML (default: ``config/tdct_paper.yaml``).
+    """Load robot parameters from YAML (default: the packaged ``tdct_model/data/tdct_paper.yaml``).
 
     The YAML holds a mapping of the field names above (``tendon_angles`` may be given in
     degrees as ``tendon_angles_deg``). Unknown keys raise ValueError naming them.
@@ -240,12 +244,7 @@ def load_params(path: str | Path | None = None, overrides: dict[str, str] | list
     Raises:
         ValueError: unreadable file, unknown key or bad value (the message names the field).
     """
-    if path is None and not DEFAULT_PARAMS_FILE.exists():
-        # installed without the source tree (colcon on a rig): the defaults are Table 2,
-        # kept equal to config/tdct_paper.yaml by tests/tdct_model/test_params.py
-        params = RobotParams()
-        return params.with_overrides(overrides) if overrides else params
-    path = Path(path) if path is not None else DEFAULT_PARAMS_FILE
+    path = Path(path) if path not in (None, "") else DEFAULT_PARAMS_FILE
     try:
         data = yaml.safe_load(path.read_text())
     except OSError as exc:

@@ -30,7 +30,7 @@ if __name__ == "__main__":
         maintainer_email="tdct-dev@example.org",
         packages=[PACKAGE] + [f"{PACKAGE}.{p}" for p in subpackages],
         package_dir={PACKAGE: "."},
-        package_data={PACKAGE: ["py.typed"]},
+        package_data={PACKAGE: ["py.typed", "data/*.yaml"]},
         data_files=[
             ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
             (f"share/{PACKAGE}", ["package.xml"]),

@@ -33,7 +33,8 @@ def build_parser() -> argparse.ArgumentParser:
     common = Parser(add_help=False)
     g = common.add_argument_group("model")
     g.add_argument("--params", metavar="FILE", default=None,
-                   help="robot parameter YAML (default: config/tdct_paper.yaml)")
+                   help="robot parameter YAML (default: the packaged copy of "
+                        "config/tdct_paper.yaml)")
     g.add_argument("--set", metavar="KEY=VALUE", action="append", default=[],
                    help="override a parameter (YAML key names; vectors comma-separated); "
                         "repeatable")

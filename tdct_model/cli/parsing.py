@@ -216,7 +216,8 @@ def add_model_options(p: argparse.ArgumentParser) -> None:
     # SUPPRESS: do not clobber --params/--set given to a parent parser
     if "--params" not in p._option_string_actions:
         p.add_argument("--params", metavar="FILE", default=argparse.SUPPRESS,
-                       help="robot parameter YAML (default: config/tdct_paper.yaml)")
+                       help="robot parameter YAML (default: the packaged copy of "
+                            "config/tdct_paper.yaml)")
     if "--set" not in p._option_string_actions:
         p.add_argument("--set", metavar="KEY=VALUE", action="append", default=argparse.SUPPRESS,
                        help="override a parameter (YAML key names); repeatable")

@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import pytest
 
+import tdct_model
 from tdct_model import DEFAULT_PARAMS_FILE, RobotParams, load_params
 
 
@@ -68,6 +70,15 @@ def test_yaml_errors_are_value_errors(tmp_path):
 
 def test_defaults_equal_the_paper_file(params):
     assert RobotParams() == params
+
+
+def test_packaged_parameters_are_the_user_copy():
+    """The package data (found from any install) and config/tdct_paper.yaml, the file a user
+    copies and edits, are the same bytes; the default lives in the package, not the tree."""
+    user_copy = Path(__file__).resolve().parents[2] / "config" / "tdct_paper.yaml"
+    assert DEFAULT_PARAMS_FILE.read_bytes() == user_copy.read_bytes()
+    assert DEFAULT_PARAMS_FILE.parent.parent == Path(tdct_model.__file__).resolve().parent
+    assert load_params("") == load_params(user_copy) == load_params()
 
 
 def test_transition_model_is_validated_and_paper_by_default(params):
