@@ -41,7 +41,6 @@ from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 __all__ = ["BagReader", "BagWriter", "UnfinalizedBag", "is_finalized", "msgtype_name",
            "qos_dicts", "reindex", "type_hash", "typestore"]
 
-_SOURCE_MSG_DIR = Path(__file__).resolve().parent.parent / "msg_defs" / "msg"
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 METADATA_VERSION = 9  # rosbag2 Jazzy
 ROS_DISTRO = "jazzy"
@@ -69,7 +68,9 @@ def _tdct_msg_dir() -> Path:
         d = share / "tdct_msgs" / "msg"
         if d.is_dir():
             return d
-    return _SOURCE_MSG_DIR
+    msg = ("tdct_msgs' .msg files not found under share/tdct_msgs/msg of AMENT_PREFIX_PATH or "
+           f"{sys.prefix}: source the install's setup.bash (or run scripts/bootstrap)")
+    raise FileNotFoundError(msg)
 
 
 def typestore():

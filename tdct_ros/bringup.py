@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import shutil
 import signal
 import subprocess
 import sys
@@ -22,13 +21,21 @@ import time
 from datetime import datetime, timezone
 from pathlib import Path
 
-from . import experiments
+from . import experiments, installed
 from .graph_check import choose_domain
 
 __all__ = ["NODES", "main"]
 
-ROOT = Path(__file__).resolve().parent.parent
-DEFAULT_PARAMS = ROOT / "config" / "sim.yaml"
+
+def _default_params() -> Path:
+    """The installed sim.yaml (share/tdct_ros/config), found like ``ros2 launch`` finds it."""
+    try:
+        return installed.config_file("sim.yaml")
+    except FileNotFoundError:
+        return Path("sim.yaml")  # main() says it is not found
+
+
+DEFAULT_PARAMS = _default_params()
 # (executable, takes simulate)
 NODES: tuple[tuple[str, bool], ...] = (
     ("model_node", False),
@@ -45,14 +52,15 @@ SIM_NODES: tuple[str, ...] = ("sim_rig_node",)
 
 
 def _exe(name: str) -> str:
-    here = Path(sys.executable).parent / name
-    found = shutil.which(name)
-    if here.exists():
-        return str(here)
-    if found:
-        return found
-    msg = f"console script {name!r} not found (run scripts/bootstrap)"
-    raise SystemExit(msg)
+    """The node's script where ``ros2 run`` finds it (lib/tdct_ros/ of the install)."""
+    try:
+        path = installed.executable(name)
+    except FileNotFoundError as exc:
+        raise SystemExit(f"tdct-bringup: {exc}") from None
+    if not path.is_file():
+        msg = f"console script {name!r} not found in {path.parent} (run scripts/bootstrap)"
+        raise SystemExit(msg)
+    return str(path)
 
 
 class Suite:
@@ -71,7 +79,9 @@ class Suite:
         nodes = list(NODES) + ([(n, False) for n in SIM_NODES] if self.simulate else [])
         exes = {name: _exe(name) for name, _ in nodes}  # all found before any starts
         for name, takes_sim in nodes:
-            cmd = [exes[name], "--ros-args", "--params-file", str(self.params)]
+            # this interpreter, whatever the script's shebang (colcon writes the one it ran
+            # with, which need not have rclpy)
+            cmd = [sys.executable, exes[name], "--ros-args", "--params-file", str(self.params)]
             if takes_sim:
                 cmd += ["-p", f"simulate:={'true' if self.simulate else 'false'}"]
             if name == "recorder_node":
@@ -113,7 +123,8 @@ class Suite:
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="tdct-bringup", description=__doc__.split("\n\n")[0])
     p.add_argument("--params", type=Path, default=DEFAULT_PARAMS,
-                   help="ROS 2 params file for every node (default config/sim.yaml)")
+                   help="ROS 2 params file for every node (default: the installed "
+                        "share/tdct_ros/config/sim.yaml)")
     p.add_argument("--no-simulate", action="store_true",
                    help="drive real hardware (drivers with simulate:=false)")
     p.add_argument("--experiment", choices=(*experiments.names(), experiments.ALL, "none"),
@@ -123,7 +134,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--max-cases", type=int, default=0,
                    help="run only the first N cases of each experiment")
     p.add_argument("--out", type=Path, default=None,
-                   help="output directory (bag, logs, summary CSV); default out/<time>")
+                   help="output directory (bag, logs, summary CSV); default "
+                        "./out/<time>")
     p.add_argument("--domain-id", type=int, default=None,
                    help="ROS_DOMAIN_ID (default: a random free one in 101..149, outside the "
                         "tests' 1..100); a domain with other nodes on it is refused")
@@ -138,7 +150,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"tdct-bringup: params file {args.params} not found", file=sys.stderr)
         return 2
     stamp = datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%S")  # noqa: UP017
-    out = (args.out or ROOT / "out" / stamp).resolve()
+    out = (args.out or Path("out") / stamp).resolve()
     out.mkdir(parents=True, exist_ok=True)
     env = dict(os.environ)
     env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
