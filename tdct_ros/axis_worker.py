@@ -20,9 +20,11 @@ from hw_drivers.errors import (
     DeviceFault,
     DriverError,
 )
+from hw_drivers.halt import REASON, HaltLatch
 from hw_drivers.interfaces import AxisState
 
 from .diagnostics import ERROR, OK, WARN, DiagnosticsUpdater
+from .halt import HALTED_MESSAGE
 from .node_support import Backoff
 
 __all__ = ["AxisWorker"]
@@ -36,13 +38,16 @@ class AxisWorker:
     ``control(axis, state)`` while healthy. A lost link, a latched fault or a state older than
     ``state_timeout`` calls ``on_failure(reason)`` (from this thread) and shows ERROR.
     The node adds its own conditions (``set_condition``) to the axis' diagnostics status; the
-    worst level wins.
+    worst level wins. While ``halt`` says halted the worker stops the axis at once (woken by
+    the latch, not the next period), then only reads it: no ``control``, no connect, no
+    enable, and ``on_failure("halted")`` every cycle (a move handed over meanwhile ends too).
     """
 
     def __init__(self, *, axis: Any, name: str, diag: DiagnosticsUpdater, logger: Any,
                  period: float, state_timeout: float, backoff: Backoff,
                  control: Callable[[Any, AxisState], None] | None = None,
-                 on_failure: Callable[[str], None] | None = None) -> None:
+                 on_failure: Callable[[str], None] | None = None,
+                 halt: HaltLatch | None = None) -> None:
         self.axis = axis
         self.name = name
         self.period = period
@@ -63,6 +68,11 @@ class AxisWorker:
         self._failed = False
         self._enable_request: Future[tuple[bool, str]] | None = None
         self._stop = threading.Event()
+        self._wake = threading.Event()  # a stop or a halt: do not wait out the period
+        self._halt = halt
+        self._halt_stopped = False  # the axis was told to stop for the current halt
+        if halt is not None:
+            halt.add_listener(lambda _halted: self._wake.set())
         self._thread = threading.Thread(target=self._run, name=f"axis-{name}", daemon=True)
 
     # -- node side -------------------------------------------------------------------------
@@ -72,10 +82,11 @@ class AxisWorker:
 
     def signal_stop(self) -> None:
         self._stop.set()
+        self._wake.set()
 
     def shutdown(self, timeout: float = 3.0) -> None:
         """Stop the thread; it stops motion and closes the driver on its way out."""
-        self._stop.set()
+        self.signal_stop()
         if self._thread.is_alive():
             self._thread.join(timeout)
             if self._thread.is_alive():
@@ -161,18 +172,42 @@ class AxisWorker:
         next_time = time.monotonic()
         try:
             while not self._stop.is_set():
+                halted = self._hold()
                 if getattr(self.axis, "connected", True):
-                    self._cycle()
-                elif self._backoff.ready():
+                    self._cycle(control=not halted)
+                elif self._backoff.ready() and not halted:
                     self._connect()
                 self._publish_status()
                 now = time.monotonic()
                 next_time = max(next_time + self.period, now)
-                self._stop.wait(next_time - now)
+                self._wake.wait(next_time - now)
+                self._wake.clear()
         finally:
             self._fail("driver shutting down")
             with contextlib.suppress(DriverError):
                 self.axis.close()  # stops motion first (best effort)
+
+    def _hold(self) -> bool:
+        """Obey the halt latch: stop the axis once per halt (again if that failed)."""
+        halted = self._halt is not None and self._halt.halted
+        if not halted:
+            if self._halt_stopped:
+                self._halt_stopped = False
+                self.clear_condition("halt")
+            return False
+        if not self._halt_stopped:
+            if getattr(self.axis, "connected", True):
+                try:
+                    self.axis.stop()
+                except DriverError as exc:
+                    self.log.error(f"halt: stop failed: {exc}; retrying",
+                                   throttle_duration_sec=2.0)
+                    self._fail(REASON)
+                    return True
+            self._halt_stopped = True
+            self.set_condition("halt", WARN, HALTED_MESSAGE)
+        self._fail(REASON)
+        return True
 
     def _connect(self) -> None:
         try:
@@ -213,6 +248,9 @@ class AxisWorker:
             future, self._enable_request = self._enable_request, None
         if future is None:
             return
+        if self._halt is not None and self._halt.halted:
+            future.set_result((False, f"{self.name}: {REASON}"))
+            return
         try:
             self.axis.enable()
         except DeviceDisconnected as exc:
@@ -226,7 +264,7 @@ class AxisWorker:
         self.log.info("re-enabled")
         future.set_result((True, f"{self.name}: enabled"))
 
-    def _cycle(self) -> None:
+    def _cycle(self, control: bool = True) -> None:
         try:
             self._handle_enable_request()
             state = self.axis.read_state()
@@ -254,7 +292,7 @@ class AxisWorker:
         with self._lock:
             if self._hw[0] != OK:
                 self._hw = (OK, "running")
-        if self._control is None:
+        if self._control is None or not control:
             return
         try:
             self._control(self.axis, state)
