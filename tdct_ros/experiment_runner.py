@@ -42,6 +42,7 @@ from tdct_model import DEFAULT_PARAMS_FILE, TDCTModel, load_params
 from . import experiments
 from .action_calls import ActionCaller
 from .diagnostics import ERROR, OK, WARN, DiagnosticsUpdater
+from .halt import REASON, subscribe_halt
 from .node_support import LATCHED_QOS, descriptor, run_node
 
 # /diagnostics names of the drivers whose ERROR fails the case it happens in
@@ -150,6 +151,7 @@ class ExperimentRunner(Node):
         self.create_subscription(JointState, "insertion/joint_states", self._on_insertion, 10,
                                  callback_group=group)
         self._driver_errors: list[str] = []
+        self._halt = subscribe_halt(self, callback_group=group)
         self.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, 50,
                                  callback_group=group)
         # in a mutually exclusive group of its own (ActionCaller's default), with the guard
@@ -270,8 +272,10 @@ class ExperimentRunner(Node):
     def checked(self, run_case, *args):
         """``run_case(*args)``, failed if a driver reported ERROR on /diagnostics meanwhile."""
         with self._cond:
-            mark = len(self._driver_errors)
+            mark, halts = len(self._driver_errors), self._halt.halts
         res = run_case(*args)
+        if res.ok and (self._halt.halted or self._halt.halts != halts):
+            return dataclasses.replace(res, ok=False, message=f"{REASON} during the case")
         with self._cond:
             errors = list(dict.fromkeys(self._driver_errors[mark:]))
         if errors and res.ok:
@@ -285,7 +289,7 @@ class ExperimentRunner(Node):
         announced twice in a row)."""
         res = self.checked(run_case, *args)
         for attempt in range(int(self.get_parameter("case_retries").value)):
-            if res.ok or self.stopping:
+            if res.ok or self.stopping or self._halt.halted:
                 break
             self.get_logger().warning(f"{self.current}/{res.case_id} failed ({res.message}); "
                                       f"retry {attempt + 1}")

@@ -12,6 +12,9 @@ polling, fault latch, state watchdog, reconnect); ROS callbacks only hand it mov
 * action ``~/move`` (tdct_msgs/action/MoveAxis): move and wait with feedback; ``max_velocity``
   0 means the configured ``max_velocity``, a lower value is followed by streaming a ramp of
   targets; cancel stops the axis; the result says why a move failed;
+* subscribes ``halt`` (std_msgs/Bool, latched; :mod:`tdct_ros.halt`): true stops the axis at
+  once, ends the running move (a goal aborts with ``halted``) and refuses setpoints and goals
+  with ``halted``; false re-arms;
 * service ``~/enable`` (std_srvs/Trigger): clear a latched drive fault and re-enable.
 
 Soft limits are [min_position, max_position] clamped to [0, L] of the robot
@@ -44,6 +47,7 @@ from tdct_model import load_params
 
 from .axis_worker import AxisWorker
 from .diagnostics import ERROR, WARN, DiagnosticsUpdater
+from .halt import REASON, subscribe_halt
 from .node_support import Backoff, descriptor, run_node
 
 __all__ = ["BACKENDS", "InsertionDriverNode", "main"]
@@ -121,12 +125,13 @@ class InsertionDriverNode(Node):
         diag = DiagnosticsUpdater(self, "tdct/insertion_driver/insertion",
                                   hardware_id=self._hardware_id(p),
                                   period=p["diagnostics_period"])
+        self.halt = subscribe_halt(self)
         self.worker = worker = AxisWorker(
             axis=self.axis, name="insertion", diag=diag,
             logger=self.get_logger().get_child("insertion"), period=period,
             state_timeout=p["state_timeout"],
             backoff=Backoff(p["reconnect_delay"], p["reconnect_max_delay"]),
-            control=self._control, on_failure=self._on_axis_failure)
+            control=self._control, on_failure=self._on_axis_failure, halt=self.halt)
         worker.set_values(min_position=self.min_position, max_position=self.max_position)
 
         self._pub = self.create_publisher(JointState, "insertion/joint_states", 10)
@@ -255,8 +260,11 @@ class InsertionDriverNode(Node):
     def _submit(self, target: float, speed: float, source: str) -> _Move:
         """Hand a move to the worker, replacing the running one.
 
-        Raises: LimitError outside the limits; RuntimeError while the axis is not ready.
+        Raises: LimitError outside the limits; RuntimeError while halted or the axis is not
+        ready.
         """
+        if self.halt.halted:
+            raise RuntimeError(REASON)
         self._check_target(target)
         if not self.worker.healthy:
             msg = "axis not ready (disconnected, faulted or no state); see /diagnostics"
@@ -295,7 +303,8 @@ class InsertionDriverNode(Node):
         if move.success:
             self.worker.clear_condition("move")
             return
-        if move.canceled or move.message.startswith(("preempted", "driver shutting down")):
+        if move.canceled or move.message.startswith(("preempted", "driver shutting down",
+                                                      REASON)):
             return
         text = (f"{move.source} move to {move.target:.6g} m failed: {move.message} "
                 f"(at {move.final_position:.6g} m)")

@@ -36,6 +36,7 @@ from tdct_model.scheduling import Hysteresis, payload_depth, slew
 from tdct_model.stiffness import DepthProfile, depth_for_compliance
 
 from .diagnostics import OK, WARN, DiagnosticsUpdater
+from .halt import subscribe_halt
 from .joint_states import joint_values, single_joint, tendon_joint_names
 from .node_support import descriptor, run_node
 
@@ -116,6 +117,7 @@ class StiffnessSchedulerNode(Node):
         self._t0 = time.monotonic()
         self._last_tick = time.monotonic()
         self._pub = self.create_publisher(Float64, "insertion/setpoint", 10)
+        self._halt = subscribe_halt(self)
         self.create_subscription(JointState, "tendons/joint_states", self._on_tendons, SENSOR_QOS)
         self.create_subscription(JointState, "insertion/joint_states", self._on_insertion,
                                  SENSOR_QOS)
@@ -309,6 +311,10 @@ class StiffnessSchedulerNode(Node):
         with self._cond:
             if mode == "off":
                 self._setpoint = None
+                return
+            if self._halt.halted:  # hold; once released, slew from where the axis is
+                self._setpoint = None
+                self._diag.update(WARN, f"{mode}: halted, no insertion setpoints")
                 return
             if mode == "profile":
                 prof = DepthProfile(tuple(self._p("profile_times")),

@@ -15,6 +15,8 @@ reconnect), so a slow or unplugged drive never blocks the executor or the other 
   is refused whole (log + WARN). A stale force (watchdog), the tension cut-off, a drive fault
   or a lost link stops that axis, shows ERROR and drops its setpoint; the next setpoint message
   re-arms it;
+* subscribes ``halt`` (std_msgs/Bool, latched; :mod:`tdct_ros.halt`): true stops every axis at
+  once, drops the setpoint and refuses new ones (reason ``halted``); false re-arms;
 * service ``~/enable`` (std_srvs/Trigger): clear latched drive faults and re-enable the axes.
 
 With ``simulate: true`` each tendon gets the simulator of its backend and the real driver is
@@ -51,6 +53,7 @@ from hw_drivers.tension_control import PIGains, TensionController, TensionCutoff
 
 from .axis_worker import AxisWorker
 from .diagnostics import ERROR, WARN, DiagnosticsUpdater
+from .halt import REASON, subscribe_halt
 from .node_support import Backoff, descriptor, run_node
 
 __all__ = [
@@ -167,6 +170,7 @@ class TendonDriverNode(Node):
         self._active = [False] * self.count
         # the force watchdog stopped the axis and its ERROR stands until the samples are back
         self._tripped = [False] * self.count
+        self.halt = subscribe_halt(self, self._on_halt)
 
         for i, (name, axis) in enumerate(zip(self.names, self.axes, strict=True)):
             diag = DiagnosticsUpdater(self, f"tdct/tendon_driver/{name}",
@@ -177,7 +181,8 @@ class TendonDriverNode(Node):
                 period=period, state_timeout=p["state_timeout"],
                 backoff=Backoff(p["reconnect_delay"], p["reconnect_max_delay"]),
                 control=lambda ax, st, i=i: self._control(i, ax, st),
-                on_failure=lambda reason, i=i: self._on_axis_failure(i, reason)))
+                on_failure=lambda reason, i=i: self._on_axis_failure(i, reason),
+                halt=self.halt))
 
         self._pub = self.create_publisher(JointState, "tendons/joint_states", 10)
         self.create_subscription(TensionSetpoint, "tendons/tension_setpoint",
@@ -361,7 +366,9 @@ class TendonDriverNode(Node):
     def _on_setpoint(self, msg: TensionSetpoint) -> None:
         tensions = [float(t) for t in msg.tensions]
         reason = None
-        if len(tensions) != self.count:
+        if self.halt.halted:
+            reason = REASON
+        elif len(tensions) != self.count:
             reason = f"expected {self.count} tensions, got {len(tensions)}"
         else:
             bad = [f"{self.names[i]} = {t!r} N" for i, t in enumerate(tensions)
@@ -380,6 +387,13 @@ class TendonDriverNode(Node):
         for worker, t in zip(self.workers, tensions, strict=True):
             worker.clear_condition("setpoint")
             worker.set_values(setpoint=t)
+
+    def _on_halt(self, halted: bool) -> None:
+        """Halted: forget the setpoint (the workers stop the axes); a release waits for a new
+        one."""
+        if halted:
+            with self._lock:
+                self._desired = None
 
     def _on_enable(self, _request: Trigger.Request, response: Trigger.Response
                    ) -> Trigger.Response:

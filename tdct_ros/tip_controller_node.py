@@ -28,6 +28,8 @@ Node ``tip_controller`` (namespace /tdct), a thin adapter over
   shapes 0.3 s + 20 ms in config/sim.yaml and config/rig.yaml; joint states 0.4 / 0.3 s).
   Receipts are timed in the control thread that acts on them, so a controller that was
   itself descheduled takes the shapes queued meanwhile before it judges their age.
+* while ``halt`` (std_msgs/Bool, latched) is true: goals and targets end or are refused with
+  the reason ``halted`` and nothing is commanded; false re-arms.
 
 All the work runs on the node's control thread (``rate`` Hz); callbacks only store the latest
 message, so the executor never waits on a solve.
@@ -70,6 +72,7 @@ from tdct_model.tip_control import (
 
 from . import conversions as conv
 from .diagnostics import ERROR, OK, WARN, DiagnosticsUpdater
+from .halt import REASON, subscribe_halt
 from .joint_states import joint_values, single_joint, tendon_joint_names
 from .node_support import LATCHED_QOS, descriptor, run_node
 from .thread_served import ThreadServedGroup
@@ -192,6 +195,7 @@ class TipControllerNode(Node):
         g.subscribe(self, DiagnosticArray, "/diagnostics", self._on_diagnostics, 50)
         g.subscribe(self, WrenchStamped, "model/tip_wrench", self._on_tip_wrench, LATCHED_QOS)
         g.subscribe(self, PoseStamped, "tip/target", self._on_target, 10)
+        self._halt = subscribe_halt(self, lambda _halted: self._inputs.wake())
         self._pub_tau = self.create_publisher(TensionSetpoint, "tendons/tension_setpoint", 10)
         self._pub_depth = self.create_publisher(Float64, "insertion/setpoint", 10)
         self._diag = DiagnosticsUpdater(self, "tdct/tip_controller", "tip controller",
@@ -482,6 +486,8 @@ class TipControllerNode(Node):
 
     def _fault(self, now: float) -> str:
         """Why the controller must stop now ('' = fine). Caller holds the lock."""
+        if self._halt.halted:
+            return REASON
         for name, age, timeout in self._watchdog.expired(now):
             old = "none received" if math.isinf(age) else f"{age:.2f} s old"
             if name == SHAPE:
