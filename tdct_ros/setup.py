@@ -36,7 +36,8 @@ NODES = [
     "sim_rig_node",
     "tip_controller_node",
 ]
-TOOLS = {"tdct-bringup": "bringup", "tdct-analyze": "analyze", "tdct-bag": "bag_cli"}
+TOOLS = {"tdct-bringup": "bringup", "tdct-analyze": "analyze", "tdct-bag": "bag_cli",
+         "tdct-halt": "halt_cli"}
 
 CONSOLE_SCRIPTS = [f"{n}={PACKAGE}.{n}:main" for n in NODES] + [
     f"{tool}={PACKAGE}.{module}:main" for tool, module in TOOLS.items()]

@@ -1,0 +1,87 @@
+"""tdct-halt: stop every actuator of the suite now (``--release``: re-arm).
+
+Publishes ``/tdct/halt`` (std_msgs/Bool, latched: reliable + transient local) on this shell's
+ROS_DOMAIN_ID, waits until the subscribers it can discover have acknowledged it, names them,
+and exits: 0 when at least one node got it, 1 when none did (nothing is listening on this
+domain: the halt reached nobody). The nodes latch the state themselves, so it holds after
+this program exits; a node started later starts un-halted.
+
+Same as: ``ros2 topic pub --once -w 1 --qos-reliability reliable --qos-durability
+transient_local /tdct/halt std_msgs/msg/Bool "{data: true}"``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import threading
+import time
+
+__all__ = ["main"]
+
+TOPIC = "/tdct/halt"
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="tdct-halt", description=__doc__.split("\n\n")[0])
+    p.add_argument("--release", action="store_true",
+                   help="publish false: re-arm (setpoints and goals are obeyed again)")
+    p.add_argument("--wait", type=float, default=3.0,
+                   help="longest wait for the subscribers to be discovered and to "
+                        "acknowledge [s] (default 3)")
+    return p
+
+
+def _subscribers(node) -> list[str]:
+    return sorted({f"{i.node_namespace.rstrip('/')}/{i.node_name}"
+                   for i in node.get_subscriptions_info_by_topic(TOPIC)})
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    import rclpy  # noqa: PLC0415 - after the arguments: --help needs no ROS
+    from rclpy.duration import Duration  # noqa: PLC0415
+    from std_msgs.msg import Bool  # noqa: PLC0415
+
+    from .halt import HALT_QOS  # noqa: PLC0415
+
+    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, signal_handler_options=rclpy.SignalHandlerOptions.NO)
+    try:
+        # hidden name (leading '_'): tdct-bringup's look for foreign nodes ignores it
+        node = rclpy.create_node("_tdct_halt", context=ctx, start_parameter_services=False)
+        pub = node.create_publisher(Bool, TOPIC, HALT_QOS)
+        pub.publish(Bool(data=not args.release))
+        # discovery: wait until the set of subscribers has been the same for 0.5 s
+        deadline = time.monotonic() + max(0.0, args.wait)
+        seen, since = _subscribers(node), time.monotonic()
+        pause = threading.Event()
+        while time.monotonic() < deadline:
+            now_seen = _subscribers(node)
+            if now_seen != seen:
+                seen, since = now_seen, time.monotonic()
+            elif seen and time.monotonic() - since >= 0.5:
+                break
+            pause.wait(0.05)
+        left = max(0.5, deadline - time.monotonic())
+        acked = pub.wait_for_all_acked(Duration(seconds=left))
+        what = "release (false)" if args.release else "HALT (true)"
+        domain = os.environ.get("ROS_DOMAIN_ID", "0")
+        if not seen:
+            print(f"tdct-halt: {what} sent on {TOPIC}, domain {domain}, but no node "
+                  "subscribes to it: nothing was halted (is ROS_DOMAIN_ID the suite's?)",
+                  file=sys.stderr)
+            return 1
+        print(f"tdct-halt: {what} sent on {TOPIC}, domain {domain}; "
+              f"{'acknowledged' if acked else 'NOT acknowledged by all'} by "
+              f"{len(seen)} node(s): {', '.join(seen)}", flush=True)
+        node.destroy_node()
+        return 0 if acked else 1
+    finally:
+        rclpy.try_shutdown(context=ctx)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
