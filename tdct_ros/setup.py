@@ -37,10 +37,13 @@ NODES = [
     "tip_controller_node",
 ]
 TOOLS = {"tdct-bringup": "bringup", "tdct-analyze": "analyze", "tdct-bag": "bag_cli",
-         "tdct-halt": "halt_cli"}
+         "tdct-halt": "halt_cli", "tdct-rig": "rig_cli"}
+# tools under a ros2-run name too (`ros2 run tdct_ros rig_check` = `tdct-rig check`)
+ALIASES = {"rig_check": "rig_cli:check_main"}
 
 CONSOLE_SCRIPTS = [f"{n}={PACKAGE}.{n}:main" for n in NODES] + [
-    f"{tool}={PACKAGE}.{module}:main" for tool, module in TOOLS.items()]
+    f"{tool}={PACKAGE}.{module}:main" for tool, module in TOOLS.items()] + [
+    f"{name}={PACKAGE}.{target}" for name, target in ALIASES.items()]
 
 # What colcon installs besides the Python package, relative to this directory (setuptools
 # wants relative paths): the ament index marker, package.xml, the launch files, the node

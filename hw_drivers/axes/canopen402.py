@@ -326,6 +326,20 @@ class Canopen402Axis(AxisBase):
     def statusword(self, *, after: float | None = None) -> int:
         return self._read(0x6041, after=after)
 
+    def identity(self) -> dict[str, int]:
+        """The CiA 301 identity object 0x1018 read from the drive by SDO (vendor ID, product
+        code, revision number, serial number) and the error code 0x603F.
+
+        Raises:
+            DriverError: not connected, no answer, or the drive refused a read.
+        """
+        names = {1: "vendor_id", 2: "product_code", 3: "revision", 4: "serial_number"}
+        with self._lock:
+            out = {name: self._guard(lambda sub=sub: self._sdo(0x1018, sub))
+                   for sub, name in names.items()}
+            out["error_code"] = self._guard(lambda: self._sdo(0x603F))
+        return out
+
     def _controlword(self, value: int) -> float:
         """Write the controlword; returns the instant before the write (for ``after=``)."""
         sent = time.monotonic()
