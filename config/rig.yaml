@@ -82,7 +82,7 @@
   ros__parameters:
     backend: fbgs_tcp
     simulate: false
-    host: 192.168.1.10         # the interrogator PC; set to the rig's address
+    host: ""                   # SET ME: the interrogator PC's address (unset: "not configured")
     port: 5001
     rotation_rpy: [0.0, 0.0, 0.0]   # rad, fiber -> tdct_base (R = Rz Ry Rx)
     translation: [0.0, 0.0, 0.0]    # m, fiber origin in tdct_base

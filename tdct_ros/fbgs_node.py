@@ -46,16 +46,20 @@ from hw_drivers.errors import (
     ProtocolError,
 )
 from hw_drivers.interfaces import StreamingShapeSensor
+from hw_drivers.preflight import fbgs_cause
 from tdct_model import DEFAULT_PARAMS_FILE, load_params
 
 from . import conversions as conv
 from .diagnostics import ERROR, OK, WARN, DiagnosticsUpdater
 from .node_support import LATCHED_QOS, Backoff, descriptor, run_node
+from .retry_notice import RetryNotice
 
 __all__ = ["FbgsNode", "main", "tangent_frames", "uniform_grid"]
 
 OUTPUT_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 STALE_RECONNECT = 3  # consecutive read timeouts before the connection is reopened
+NOT_CONFIGURED = ("not configured: parameter host is unset; set it to the interrogator PC's "
+                  "address (FBGS Shape Sensing, port 5001) in the parameter file")
 
 
 def uniform_grid(length: float, step: float) -> np.ndarray:
@@ -139,7 +143,9 @@ class FbgsNode(Node):
             "reconnect_backoff": (backoff[0], backoff[1])}
         # simulated: the driver is made when the simulated rig announces its endpoint
         self._endpoint_known = threading.Event()
-        if driver is None and not simulate:
+        # no host, no guess: the node waits and says so (a lab sets the interrogator's address)
+        self._unset = driver is None and not simulate and not self._cfg["host"]
+        if driver is None and not simulate and not self._unset:
             driver = registry.create("shape", backend, **self._cfg)
         self.driver: StreamingShapeSensor | None = driver
         if driver is not None:
@@ -152,6 +158,7 @@ class FbgsNode(Node):
         self.stopping = threading.Event()
         self.wake = threading.Event()
         self.backoff = Backoff(backoff[0], backoff[1])
+        self._notice = RetryNotice()  # one clear line when the server is missing, then rarely
         self.frames = 0
         self.connections = 0
         self._level: bytes | None = None
@@ -162,8 +169,11 @@ class FbgsNode(Node):
             callback_group=MutuallyExclusiveCallbackGroup())
         self._thread = threading.Thread(target=self._run, name="fbgs-reader", daemon=True)
         self._thread.start()
+        if self._unset:
+            self.get_logger().error(NOT_CONFIGURED)
+        where = "the simulated rig" if simulate else "nowhere (host unset)"
         self.get_logger().info(
-            f"FBGS shape sensor at {self._endpoint() if driver else 'the simulated rig'}, "
+            f"FBGS shape sensor at {self._endpoint() if driver else where}, "
             f"{len(self.grid)} points every {float(p('grid_step')):g} m")
 
     def _declare_parameters(self) -> None:
@@ -239,8 +249,11 @@ class FbgsNode(Node):
 
     def _run(self) -> None:
         while not self._endpoint_known.is_set():
-            self._status(WARN, "waiting for the simulated rig's FBGS endpoint "
-                               "(sim/fbgs_endpoint)")
+            if self._unset:
+                self._status(ERROR, NOT_CONFIGURED)
+            else:
+                self._status(WARN, "waiting for the simulated rig's FBGS endpoint "
+                                   "(sim/fbgs_endpoint)")
             self.wake.wait(0.5)
             self.wake.clear()
             if self.stopping.is_set():
@@ -293,9 +306,16 @@ class FbgsNode(Node):
             self.driver.reconnect(attempts=1)
         except DriverError as exc:
             delay = self.backoff.failed()
-            self._status(ERROR, f"disconnected: {exc} (retry in {delay:.2g} s)")
+            drv = self.driver
+            cause = (str(exc) if self.simulate else
+                     fbgs_cause(getattr(drv, "host", "?"), getattr(drv, "port", 0), exc))
+            self._status(ERROR, f"disconnected: {cause} (retry in {delay:.2g} s)")
+            if line := self._notice.failed(cause, self.backoff.maximum):
+                self.get_logger().warning(line)
             self.wake.wait(delay)
             return False
+        if line := self._notice.succeeded():
+            self.get_logger().info(line)
         self.backoff.succeeded()
         self.connections += 1
         self._status(WARN, "connected, waiting for frames")
