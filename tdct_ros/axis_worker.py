@@ -22,10 +22,12 @@ from hw_drivers.errors import (
 )
 from hw_drivers.halt import REASON, HaltLatch
 from hw_drivers.interfaces import AxisState
+from hw_drivers.preflight import axis_cause
 
 from .diagnostics import ERROR, OK, WARN, DiagnosticsUpdater
 from .halt import HALTED_MESSAGE
 from .node_support import Backoff
+from .retry_notice import RetryNotice
 
 __all__ = ["AxisWorker"]
 
@@ -70,6 +72,7 @@ class AxisWorker:
         self._stop = threading.Event()
         self._wake = threading.Event()  # a stop or a halt: do not wait out the period
         self._halt = halt
+        self._notice = RetryNotice()  # one clear line per missing device, then rarely
         self._halt_stopped = False  # the axis was told to stop for the current halt
         if halt is not None:
             halt.add_listener(lambda _halted: self._wake.set())
@@ -217,10 +220,14 @@ class AxisWorker:
             with contextlib.suppress(DriverError):
                 self.axis.close()
             delay = self._backoff.failed()
-            self._set_hw(ERROR, f"disconnected: {exc}; retry in {delay:.2g} s")
-            self.log.warning(f"connect failed: {exc}; retry in {delay:.2g} s",
-                              throttle_duration_sec=5.0)
+            config = getattr(self.axis, "config", None)
+            cause = axis_cause(config, exc) if config is not None else str(exc)
+            self._set_hw(ERROR, f"disconnected: {cause}; retry in {delay:.2g} s")
+            if line := self._notice.failed(cause, self._backoff.maximum):
+                self.log.warning(line)
             return
+        if line := self._notice.succeeded():
+            self.log.info(line)
         self._backoff.succeeded()
         self._fault = None
         self._failed = False

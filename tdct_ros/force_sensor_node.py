@@ -42,10 +42,12 @@ from hw_drivers.errors import (
     ProtocolError,
 )
 from hw_drivers.interfaces import ForceSensor, StreamingForceSensor
+from hw_drivers.preflight import force_cause
 
 from .diagnostics import ERROR, OK, WARN, DiagnosticsUpdater
 from .joint_states import joint_values
 from .node_support import Backoff, descriptor, run_node
+from .retry_notice import RetryNotice
 
 __all__ = ["BACKENDS", "ForceSensorNode", "main"]
 
@@ -69,6 +71,8 @@ class _SensorWorker:
             node, f"tdct/force_sensor/{self.name}", serial or "gdx-for",
             node.diagnostics_period, callback_group=node.diag_group)
         self.backoff = Backoff(*node.reconnect_backoff)
+        self.serial = serial
+        self.notice = RetryNotice()  # one clear line per missing sensor, then rarely
         self.requests: queue.SimpleQueue[Future] = queue.SimpleQueue()
         self.wake = threading.Event()
         self.live = False  # connected and streaming, as far as this worker knows
@@ -150,10 +154,15 @@ class _SensorWorker:
                 drv.start(self.node.period)
         except DriverError as exc:
             delay = self.backoff.failed()
-            self._status(ERROR, f"disconnected: {exc} (retry in {delay:.2g} s)")
+            cause = str(exc) if self.node.simulators else force_cause(self.serial or None, exc)
+            self._status(ERROR, f"disconnected: {cause} (retry in {delay:.2g} s)")
+            if line := self.notice.failed(cause, self.backoff.maximum):
+                self.node.get_logger().warning(f"{self.name}: {line}")
             self.wake.wait(delay)
             self.wake.clear()
             return
+        if line := self.notice.succeeded():
+            self.node.get_logger().info(f"{self.name}: {line}")
         self.backoff.succeeded()
         self.connections += 1
         self.live = True
