@@ -10,19 +10,24 @@ cannot be downloaded (no network); any other failure fails it.
 from __future__ import annotations
 
 import hashlib
+import json
 import os
 import re
 import shutil
+import signal
 import subprocess
 import sys
 import venv
 from pathlib import Path
 
 import pytest
+import yaml
+
+from tdct_model import TDCTModel, load_params
 
 from .package_files import console_scripts, data_files
 
-pytestmark = [pytest.mark.ros, pytest.mark.timeout(540)]
+pytestmark = [pytest.mark.ros, pytest.mark.timeout(600)]
 
 ROOT = Path(__file__).resolve().parents[2]
 LOCK = ROOT / "requirements" / "colcon.lock"
@@ -84,7 +89,20 @@ def _colcon_venv() -> Path:
     return home
 
 
-def test_colcon_build_with_venv_underlay(tmp_path: Path) -> None:
+@pytest.fixture(scope="module")
+def colcon_ws(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The four packages built by colcon (no --symlink-install) into a workspace of its own;
+    its layout checked. Shared by the layout test and the run-from-the-install test."""
+    tmp_path = tmp_path_factory.mktemp("colcon")
+    _build_and_check_layout(tmp_path)
+    return tmp_path / "ws"
+
+
+def test_colcon_build_with_venv_underlay(colcon_ws: Path) -> None:
+    assert (colcon_ws / "install" / "tdct_ros" / "lib" / "tdct_ros" / "model_node").is_file()
+
+
+def _build_and_check_layout(tmp_path: Path) -> None:
     underlay = Path(sys.prefix)
     if not (underlay / "share" / "ament_cmake" / "cmake").is_dir():
         pytest.fail(f"{underlay} has no ament_cmake: run scripts/bootstrap first")
@@ -158,6 +176,9 @@ def test_colcon_build_with_venv_underlay(tmp_path: Path) -> None:
             assert (install / pkg / site / pkg / module).is_file(), f"{pkg}/{module} not installed"
         assert not (install / pkg / site / pkg / "setup.py").exists()
     assert (install / "tdct_model" / site / "tdct_model" / "__init__.py").is_file()
+    # the robot parameters are package data, not a file of the source tree
+    packaged = install / "tdct_model" / site / "tdct_model" / "data" / "tdct_paper.yaml"
+    assert packaged.read_bytes() == (ROOT / "config" / "tdct_paper.yaml").read_bytes()
     # the launch file, the node parameter files it uses and the RViz config
     share = install / "tdct_ros" / "share" / "tdct_ros"
     for rel in ("launch/tdct.launch.py", "config/rig.yaml", "config/sim.yaml", "rviz/tdct.rviz"):
@@ -202,3 +223,167 @@ def _untracked() -> set[str]:
         for pattern in ("*.egg-info", "build", "install", "log", "dist"):
             found.update(str(p.relative_to(ROOT)) for p in (ROOT / pkg).glob(pattern))
     return found
+
+
+# -- running from the install ----------------------------------------------------------------
+
+INSTALLED_PACKAGES = ("tdct_ros", "tdct_model", "hw_drivers", "tdct_msgs")
+# Put first on PYTHONPATH of every process started from the install (nodes, tdct-bringup and
+# the nodes it starts): takes the source tree off sys.path (the venv's editable installs put
+# it there: path entries and setuptools' __editable__ finders), and at exit writes which
+# file every imported tdct module came from, with the process' argv.
+SITECUSTOMIZE = '''\
+import atexit, json, os, sys
+_root = os.environ["TDCT_SOURCE_TREE"]
+_tree = {_root} | {os.path.join(_root, p) for p in os.environ["TDCT_SOURCE_DIRS"].split(":")}
+sys.path[:] = [p for p in sys.path if os.path.realpath(p or os.getcwd()) not in _tree]
+def _editable(obj):
+    return "__editable__" in (getattr(obj, "__module__", "") or "")
+sys.meta_path[:] = [f for f in sys.meta_path if not _editable(f)]
+sys.path_hooks[:] = [h for h in sys.path_hooks if not _editable(h)]
+sys.path_importer_cache.clear()
+def _report():
+    mods = {n: os.path.realpath(getattr(m, "__file__", None) or "")
+            for n, m in list(sys.modules.items())
+            if n.split(".")[0] in {"tdct_ros", "tdct_model", "hw_drivers", "tdct_msgs"}}
+    path = os.path.join(os.environ["TDCT_MODULE_REPORT"], f"{os.getpid()}.json")
+    with open(path, "w") as f:
+        json.dump({"argv": sys.argv, "modules": mods, "sys_path": sys.path}, f)
+atexit.register(_report)
+'''
+
+
+def _install_env(ws: Path, base: dict[str, str], report: Path) -> dict[str, str]:
+    """What sourcing install/setup.bash over the venv gives, plus the harness above."""
+    install = ws / "install"
+    site = f"lib/python{sys.version_info.major}.{sys.version_info.minor}/site-packages"
+    harness = ws / "harness"
+    harness.mkdir(exist_ok=True)
+    (harness / "sitecustomize.py").write_text(SITECUSTOMIZE)
+    report.mkdir(parents=True, exist_ok=True)
+    env = dict(base)
+    env.pop("_ROS_WHEELS_BOOTSTRAP_COMPLETE", None)
+    env["PYTHONPATH"] = os.pathsep.join(
+        [str(harness)] + [str(install / p / site) for p in INSTALLED_PACKAGES])
+    env["AMENT_PREFIX_PATH"] = os.pathsep.join(
+        [str(install / p) for p in INSTALLED_PACKAGES] + [sys.prefix])
+    env["LD_LIBRARY_PATH"] = os.pathsep.join(
+        [str(install / "tdct_msgs" / "lib"), env.get("LD_LIBRARY_PATH", "")])
+    env["TDCT_SOURCE_TREE"] = str(ROOT)
+    env["TDCT_SOURCE_DIRS"] = ":".join([*PACKAGES, "tests", "config"])
+    env["TDCT_MODULE_REPORT"] = str(report)
+    env["PYTHONUNBUFFERED"] = "1"
+    return env
+
+
+def _reports(report: Path, install: Path) -> dict[str, dict]:
+    """Every process' report, keyed by its program name; each tdct module it imported must
+    be a file under the install."""
+    out = {}
+    for f in sorted(report.glob("*.json")):
+        data = json.loads(f.read_text())
+        prog = Path(data["argv"][0]).name
+        assert data["modules"], f"{prog} imported no tdct module?"
+        for name, path in data["modules"].items():
+            assert path.startswith(str(install) + os.sep), f"{prog}: {name} from {path}"
+        assert not any(p and os.path.realpath(p) == str(ROOT) for p in data["sys_path"])
+        out[prog] = data
+    return out
+
+
+def test_installed_suite_runs_without_the_source_tree(colcon_ws: Path, ros_env, tmp_path):
+    """From the colcon install alone (source tree off sys.path, every tdct module imported
+    from the install): tdct-bringup runs table3 (2 cases) with the installed sim.yaml, every
+    node's main topic is in its bag; the model node started with the installed rig.yaml
+    answers a SolveForward with the packaged robot parameters."""
+    install = colcon_ws / "install"
+    lib = install / "tdct_ros" / "lib" / "tdct_ros"
+    share = install / "tdct_ros" / "share" / "tdct_ros"
+    report = tmp_path / "report"
+    env = _install_env(colcon_ws, ros_env, report)
+    py = str(Path(sys.prefix) / "bin" / "python")  # (the scripts' shebang is colcon's venv)
+
+    out = tmp_path / "run"
+    run = subprocess.run(
+        [py, str(lib / "tdct-bringup"), "--experiment", "table3", "--max-cases", "2",
+         "--out", str(out), "--domain-id", env["ROS_DOMAIN_ID"]],
+        cwd=tmp_path, env=env, capture_output=True, text=True, timeout=400, check=False)
+    logs = "\n".join(f"--- {f.name}\n{f.read_text(errors='replace')[-1500:]}"
+                     for f in sorted((out / "logs").glob("*.log")))
+    assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:] + logs
+    assert "== table3" in run.stdout, run.stdout
+    reports = _reports(report, install)
+    node_exes = ["model_node", "tendon_driver_node", "insertion_driver_node",
+                 "force_sensor_node", "fbgs_node", "stiffness_scheduler_node",
+                 "tip_controller_node", "recorder_node", "sim_rig_node"]
+    assert set(node_exes) | {"tdct-bringup"} <= set(reports), sorted(reports)
+    for exe in node_exes:  # each started from lib/tdct_ros with the installed sim.yaml
+        argv = reports[exe]["argv"]
+        assert argv[0] == str(lib / exe), argv
+        assert argv[argv.index("--params-file") + 1] == str(share / "config" / "sim.yaml")
+    meta = yaml.safe_load((out / "bag" / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    counts = {t["topic_metadata"]["name"]: t["message_count"]
+              for t in meta["topics_with_message_count"]}
+    for topic in ["/tdct/tendons/joint_states", "/tdct/insertion/joint_states",
+                  *[f"/tdct/force/tendon_{i}" for i in range(1, 5)], "/tdct/shape/measured",
+                  "/tdct/shape/predicted", "/tdct/shape/error", "/tdct/experiment/case"]:
+        assert counts.get(topic, 0) > 0, f"{topic} not recorded: {counts}"
+
+    # the model node alone, with the installed rig.yaml (robot_params_file: "")
+    for f in report.glob("*.json"):
+        f.unlink()
+    model = subprocess.Popen(
+        [py, str(lib / "model_node"), "--ros-args", "--params-file",
+         str(share / "config" / "rig.yaml")],
+        cwd=tmp_path, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        resp = _solve_forward(int(env["ROS_DOMAIN_ID"]))
+    finally:
+        model.send_signal(signal.SIGINT)
+        text = model.communicate(timeout=60)[0]
+    assert model.returncode == 0, text
+    assert resp is not None, f"no SolveForward answer from the installed model node:\n{text}"
+    assert resp.success, resp.message
+    expected = TDCTModel(load_params(ROOT / "config" / "tdct_paper.yaml")).solve(
+        [3.0, 0.0, 0.0, 0.0], 0.05)
+    assert resp.tip_pose.position.y == pytest.approx(expected.tip_position[1], abs=1e-9)
+    assert resp.tip_pose.position.z == pytest.approx(expected.tip_position[2], abs=1e-9)
+    assert set(_reports(report, install)) == {"model_node"}
+
+    # the first-day tools from the install: the preflight (installed rig.yaml, simulated
+    # devices) and the halt (nothing listens on this domain now: it says so, exit 1)
+    for f in report.glob("*.json"):
+        f.unlink()
+    rig = subprocess.run([py, str(lib / "tdct-rig"), "check", "--simulate"], cwd=tmp_path,
+                         env=env, capture_output=True, text=True, timeout=120, check=False)
+    assert rig.returncode == 0, rig.stdout + rig.stderr
+    assert str(share / "config" / "rig.yaml") in rig.stdout, rig.stdout
+    assert rig.stdout.rstrip().endswith("10/10 devices OK"), rig.stdout
+    halt = subprocess.run([py, str(lib / "tdct-halt"), "--wait", "1"], cwd=tmp_path, env=env,
+                          capture_output=True, text=True, timeout=120, check=False)
+    assert halt.returncode == 1 and "nothing was halted" in halt.stderr, halt.stderr
+    assert set(_reports(report, install)) == {"tdct-rig", "tdct-halt"}
+
+
+def _solve_forward(domain_id: int):
+    """One SolveForward (3 N on tendon 1, d = 50 mm) from a node of this test; None if the
+    service does not come up within 120 s."""
+    import rclpy  # noqa: PLC0415
+    import rclpy.context  # noqa: PLC0415
+    from tdct_msgs.srv import SolveForward  # noqa: PLC0415
+
+    from .ros_helpers import Spinner, call  # noqa: PLC0415
+
+    ctx = rclpy.context.Context()
+    rclpy.init(context=ctx, domain_id=domain_id)
+    try:
+        node = rclpy.create_node("colcon_probe", context=ctx)
+        with Spinner(ctx, node):
+            cli = node.create_client(SolveForward, "/tdct/model/solve_forward")
+            if not cli.wait_for_service(timeout_sec=120.0):
+                return None
+            req = SolveForward.Request(tendon_tensions=[3.0, 0.0, 0.0, 0.0],
+                                       insertion_depth=0.05)
+            return call(cli, req, timeout=60.0)
+    finally:
+        rclpy.try_shutdown(context=ctx)
