@@ -113,7 +113,8 @@ def main() -> None:
                             first.setdefault(name, t)
                 if time.monotonic() - t0 > 10.0:
                     raise SystemExit(f"bench_halt: only {sorted(first)} stopped within 10 s; "
-                                     f"halt commands at {[(n, round(t - t0, 3)) for n, t in events]}")
+                                     f"halt commands at "
+                                     f"{[(n, round(t - t0, 3)) for n, t in events]}")
                 time.sleep(0.001)
             lat = [first[k] - t0 for k in sorted(first)]
             with lock:

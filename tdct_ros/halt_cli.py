@@ -1,9 +1,10 @@
 """tdct-halt: stop every actuator of the suite now (``--release``: re-arm).
 
 Publishes ``/tdct/halt`` (std_msgs/Bool, latched: reliable + transient local) on this shell's
-ROS_DOMAIN_ID, waits until the subscribers it can discover have acknowledged it, names them,
-and exits: 0 when at least one node got it, 1 when none did (nothing is listening on this
-domain: the halt reached nobody). The nodes latch the state themselves, so it holds after
+ROS_DOMAIN_ID, waits (up to ``--wait``) until both drivers that move axes are among its
+subscribers and the set has settled, until they have acknowledged it, names them, and exits:
+0 when both drivers got it, 1 otherwise (saying which was not seen: nothing listening on this
+domain, or a driver not running). The nodes latch the state themselves, so it holds after
 this program exits; a node started later starts un-halted.
 
 Same as: ``ros2 topic pub --once -w 1 --qos-reliability reliable --qos-durability
@@ -21,15 +22,17 @@ import time
 __all__ = ["main"]
 
 TOPIC = "/tdct/halt"
+# the nodes that stop axes: the halt is not done until they have it
+DRIVERS = ("/tdct/tendon_driver", "/tdct/insertion_driver")
 
 
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="tdct-halt", description=__doc__.split("\n\n")[0])
     p.add_argument("--release", action="store_true",
                    help="publish false: re-arm (setpoints and goals are obeyed again)")
-    p.add_argument("--wait", type=float, default=3.0,
-                   help="longest wait for the subscribers to be discovered and to "
-                        "acknowledge [s] (default 3)")
+    p.add_argument("--wait", type=float, default=10.0,
+                   help="longest wait for the drivers to be discovered and to "
+                        "acknowledge [s] (default 10; discovery under load takes seconds)")
     return p
 
 
@@ -54,7 +57,7 @@ def main(argv: list[str] | None = None) -> int:
         node = rclpy.create_node("_tdct_halt", context=ctx, start_parameter_services=False)
         pub = node.create_publisher(Bool, TOPIC, HALT_QOS)
         pub.publish(Bool(data=not args.release))
-        # discovery: wait until the set of subscribers has been the same for 0.5 s
+        # discovery: until both drivers are seen and the set has been the same for 0.5 s
         deadline = time.monotonic() + max(0.0, args.wait)
         seen, since = _subscribers(node), time.monotonic()
         pause = threading.Event()
@@ -62,7 +65,7 @@ def main(argv: list[str] | None = None) -> int:
             now_seen = _subscribers(node)
             if now_seen != seen:
                 seen, since = now_seen, time.monotonic()
-            elif seen and time.monotonic() - since >= 0.5:
+            elif set(DRIVERS) <= set(seen) and time.monotonic() - since >= 0.5:
                 break
             pause.wait(0.05)
         left = max(0.5, deadline - time.monotonic())
@@ -77,8 +80,12 @@ def main(argv: list[str] | None = None) -> int:
         print(f"tdct-halt: {what} sent on {TOPIC}, domain {domain}; "
               f"{'acknowledged' if acked else 'NOT acknowledged by all'} by "
               f"{len(seen)} node(s): {', '.join(seen)}", flush=True)
+        missing = [d for d in DRIVERS if d not in seen]
+        if missing:
+            print(f"tdct-halt: {', '.join(missing)} not seen within {args.wait:g} s: it did not "
+                  "get this (is it running, on this domain?)", file=sys.stderr)
         node.destroy_node()
-        return 0 if acked else 1
+        return 0 if acked and not missing else 1
     finally:
         rclpy.try_shutdown(context=ctx)
 

@@ -321,7 +321,8 @@ def test_installed_suite_runs_without_the_source_tree(colcon_ws: Path, ros_env, 
         argv = reports[exe]["argv"]
         assert argv[0] == str(lib / exe), argv
         assert argv[argv.index("--params-file") + 1] == str(share / "config" / "sim.yaml")
-    meta = yaml.safe_load((out / "bag" / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    meta = yaml.safe_load((out / "bag" / "metadata.yaml").read_text())
+    meta = meta["rosbag2_bagfile_information"]
     counts = {t["topic_metadata"]["name"]: t["message_count"]
               for t in meta["topics_with_message_count"]}
     for topic in ["/tdct/tendons/joint_states", "/tdct/insertion/joint_states",

@@ -110,8 +110,8 @@ class Probe(Node):
 
 
 def halt_cli(env: dict[str, str], *args: str) -> subprocess.CompletedProcess:
-    proc = subprocess.run([str(HALT_EXE), *args, "--wait", "10"], env=env, capture_output=True,
-                          text=True, timeout=60, check=False)
+    proc = subprocess.run([str(HALT_EXE), *args, "--wait", "60"], env=env, capture_output=True,
+                          text=True, timeout=120, check=False)
     assert proc.returncode == 0, proc.stdout + proc.stderr
     return proc
 
