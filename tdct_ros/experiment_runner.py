@@ -92,7 +92,7 @@ class ExperimentRunner(Node):
         self.declare_parameter("retry_wait", 3.0, descriptor(
             "Wait this long before re-running a failed case [s] (the drivers reconnect)",
             fmin=0.0, fmax=60.0))
-        self.declare_parameter("ready_timeout", 60.0, descriptor(
+        self.declare_parameter("ready_timeout", 300.0, descriptor(
             "Wait this long for the rig to report states before the first case [s]",
             fmin=0.1, fmax=3600.0))
         self.declare_parameter("wait_for_recorder", True, descriptor(
@@ -537,10 +537,14 @@ class ExperimentRunner(Node):
 
     def _wait_ready(self, timeout: float) -> bool:
         """The rig is ready when every tendon reports a tension and the insertion axis a
-        position (drivers connected, sensors streaming)."""
+        position (drivers connected, sensors streaming) and, with a recorder (a suite), the
+        shape sensor streams and the model predicts: a model or a simulated rig still
+        compiling its kernels (a fresh install: a minute and more under load) is no rig to
+        run a case on, and a force sensor before its simulated rig reads 0 N."""
         def ready() -> bool:
-            if self._wait_recorder and self._pub_case.get_subscription_count() == 0:
-                return False  # nobody records the case boundaries yet
+            if self._wait_recorder and (self._pub_case.get_subscription_count() == 0
+                                        or not self._shapes or self._predicted_ns == 0):
+                return False  # nobody records the case boundaries, or no shape, no model
             return (self._tensions is not None and self._tensions.size > 0
                     and bool(np.all(np.isfinite(self._tensions)))
                     and math.isfinite(self._depth))
@@ -549,7 +553,8 @@ class ExperimentRunner(Node):
     # -------------------------------------------------------------- sequence
     def _run(self) -> None:
         try:
-            self._diag.update(WARN, "waiting for the rig (tension and insertion states)")
+            self._diag.update(WARN, "waiting for the rig (tension and insertion states, shapes, "
+                              "predictions)")
             if not self._wait_ready(float(self.get_parameter("ready_timeout").value)):
                 if self.stopping:
                     return

@@ -184,10 +184,16 @@ def test_server_that_never_answers_gives_a_timeout(ros_context, caller):
     silent.destroy_node()
 
 
-def test_no_server_at_all(caller):
-    move, _ = caller
-    out = move.call(MoveAxis.Goal(position=0.01), accept_timeout=0.3, result_timeout=1.0)
-    assert out == (False, None, f"{ACTION} action server not available")
+def test_no_server_at_all(ros_context):
+    """(An action name no test serves: another test's server, just destroyed, can still be
+    in the graph cache for a moment and answer wait_for_server.)"""
+    node = Node("caller_nobody", context=ros_context)
+    name = "probe/nobody_serves_this"
+    with Spinner(ros_context, node):
+        out = ActionCaller(node, MoveAxis, name).call(MoveAxis.Goal(position=0.01),
+                                                       accept_timeout=0.3, result_timeout=1.0)
+    node.destroy_node()
+    assert out == (False, None, f"{name} action server not available")
 
 
 def test_result_timeout_cancels_the_goal(ros_context, caller):
