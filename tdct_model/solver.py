@@ -161,12 +161,13 @@ class _VerdictRef:
         reach = VERDICT_REACH
         if abs(d - self.depth) > reach["depth"] * length:
             return False
-        dev = np.abs(np.concatenate([tau - self.tensions, f - self.tip_force,
-                                     mt - self.tip_moment]))
-        nt = tau.shape[0]
-        return bool(dev[:nt].max(initial=0.0) <= reach["tension"]
-                    and dev[nt:nt + 3].max() <= reach["force"]
-                    and dev[nt + 3:].max() <= reach["moment"] * length)
+
+        def near(a: Array, b: Array, limit: float) -> bool:  # (floats: tiny vectors)
+            return all(abs(x - y) <= limit for x, y in zip(a.tolist(), b.tolist(),
+                                                            strict=True))
+        return (near(tau, self.tensions, reach["tension"])
+                and near(f, self.tip_force, reach["force"])
+                and near(mt, self.tip_moment, reach["moment"] * length))
 
 
 # a stable verdict is carried (no new conjugate-point check) only from a check with this
@@ -206,11 +207,12 @@ def _vec(name: str, value: ArrayLike | None, size: int | None, default: float = 
     if size is not None and arr.size != size:
         msg = f"{name} must have {size} entries, got {arr.size} ({np.asarray(value).tolist()!r})"
         raise ValueError(msg)
-    bad = ~np.isfinite(arr)
-    if bad.any():
-        i = int(np.argmax(bad))
-        msg = f"{name}[{i}] must be finite, got {float(arr[i])!r}"
-        raise ValueError(msg)
+    if not math.isfinite(sum(arr.tolist())):  # (one pass; the slow check only when it fails)
+        bad = ~np.isfinite(arr)
+        if bad.any():
+            i = int(np.argmax(bad))
+            msg = f"{name}[{i}] must be finite, got {float(arr[i])!r}"
+            raise ValueError(msg)
     return arr
 
 
