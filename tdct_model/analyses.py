@@ -507,7 +507,8 @@ class OptimalDepth:
 def optimal_depth(model: TDCTModel, tension: float | ArrayLike, tip_mass: float,
                   tendon: int = 1, *, grid_step: float = 0.010,
                   xatol: float = 1e-6) -> OptimalDepth:
-    """Depth in [0, L] maximising y_tip with a tip mass hung at the tip.
+    """Depth in [0, max depth] (L unless the robot says less) maximising y_tip with a tip
+    mass hung at the tip.
 
     A coarse grid (``grid_step``, plus d = L) brackets the best grid point; a bounded
     ``minimize_scalar`` refines inside its neighbouring grid cells. The answer is never worse
@@ -519,8 +520,8 @@ def optimal_depth(model: TDCTModel, tension: float | ArrayLike, tip_mass: float,
     if not (math.isfinite(grid_step) and grid_step > 0):
         msg = f"grid_step must be > 0, got {grid_step!r}"
         raise ValueError(msg)
-    L = model.length
-    n = max(2, math.ceil(L / grid_step - 1e-9) + 1)
+    L = model.max_depth
+    n = max(2, math.ceil(L / grid_step - 1e-9) + 1) if L > 0 else 1
     depths = np.minimum(np.arange(n) * grid_step, L)
     depths[-1] = L
     tau = tendon_tensions(model, tension, tendon)
@@ -539,6 +540,8 @@ def optimal_depth(model: TDCTModel, tension: float | ArrayLike, tip_mass: float,
 
     k = int(np.argmax(grid.y_tip))
     best_d, best_y = float(depths[k]), float(grid.y_tip[k])
+    if n == 1:  # no sliding backbone (max_depth 0): d = 0 is the only depth
+        return OptimalDepth(tau, float(tip_mass), best_d, best_y, grid.y_tip0, grid, n)
     lo, hi = float(depths[max(k - 1, 0)]), float(depths[min(k + 1, n - 1)])
     opt = minimize_scalar(neg_y, bounds=(lo, hi), method="bounded",
                           options={"xatol": xatol})

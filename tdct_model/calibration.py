@@ -58,7 +58,13 @@ FITTABLE = (
     "backbone_linear_density",
     "body_diameter",
     "length",
+    "body_bending_stiffness",
+    "body_torsional_stiffness",
+    "body_axial_stiffness",
+    "body_shear_stiffness",
 )
+# fields that shape the body's section only when it is derived from the diameters and moduli
+_DERIVED_SECTION = ("body_youngs_modulus", "body_diameter")
 _LOG_BOUND = math.log(20.0)
 
 
@@ -391,9 +397,25 @@ def _check_fit(fit: Sequence[str] | str) -> tuple[str, ...]:
 
 def _upper(name: str, params: RobotParams) -> float:
     """Largest valid value of a field (validity of RobotParams), or inf."""
-    if name == "tendon_offset":
+    if name == "tendon_offset" and not params.section_given:
         return 0.999 * params.body_diameter / 2
     return math.inf
+
+
+def _check_fit_applies(params: RobotParams, fit: tuple[str, ...]) -> None:
+    """Refuse a field that cannot move the model (a fit along it would be singular)."""
+    for name in fit:
+        if params.section_given and name in _DERIVED_SECTION:
+            msg = (f"cannot fit {name}: this robot's section is given by its stiffnesses "
+                   f"(fit body_bending_stiffness etc. instead)")
+            raise ValueError(msg)
+        if getattr(params, name) is None:
+            msg = (f"cannot fit {name}: the robot does not give it (its section comes from "
+                   f"the diameters and moduli)")
+            raise ValueError(msg)
+        if name == "tendon_offset" and params.tendon_offsets is not None:
+            msg = "cannot fit tendon_offset: the robot gives one offset per tendon (tendon_offsets)"
+            raise ValueError(msg)
 
 
 class _Problem:
@@ -466,6 +488,7 @@ def calibrate(params: RobotParams, cases: Sequence[ShapeCase],
     from scipy.optimize import least_squares
 
     fit = _check_fit(fit)
+    _check_fit_applies(params, fit)
     _check_cases(cases, params)
     prob = _Problem(params, cases, fit)
     ub = np.array([min(_LOG_BOUND, math.log(_upper(n, params) / v) if math.isfinite(

@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 import yaml
 
-__all__ = ["DEFAULT_PARAMS_FILE", "RobotParams", "load_params", "parse_override"]
+__all__ = ["DEFAULT_PARAMS_FILE", "SECTION_KEYS", "RobotParams", "load_params", "parse_override"]
 
 DEFAULT_PARAMS_FILE = Path(__file__).resolve().parent.parent / "config" / "tdct_paper.yaml"
 
@@ -63,6 +63,10 @@ def _vector(name: str, value: Any, size: int | None = None) -> tuple[float, ...]
 
 
 TRANSITION_MODELS = ("paper", "tendon_kink")
+SECTION_KEYS = ("body_bending_stiffness", "body_torsional_stiffness", "body_axial_stiffness",
+                "body_shear_stiffness")
+_OPTIONAL = (*SECTION_KEYS, "tendon_offsets", "max_depth")
+_NONE = ("", "none", "null", "~")
 
 
 @dataclass(frozen=True)
@@ -71,6 +75,14 @@ class RobotParams:
 
     Lengths in m, moduli in Pa, densities in kg/m, angles in rad, gravity in m/s^2 (world
     frame ``tdct_base``: z along the unloaded backbone, tendon 1 at +y).
+
+    Another tendon-driven robot is described by its mechanics: the four ``body_*_stiffness``
+    fields (EI, GJ in N m^2; EA, GA in N), given together, replace the section of the body
+    derived from ``body_diameter``, ``channel_diameter`` and the body's moduli; its tendons
+    may then sit anywhere (spacer disks: ``tendon_offset`` beyond the body, or one offset
+    per tendon in ``tendon_offsets``). ``max_depth`` bounds the insertion depth (default
+    ``length``; 0 for a robot without a sliding backbone, whose backbone fields then play
+    no part).
 
     ``transition_model``: how the tendons cross the end of the Nitinol at d < L: ``paper``
     (Eq. (31), the default: reproduces the paper's figures) or ``tendon_kink`` (keeps the
@@ -99,6 +111,12 @@ class RobotParams:
     steps: int = 50
     max_tension: float = 10.0
     transition_model: str = "paper"
+    body_bending_stiffness: float | None = None
+    body_torsional_stiffness: float | None = None
+    body_axial_stiffness: float | None = None
+    body_shear_stiffness: float | None = None
+    tendon_offsets: tuple[float, ...] | None = None
+    max_depth: float | None = None
     extra: dict[str, Any] = field(default_factory=dict, compare=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -141,15 +159,92 @@ class RobotParams:
             msg = (f"channel_diameter ({self.channel_diameter!r}) must be smaller than "
                    f"body_diameter ({self.body_diameter!r})")
             raise ValueError(msg)
-        if self.tendon_offset >= self.body_diameter / 2:
-            msg = (f"tendon_offset ({self.tendon_offset!r}) must lie inside the body "
-                   f"(< body_diameter/2 = {self.body_diameter / 2!r})")
+        given = [n for n in SECTION_KEYS if getattr(self, n) is not None]
+        if given and len(given) != len(SECTION_KEYS):
+            missing = [n for n in SECTION_KEYS if n not in given]
+            msg = (f"the body's section stiffnesses go together: {', '.join(given)} given "
+                   f"without {', '.join(missing)}")
             raise ValueError(msg)
+        for name in given:
+            set_(self, name, _positive(name, getattr(self, name)))
+        if self.tendon_offsets is not None:
+            offs = _vector("tendon_offsets", self.tendon_offsets, self.n_tendons)
+            for i, r in enumerate(offs):
+                _nonnegative(f"tendon_offsets[{i}]", r)
+            set_(self, "tendon_offsets", offs)
+        if not given:
+            # the section is the TDCT's silicone annulus: its tendon channels lie in it
+            for i, r in enumerate(self.offsets):
+                if r >= self.body_diameter / 2:
+                    name = "tendon_offset" if self.tendon_offsets is None else f"tendon_offsets[{i}]"
+                    msg = (f"{name} ({r!r}) must lie inside the body (< body_diameter/2 = "
+                           f"{self.body_diameter / 2!r}); a robot with tendons outside its "
+                           f"body gives its section as {', '.join(SECTION_KEYS)}")
+                    raise ValueError(msg)
+        if self.max_depth is not None:
+            dmax = _nonnegative("max_depth", self.max_depth)
+            if dmax > self.length:
+                msg = f"max_depth ({dmax!r}) must be <= length ({self.length!r})"
+                raise ValueError(msg)
+            set_(self, "max_depth", dmax)
 
     # -- derived section properties (Eqs. 29-30) -------------------------------------------
     @property
     def n_tendons(self) -> int:
         return len(self.tendon_angles)
+
+    @property
+    def section_given(self) -> bool:
+        """True when the body's section is given by its stiffnesses (another robot)."""
+        return self.body_bending_stiffness is not None
+
+    @property
+    def depth_limit(self) -> float:
+        """Deepest insertion d, m: ``max_depth``, or L when it is not set."""
+        return self.length if self.max_depth is None else self.max_depth
+
+    @property
+    def offsets(self) -> tuple[float, ...]:
+        """Distance of each tendon from the backbone, m (``tendon_offsets`` or the common
+        ``tendon_offset``)."""
+        if self.tendon_offsets is not None:
+            return self.tendon_offsets
+        return (self.tendon_offset,) * self.n_tendons
+
+    # Body section stiffnesses (segment 1; the body's share in segment 2). Derived ones are
+    # written as the products the model has always used, so the TDCT's results stay bitwise.
+    @property
+    def bending_stiffness(self) -> float:
+        """E1 I1 of the body, N m^2."""
+        if self.body_bending_stiffness is not None:
+            return self.body_bending_stiffness
+        return self.body_youngs_modulus * self.body_inertia
+
+    @property
+    def torsional_stiffness(self) -> float:
+        """G1 J1 of the body (J1 = 2 I1 for the annulus), N m^2."""
+        if self.body_torsional_stiffness is not None:
+            return self.body_torsional_stiffness
+        return self.body_shear_modulus * 2.0 * self.body_inertia
+
+    @property
+    def axial_stiffness(self) -> float:
+        """E1 A1 of the body, N."""
+        if self.body_axial_stiffness is not None:
+            return self.body_axial_stiffness
+        return self.body_youngs_modulus * self.body_area
+
+    @property
+    def shear_stiffness(self) -> float:
+        """G1 A1 of the body, N."""
+        if self.body_shear_stiffness is not None:
+            return self.body_shear_stiffness
+        return self.body_shear_modulus * self.body_area
+
+    @property
+    def backbone_bending_stiffness(self) -> float:
+        """E2 I2 of the Nitinol tube, N m^2."""
+        return self.backbone_youngs_modulus * self.backbone_inertia
 
     @property
     def body_area(self) -> float:
@@ -181,9 +276,8 @@ class RobotParams:
     def tendon_positions(self) -> np.ndarray:
         """r_i in the body frame, one row per tendon (m)."""
         a = np.asarray(self.tendon_angles)
-        return np.column_stack([self.tendon_offset * np.cos(a),
-                                self.tendon_offset * np.sin(a),
-                                np.zeros_like(a)])
+        r = self.tendon_offset if self.tendon_offsets is None else np.asarray(self.tendon_offsets)
+        return np.column_stack([r * np.cos(a), r * np.sin(a), np.zeros_like(a)])
 
     def replace(self, **changes: Any) -> RobotParams:
         """A copy with some fields changed (validated again)."""
@@ -199,6 +293,8 @@ class RobotParams:
         out = {f.name: getattr(self, f.name) for f in dataclasses.fields(self) if f.name != "extra"}
         out["tendon_angles"] = list(self.tendon_angles)
         out["gravity"] = list(self.gravity)
+        if self.tendon_offsets is not None:
+            out["tendon_offsets"] = list(self.tendon_offsets)
         return out
 
 
@@ -209,7 +305,10 @@ def _coerce(key: str, value: Any) -> Any:
     if key not in _FIELDS:
         msg = f"unknown parameter {key!r}; known: {', '.join(sorted(_FIELDS))}"
         raise ValueError(msg)
-    if key in ("tendon_angles", "gravity"):
+    if key in _OPTIONAL and (value is None or (isinstance(value, str)
+                                               and value.strip().lower() in _NONE)):
+        return None
+    if key in ("tendon_angles", "gravity", "tendon_offsets"):
         return _vector(key, value)
     if key == "transition_model":
         return str(value).strip()

@@ -42,7 +42,7 @@ def payload_depth(model: TDCTModel, tensions: ArrayLike, tip_mass: float, *,
                   d_min: float = 0.0, d_max: float | None = None,
                   target_compliance: float | None = None) -> DepthPlan:
     """The depth for ``tip_mass`` at ``tensions`` (never raises for bad input: ``ok`` false)."""
-    L = model.length
+    L = model.max_depth
     d_max = L if d_max is None else float(d_max)
     if not (0.0 <= d_min <= d_max <= L):
         return DepthPlan(math.nan, False, f"need 0 <= d_min <= d_max <= L, got {d_min}, "

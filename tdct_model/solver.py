@@ -162,12 +162,12 @@ class TDCTModel:
         self.params = params
         p = params
         self._c = np.array([
-            p.body_youngs_modulus * p.body_inertia + p.backbone_youngs_modulus * p.backbone_inertia,
-            p.body_shear_modulus * 2.0 * p.body_inertia,
-            p.body_youngs_modulus * p.body_area,
+            p.bending_stiffness + p.backbone_bending_stiffness,
+            p.torsional_stiffness,
+            p.axial_stiffness,
             p.body_linear_density + p.backbone_linear_density,
-            p.body_shear_modulus * p.body_area,
-            p.body_youngs_modulus * p.body_inertia,
+            p.shear_stiffness,
+            p.bending_stiffness,
             p.body_linear_density,
         ])
         self._g = np.asarray(p.gravity, dtype=float)
@@ -175,6 +175,7 @@ class TDCTModel:
         self._kink = 1 if p.transition_model == "tendon_kink" else 0
         self.n_tendons = p.n_tendons
         self.length = p.length
+        self.max_depth = p.depth_limit
         self._seed_w = np.eye(6)
         self._seed_t = np.zeros((p.n_tendons, 6))
 
@@ -201,8 +202,9 @@ class TDCTModel:
         if not math.isfinite(d):
             msg = f"depth must be finite, got {depth!r}"
             raise ValueError(msg)
-        if not 0.0 <= d <= self.length:
-            msg = f"depth must be in [0, L] = [0, {self.length!r}] m, got {d!r}"
+        if not 0.0 <= d <= self.max_depth:
+            where = "L" if self.max_depth == self.length else "max_depth"
+            msg = f"depth must be in [0, {where}] = [0, {self.max_depth!r}] m, got {d!r}"
             raise ValueError(msg)
         f = _vec("tip_force", tip_force, 3)
         mt = _vec("tip_moment", tip_moment, 3)

@@ -41,7 +41,7 @@ def depth_for_compliance(model: TDCTModel, tensions: ArrayLike, target_major: fl
     Raises:
         ValueError: bad target or bounds (and bad forward inputs).
     """
-    L = model.length
+    L = model.max_depth
     d_max = L if d_max is None else float(d_max)
     if not np.isfinite(target_major) or target_major <= 0:
         msg = f"target_major must be a positive compliance in m/N, got {target_major!r}"

@@ -80,8 +80,9 @@ def run_inverse(args: argparse.Namespace, out: Any = None) -> int:
         mt = optional_vector(args.tip_moment, "--tip-moment", 3)
         tol = optional_number(args.tol, "--tol")
         params = load_model_params(args)
-        if depth is not None and not 0.0 <= depth <= params.length:
-            raise ValueError(f"--depth must be in [0, L] = [0, {params.length!r}] m, got {depth!r}")
+        if depth is not None and not 0.0 <= depth <= params.depth_limit:
+            raise ValueError(f"--depth must be in [0, max depth] = [0, {params.depth_limit!r}] m, "
+                             f"got {depth!r}")
         inv = InverseSolver(params, max_tension=tmax,
                             depth_range=tuple(drange) if drange else None,  # type: ignore[arg-type]
                             preload=not args.no_preload, tol=tol if tol is not None else 1e-9)

@@ -169,10 +169,10 @@ def tip_wrench(args: argparse.Namespace) -> tuple[np.ndarray, np.ndarray]:
 
 
 def check_depths(model, depths: Sequence[float], what: str) -> None:
-    L = model.length
+    L = model.max_depth
     for d in depths:
         if not 0.0 <= d <= L:
-            msg = f"{what}: depth must be in [0, L] = [0, {L!r}] m, got {d!r}"
+            msg = f"{what}: depth must be in [0, max depth] = [0, {L!r}] m, got {d!r}"
             raise InputError(msg)
 
 

@@ -134,10 +134,11 @@ class InverseBase:
         self.max_tension = tm
         self.map = TendonMap(p, tm)
         self.preload = bool(preload) and self.map.preload_ok
-        lo, hi = (0.0, self.L) if depth_range is None else (float(depth_range[0]),
-                                                            float(depth_range[1]))
-        if not (math.isfinite(lo) and math.isfinite(hi) and 0.0 <= lo <= hi <= self.L):
-            msg = (f"depth_range must satisfy 0 <= d_min <= d_max <= L = {self.L!r} m, got "
+        dmax = self.model.max_depth
+        lo, hi = (0.0, dmax) if depth_range is None else (float(depth_range[0]),
+                                                          float(depth_range[1]))
+        if not (math.isfinite(lo) and math.isfinite(hi) and 0.0 <= lo <= hi <= dmax):
+            msg = (f"depth_range must satisfy 0 <= d_min <= d_max <= max depth = {dmax!r} m, got "
                    f"{depth_range!r}")
             raise ValueError(msg)
         self.depth_range = (lo, hi)
@@ -291,7 +292,7 @@ class InverseBase:
 
     def seed_table(self) -> tuple[Array, Array, Array]:
         """Seed table for cold starts: (X rows, tip positions, tip directions) on a coarse
-        grid of bending (9 x 9, no preload) and depth (5, over [0, L]), no tip wrench.
+        grid of bending (9 x 9, no preload) and depth (5, over [0, max depth]), no tip wrench.
         Built once per robot and tau_max (~400 warm-started forward solves) and cached."""
         key = (self.model.params, self.max_tension)
         tab = _TABLES.get(key)
@@ -299,7 +300,8 @@ class InverseBase:
             return tab
         bs = np.linspace(-1.0, 1.0, 9)
         xs, ps, ts = [], [], []
-        for dd in np.linspace(0.0, 1.0, 5):
+        # depth fractions of L over the robot's insertion (a single 0 without a backbone)
+        for dd in np.unique(np.linspace(0.0, self.model.max_depth / self.L, 5)):
             prev = None
             for i, bx in enumerate(bs):
                 for by in (bs if i % 2 == 0 else bs[::-1]):  # serpentine: warm starts

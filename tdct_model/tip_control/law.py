@@ -49,10 +49,11 @@ class TipControlLaw:
             raise ValueError(msg)
         self.model = model
         self.L = model.length
-        hi = min(limits.max_depth, self.L)
+        hi = min(limits.max_depth, model.max_depth)
         self.limits = replace(limits, max_depth=hi)
         if limits.min_depth > hi:
-            msg = f"min_depth {limits.min_depth!r} m is beyond the robot (L = {self.L!r} m)"
+            msg = (f"min_depth {limits.min_depth!r} m is beyond the robot's insertion "
+                   f"(max depth {model.max_depth!r} m)")
             raise ValueError(msg)
         self.feedback = feedback
         self.gain = float(gain)
