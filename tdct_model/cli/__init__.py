@@ -23,6 +23,7 @@ import sys
 from collections.abc import Sequence
 
 from .analyses import cmd_capacity, cmd_optimal_depth, cmd_sweep, cmd_table3
+from .studies import add_study_options
 from .forward import cmd_compliance, cmd_solve
 from .parsing import EXIT_BAD_INPUT, EXIT_OK, PROG, Parser, one_line, parse_numbers, parse_vector
 
@@ -84,6 +85,7 @@ def build_parser() -> argparse.ArgumentParser:
     fmt.add_argument("--json", action="store_true", help="print JSON")
     w.add_argument("--plot", metavar="FILE.png", default=None,
                    help="tip z, y, theta vs depth per tension (Fig 9)")
+    add_study_options(w)
     w.set_defaults(func=cmd_sweep)
 
     t3 = sub.add_parser("table3", parents=[common],
@@ -103,6 +105,7 @@ def build_parser() -> argparse.ArgumentParser:
     k.add_argument("--target-y", default="0", metavar="Y", help="target tip height y, m")
     k.add_argument("--json", action="store_true", help="print JSON")
     k.add_argument("--plot", metavar="FILE.png", default=None, help="mass vs depth")
+    add_study_options(k)
     k.set_defaults(func=cmd_capacity)
 
     o = sub.add_parser("optimal-depth", parents=[common],
@@ -116,6 +119,7 @@ def build_parser() -> argparse.ArgumentParser:
     o.add_argument("--json", action="store_true", help="print JSON")
     o.add_argument("--plot", metavar="FILE.png", default=None,
                    help="y_tip vs depth with the optimum marked")
+    add_study_options(o)
     o.set_defaults(func=cmd_optimal_depth)
 
     from .calibrate import add_calibrate_parser  # noqa: PLC0415 - keeps CLI start-up lean

@@ -25,6 +25,7 @@ from .parsing import (
     parse_numbers,
     progress,
 )
+from .studies import run_cli_study, wants_study
 
 __all__ = ["cmd_capacity", "cmd_optimal_depth", "cmd_sweep", "cmd_table3"]
 
@@ -75,6 +76,12 @@ def cmd_sweep(args: argparse.Namespace, out: io.TextIOBase) -> int:
             msg = f"--tip-masses: mass must be >= 0 kg, got {m!r}"
             raise InputError(msg)
     check_plot_path(args.plot)
+    if wants_study(args):
+        for t in tensions:
+            on_tendon(model, t, args.tendon)
+        spec = {"tensions": tensions, "depths": depths, "tip_masses": masses,
+                "tendon": args.tendon}
+        return run_cli_study(args, out, "sweep", spec, model.params)
     sweep = Sweep(model, tensions, depths, masses, tendon=args.tendon, progress=progress(args))
     rows = sweep.rows()
     _rows_output(rows, model.n_tendons, args, out,
@@ -119,6 +126,10 @@ def cmd_capacity(args: argparse.Namespace, out: io.TextIOBase) -> int:
     for t in tensions:
         on_tendon(model, t, args.tendon)
     check_plot_path(args.plot)
+    if wants_study(args):
+        spec = {"tensions": tensions, "depths": depths, "tendon": args.tendon,
+                "target_y": target}
+        return run_cli_study(args, out, "capacity", spec, model.params)
     from tqdm import tqdm
 
     items: list[dict] = []
@@ -169,6 +180,10 @@ def cmd_optimal_depth(args: argparse.Namespace, out: io.TextIOBase) -> int:
         msg = f"--grid-step must be in (0, L], got {step!r}"
         raise InputError(msg)
     check_plot_path(args.plot)
+    if wants_study(args):
+        spec = {"tension": tension, "tip_masses": masses, "tendon": args.tendon,
+                "grid_step": step}
+        return run_cli_study(args, out, "optimal-depth", spec, model.params)
     results: list[dict] = []
     curves = []
     failed = False
