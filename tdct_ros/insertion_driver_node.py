@@ -149,10 +149,11 @@ class InsertionDriverNode(Node):
             values[name] = self.declare_parameter(name, default, desc).value
 
         declare("robot_params_file", "", descriptor(
-            "Robot parameter YAML for L ('' = packaged tdct_model parameters)", **ro))
+            "Robot parameter YAML for the deepest insertion (max_depth, else L; '' = "
+            "packaged tdct_model parameters)", **ro))
         path = values["robot_params_file"]
         try:
-            self.length = float((load_params(path) if path else load_params()).length)
+            self.depth_limit = float((load_params(path) if path else load_params()).depth_limit)
         except (OSError, KeyError, TypeError) as exc:
             msg = f"robot_params_file {path!r}: {exc}"
             raise ValueError(msg) from exc
@@ -170,7 +171,7 @@ class InsertionDriverNode(Node):
             "Device counts run opposite to the insertion direction", **ro))
         declare("min_position", 0.0, descriptor(
             "Soft limit [m], clamped to >= 0", fmin=-1.0, fmax=1.0, **ro))
-        declare("max_position", self.length, descriptor(
+        declare("max_position", self.depth_limit, descriptor(
             "Soft limit [m], clamped to <= L (default L)", fmin=-1.0, fmax=10.0, **ro))
         declare("max_velocity", 0.005, descriptor(
             "Axis profile velocity [m/s]", fmin=1e-6, fmax=1.0, **ro))
@@ -210,13 +211,13 @@ class InsertionDriverNode(Node):
 
     def _limits(self, p: dict[str, Any]) -> tuple[float, float]:
         lo = max(0.0, float(p["min_position"]))
-        hi = min(self.length, float(p["max_position"]))
+        hi = min(self.depth_limit, float(p["max_position"]))
         if (lo, hi) != (p["min_position"], p["max_position"]):
             self.get_logger().warning(
                 f"soft limits [{p['min_position']}, {p['max_position']}] m clamped to "
-                f"[{lo}, {hi}] m (0 <= d <= L = {self.length} m)")
+                f"[{lo}, {hi}] m (0 <= d <= max depth = {self.depth_limit} m)")
         if not lo < hi:
-            msg = f"soft limits empty after clamping to [0, L = {self.length}]: [{lo}, {hi}]"
+            msg = f"soft limits empty after clamping to [0, max depth = {self.depth_limit}]: [{lo}, {hi}]"
             raise ValueError(msg)
         if p["reconnect_delay"] > p["reconnect_max_delay"]:
             msg = "reconnect_delay must be <= reconnect_max_delay"
@@ -249,7 +250,7 @@ class InsertionDriverNode(Node):
             raise LimitError(msg)
         if not self.min_position <= position <= self.max_position:
             msg = (f"target {position:.6g} m outside soft limits [{self.min_position:.6g}, "
-                   f"{self.max_position:.6g}] m (0 <= d <= L = {self.length:.6g} m)")
+                   f"{self.max_position:.6g}] m (0 <= d <= max depth = {self.depth_limit:.6g} m)")
             raise LimitError(msg)
 
     def _submit(self, target: float, speed: float, source: str) -> _Move:

@@ -187,7 +187,7 @@ class ModelNode(Node):
         input costs (numba loads its kernels and imports its typing machinery on first
         call), and run_node's gc.freeze() after start-up covers those objects too (left
         for later, a full collection over them took 15-50 ms mid-stream)."""
-        res = self.model.solve(np.zeros(self.params.n_tendons), 0.5 * self.params.length)
+        res = self.model.solve(np.zeros(self.params.n_tendons), 0.5 * self.params.depth_limit)
         header = Header(frame_id=self._frame)
         self._stream_messages(header, res)
         self._viz_messages(header, res)

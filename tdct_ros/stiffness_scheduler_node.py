@@ -155,8 +155,8 @@ class StiffnessSchedulerNode(Node):
         if values["payload_target"] not in ("lift", "compliance"):
             msg = f"payload_target must be 'lift' or 'compliance', got {values['payload_target']!r}"
             raise ValueError(msg)
-        if not 0.0 <= values["d_min"] <= values["d_max"] <= self.params.length:
-            msg = (f"need 0 <= d_min <= d_max <= L = {self.params.length}, got "
+        if not 0.0 <= values["d_min"] <= values["d_max"] <= self.params.depth_limit:
+            msg = (f"need 0 <= d_min <= d_max <= max depth = {self.params.depth_limit}, got "
                    f"d_min={values['d_min']}, d_max={values['d_max']}")
             raise ValueError(msg)
         DepthProfile(tuple(values["profile_times"]), tuple(values["profile_depths"]),

@@ -157,7 +157,7 @@ class TipControllerNode(Node):
         self._tendon_joints = tendon_joint_names(p["tendon_joints"], self.n)
         self.limits = ControlLimits(
             max_tension=p["max_tension"], min_depth=p["min_depth"],
-            max_depth=min(p["max_depth"], params.length), tension_rate=p["tension_rate"],
+            max_depth=min(p["max_depth"], params.depth_limit), tension_rate=p["tension_rate"],
             depth_rate=p["depth_rate"])
         self.law = TipControlLaw(TDCTModel(params), self.limits, feedback=p["feedback"],
                                  gain=p["gain"])

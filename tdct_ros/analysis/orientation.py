@@ -32,7 +32,7 @@ def _angle(model: TDCTModel, w, samples: int) -> float:
     prior = None
     if taus and depths:
         fr = model.solve(np.maximum(np.mean(taus, axis=0), 0.0),
-                         min(max(float(np.mean(depths)), 0.0), model.length))
+                         min(max(float(np.mean(depths)), 0.0), model.max_depth))
         prior = fr if fr.converged else None
     return float(np.mean([measure_tip(s, p, prior=prior).angle for _, s, p in shapes]))
 

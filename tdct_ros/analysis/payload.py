@@ -40,7 +40,7 @@ def section(windows, samples: int, model: TDCTModel | None = None) -> dict:
             row["tip_y"] = float(np.mean([p[-1, 1] for _, _, p in shapes]))
         if taus and depths:
             tau = np.maximum(np.mean(taus, axis=0), 0.0)
-            d = min(max(float(np.mean(depths)), 0.0), model.length)
+            d = min(max(float(np.mean(depths)), 0.0), model.max_depth)
             row["depth"] = d
             res = model.solve(tau, d, tip_force=c.tip_force)
             if res.converged:
@@ -50,7 +50,7 @@ def section(windows, samples: int, model: TDCTModel | None = None) -> dict:
                 row["optimal_depth"], row["optimal_tip_y"] = opt.depth, opt.y_tip
                 # the model's y_tip(d) for the true mass: Fig. 13's curve
                 curve = delta_y_max(model, tau, max(true_mass, 0.0),
-                                    np.linspace(0.0, model.length, 17))
+                                    np.linspace(0.0, model.max_depth, 17))
                 row["model_curve"] = {"depth": curve.depths.tolist(),
                                       "tip_y": curve.y_tip.tolist()}
             except (ValueError, AnalysisError):

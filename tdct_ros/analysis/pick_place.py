@@ -31,7 +31,7 @@ def section(windows, samples: int, model: TDCTModel | None = None) -> dict:
                "predicted_tip": None, "error": math.nan, "samples": len(shapes)}
         if shapes and tau is not None and math.isfinite(depth):
             tip = np.mean([p[-1] for _, _, p in shapes], axis=0)
-            res = model.solve(tau, min(max(depth, 0.0), model.length), tip_force=c.tip_force)
+            res = model.solve(tau, min(max(depth, 0.0), model.max_depth), tip_force=c.tip_force)
             row["measured_tip"] = tip.tolist()
             row["measured_shape"] = shapes[-1][2].tolist()  # the last settled backbone
             if res.converged:

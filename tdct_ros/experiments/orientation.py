@@ -116,7 +116,7 @@ def _measure(runner: ExperimentRunner, n: int, timeout: float) -> float | None:
     if tau is None or not np.all(np.isfinite(tau)) or not math.isfinite(d):
         return None
     model = runner.model
-    prior = model.solve(np.maximum(tau, 0.0), min(max(d, 0.0), model.length))
+    prior = model.solve(np.maximum(tau, 0.0), min(max(d, 0.0), model.max_depth))
     angles = [measure_tip(s, p, prior=prior if prior.converged else None).angle
               for _, s, p in shapes]
     return float(np.mean(angles))

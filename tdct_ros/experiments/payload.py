@@ -64,7 +64,7 @@ def planned(runner: ExperimentRunner) -> int:
 def model_figures(model, tensions, depth: float, mass: float) -> tuple[float, float, float]:
     """(model tip y at ``depth`` for ``mass``, model's optimal depth, its tip y) for the truth."""
     force = (0.0, -G * mass, 0.0)
-    res = model.solve(tensions, min(max(depth, 0.0), model.length), tip_force=force)
+    res = model.solve(tensions, min(max(depth, 0.0), model.max_depth), tip_force=force)
     y = float(res.tip_position[1]) if res.converged else math.nan
     try:
         opt = optimal_depth(model, tensions, mass)

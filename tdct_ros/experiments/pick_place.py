@@ -81,7 +81,7 @@ def run_step(runner: ExperimentRunner, depth: float) -> StepResult:
     if measured_tau is None or not math.isfinite(d_meas):
         return failed("no measured actuation")
     res = runner.model.solve(np.maximum(measured_tau, 0.0), min(max(d_meas, 0.0),
-                             runner.model.length), tip_force=force)
+                             runner.model.max_depth), tip_force=force)
     if not res.converged:
         return failed(f"model: {res.message}")
     pred = res.tip_position

@@ -421,3 +421,50 @@ def test_diagnostics_report_dropped_inputs_and_a_stopped_stream(ros_context):
     assert n + 1 - solves <= dropped <= primed + n - solves
     assert 1 <= solves < primed + n
     print(f"\nburst of {n} into a queue of 1: {solves} predicted, {dropped} reported dropped")
+
+
+WIRE_YAML = """robot:
+  length: 0.4
+  body_diameter: 0.0014
+  channel_diameter: 0.0
+  body_bending_stiffness: 0.0101
+  body_torsional_stiffness: 0.0078
+  body_axial_stiffness: 83000
+  body_shear_stiffness: 32000
+  tendon_offset: 0.010
+  tendon_angles_deg: [90, 210, 330]
+  body_linear_density: 0.0
+  backbone_linear_density: 0.0
+  gravity: [0, 0, 0]
+  max_depth: 0.0
+"""
+
+
+def test_another_robot_is_served_from_its_parameter_file(ros_context, tmp_path):
+    """A spacer-disk robot (a wire given by its section, three tendons 10 mm out, no
+    sliding backbone): the service answers the arc of curvature tau r / EI at d = 0 and
+    refuses a depth the robot does not have."""
+    from rclpy.parameter import Parameter
+
+    f = tmp_path / "wire.yaml"
+    f.write_text(WIRE_YAML)
+    node = ModelNode(context=ros_context, parameter_overrides=[
+        Parameter("robot_params_file", value=str(f)),
+        Parameter("tendon_joints", value=["t1", "t2", "t3"])])
+    client = Node("wire_client", context=ros_context)
+    try:
+        with Spinner(ros_context, node, client):
+            cli = client.create_client(SolveForward, "/tdct/model/solve_forward")
+            resp = call(cli, forward_request([2.0, 0, 0], 0.0))
+            assert resp.success, resp.message
+            k = 2.0 * 0.010 / 0.0101
+            stretch = 1 - 2.0 / 83000
+            assert resp.tip_pose.position.y == pytest.approx(
+                stretch * (1 - math.cos(k * 0.4)) / k, abs=1e-8)
+            assert resp.tip_pose.position.z == pytest.approx(
+                stretch * math.sin(k * 0.4) / k, abs=1e-8)
+            bad = call(cli, forward_request([2.0, 0, 0], 0.05))
+            assert not bad.success and "max_depth" in bad.message
+    finally:
+        client.destroy_node()
+        node.destroy_node()
