@@ -121,3 +121,18 @@ def test_rao_single_tendon_is_the_arc():
     expected = [0.0, stretch * (1 - math.cos(kappa * p.length)) / kappa,
                 stretch * math.sin(kappa * p.length) / kappa]
     np.testing.assert_allclose(res.tip_position, expected, rtol=0, atol=1e-9)
+
+
+def test_the_shipped_spacer_disk_file_is_raos_robot():
+    """config/spacer_disk_tdcr.yaml (200 RK4 steps) gives Rao's R2 tip from the CLI."""
+    import json
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    cfg = Path(__file__).resolve().parents[2] / "config" / "spacer_disk_tdcr.yaml"
+    out = subprocess.run([sys.executable, "-m", "tdct_model", "solve", "--params", str(cfg),
+                          "--tensions", "2,0,1", "--depth", "0", "--tip-force", "0.1,0,0",
+                          "--json"], capture_output=True, text=True, check=True).stdout
+    tip = json.loads(out)["tip_position"]
+    np.testing.assert_allclose(tip, RAO_CASES[0][4], rtol=0, atol=2e-9)
