@@ -246,9 +246,12 @@ def local_cluster(workers: int) -> Any:
     still listens, on 127.0.0.1 too: nothing listens beyond the loopback)."""
     import warnings
 
+    import dask
     from distributed import LocalCluster
 
-    with warnings.catch_warnings():
+    # the workers' statistical profiler samples every stack every 10 ms: CPU for nothing
+    # here (no dashboard to show it); the nannies hand this config to their workers
+    with warnings.catch_warnings(), dask.config.set({"distributed.worker.profile.enabled": False}):
         # that HTTP server moves off 8787 when another cluster holds it: not our concern
         warnings.filterwarnings("ignore", message="Port .* is already in use")
         return LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
