@@ -249,9 +249,13 @@ def local_cluster(workers: int) -> Any:
     import dask
     from distributed import LocalCluster
 
-    # the workers' statistical profiler samples every stack every 10 ms: CPU for nothing
-    # here (no dashboard to show it); the nannies hand this config to their workers
-    with warnings.catch_warnings(), dask.config.set({"distributed.worker.profile.enabled": False}):
+    # the workers' statistical profiler (every stack every 10 ms) and the frequent health
+    # ticks cost CPU for nothing here (no dashboard to show them); the nannies hand this
+    # config to their workers
+    quiet = {"distributed.worker.profile.enabled": False,
+             "distributed.admin.tick.interval": "200ms",
+             "distributed.admin.system-monitor.interval": "2s"}
+    with warnings.catch_warnings(), dask.config.set(quiet):
         # that HTTP server moves off 8787 when another cluster holds it: not our concern
         warnings.filterwarnings("ignore", message="Port .* is already in use")
         return LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
