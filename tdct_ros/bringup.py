@@ -13,22 +13,30 @@ from __future__ import annotations
 
 import argparse
 import os
-import shutil
 import signal
 import subprocess
 import sys
 import threading
 import time
+import uuid
 from datetime import datetime, timezone
 from pathlib import Path
 
-from . import experiments
-from .graph_check import choose_domain
+from . import experiments, installed
+from .graph_check import choose_domain, twin_nodes
 
 __all__ = ["NODES", "main"]
 
-ROOT = Path(__file__).resolve().parent.parent
-DEFAULT_PARAMS = ROOT / "config" / "sim.yaml"
+
+def _default_params() -> Path:
+    """The installed sim.yaml (share/tdct_ros/config), found like ``ros2 launch`` finds it."""
+    try:
+        return installed.config_file("sim.yaml")
+    except FileNotFoundError:
+        return Path("sim.yaml")  # main() says it is not found
+
+
+DEFAULT_PARAMS = _default_params()
 # (executable, takes simulate)
 NODES: tuple[tuple[str, bool], ...] = (
     ("model_node", False),
@@ -42,23 +50,43 @@ NODES: tuple[tuple[str, bool], ...] = (
 )
 # started only when simulating: the simulated rig that owns the truth the drivers measure
 SIM_NODES: tuple[str, ...] = ("sim_rig_node",)
+# the simulated world's topics (namespace /tdct), private to one run: remapped to
+# sim_<run id>/..., so two suites on one domain never read each other's devices
+SIM_TOPICS: tuple[str, ...] = ("sim/tendon_forces", "sim/fbgs_endpoint", "sim/true_tip",
+                               "sim/payload")
+# the full names of the suite's nodes (for the twin check)
+NODE_NAMES: tuple[str, ...] = ("/tdct/model", "/tdct/tendon_driver", "/tdct/insertion_driver",
+                               "/tdct/force_sensor", "/tdct/fbgs", "/tdct/stiffness_scheduler",
+                               "/tdct/tip_controller", "/tdct/recorder", "/tdct/sim_rig")
+
+
+def sim_remaps(run_id: str) -> list[str]:
+    """ROS remapping arguments that make the simulated world's topics private to a run."""
+    out: list[str] = []
+    for topic in SIM_TOPICS:
+        out += ["-r", f"/tdct/{topic}:=/tdct/sim_{run_id}/{topic.split('/', 1)[1]}"]
+    return out
 
 
 def _exe(name: str) -> str:
-    here = Path(sys.executable).parent / name
-    found = shutil.which(name)
-    if here.exists():
-        return str(here)
-    if found:
-        return found
-    msg = f"console script {name!r} not found (run scripts/bootstrap)"
-    raise SystemExit(msg)
+    """The node's script where ``ros2 run`` finds it (lib/tdct_ros/ of the install)."""
+    try:
+        path = installed.executable(name)
+    except FileNotFoundError as exc:
+        raise SystemExit(f"tdct-bringup: {exc}") from None
+    if not path.is_file():
+        msg = f"console script {name!r} not found in {path.parent} (run scripts/bootstrap)"
+        raise SystemExit(msg)
+    return str(path)
 
 
 class Suite:
     """The child processes of one bringup, started and stopped together."""
 
-    def __init__(self, params: Path, out: Path, simulate: bool, env: dict[str, str]) -> None:
+    def __init__(self, params: Path, out: Path, simulate: bool, env: dict[str, str],
+                 run_id: str = "") -> None:
+        """``run_id``: make the simulated world's topics private to this run (sim_remaps)."""
+        self.run_id = run_id
         self.params = params
         self.out = out
         self.simulate = simulate
@@ -71,7 +99,11 @@ class Suite:
         nodes = list(NODES) + ([(n, False) for n in SIM_NODES] if self.simulate else [])
         exes = {name: _exe(name) for name, _ in nodes}  # all found before any starts
         for name, takes_sim in nodes:
-            cmd = [exes[name], "--ros-args", "--params-file", str(self.params)]
+            # this interpreter, whatever the script's shebang (colcon writes the one it ran
+            # with, which need not have rclpy)
+            cmd = [sys.executable, exes[name], "--ros-args", "--params-file", str(self.params)]
+            if self.run_id and self.simulate:
+                cmd += sim_remaps(self.run_id)
             if takes_sim:
                 cmd += ["-p", f"simulate:={'true' if self.simulate else 'false'}"]
             if name == "recorder_node":
@@ -113,7 +145,8 @@ class Suite:
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="tdct-bringup", description=__doc__.split("\n\n")[0])
     p.add_argument("--params", type=Path, default=DEFAULT_PARAMS,
-                   help="ROS 2 params file for every node (default config/sim.yaml)")
+                   help="ROS 2 params file for every node (default: the installed "
+                        "share/tdct_ros/config/sim.yaml)")
     p.add_argument("--no-simulate", action="store_true",
                    help="drive real hardware (drivers with simulate:=false)")
     p.add_argument("--experiment", choices=(*experiments.names(), experiments.ALL, "none"),
@@ -123,7 +156,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--max-cases", type=int, default=0,
                    help="run only the first N cases of each experiment")
     p.add_argument("--out", type=Path, default=None,
-                   help="output directory (bag, logs, summary CSV); default out/<time>")
+                   help="output directory (bag, logs, summary CSV); default "
+                        "./out/<time>")
     p.add_argument("--domain-id", type=int, default=None,
                    help="ROS_DOMAIN_ID (default: a random free one in 101..149, outside the "
                         "tests' 1..100); a domain with other nodes on it is refused")
@@ -138,7 +172,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"tdct-bringup: params file {args.params} not found", file=sys.stderr)
         return 2
     stamp = datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%S")  # noqa: UP017
-    out = (args.out or ROOT / "out" / stamp).resolve()
+    out = (args.out or Path("out") / stamp).resolve()
     out.mkdir(parents=True, exist_ok=True)
     env = dict(os.environ)
     env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
@@ -147,26 +181,30 @@ def main(argv: list[str] | None = None) -> int:
     env["ROS_DOMAIN_ID"] = str(domain)
     os.environ.update({"ROS_DOMAIN_ID": env["ROS_DOMAIN_ID"],
                        "ROS_AUTOMATIC_DISCOVERY_RANGE": env["ROS_AUTOMATIC_DISCOVERY_RANGE"]})
-    suite = Suite(args.params, out, not args.no_simulate, env)
+    run_id = uuid.uuid4().hex[:8]
+    suite = Suite(args.params, out, not args.no_simulate, env, run_id=run_id)
     interrupted = threading.Event()
 
     def on_signal(_sig, _frm) -> None:
         interrupted.set()
 
     old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
-    print(f"tdct-bringup: domain {domain}, output {out}", flush=True)
+    print(f"tdct-bringup: domain {domain}, run {run_id}, output {out}", flush=True)
     suite.start(bag_name="bag")
+    twins = _watch_for_twins(domain, interrupted)
     status = 0
     try:
         if args.experiment != "none":
-            status = _run_experiment(suite, args, out, interrupted)
+            status = _run_experiment(suite, args, out, interrupted, twins)
         else:
             deadline = time.monotonic() + args.duration if args.duration else None
             while not interrupted.wait(0.5):
-                if suite.dead():
+                if suite.dead() or twins:
                     break
                 if deadline and time.monotonic() > deadline:
                     break
+        if twins:
+            status = 2
         dead = suite.dead()
         if dead and not interrupted.is_set():  # (a group Ctrl-C stops the nodes too)
             for name in dead:
@@ -184,6 +222,10 @@ def main(argv: list[str] | None = None) -> int:
     bag = out / "bag"
     if bag.exists():
         print(f"tdct-bringup: bag {bag}")
+    if twins:
+        print(f"tdct-bringup: refused: another suite on the domain ({', '.join(twins)})",
+              file=sys.stderr, flush=True)
+        return 2
     if interrupted.is_set():  # Ctrl-C/SIGTERM is how a user ends a run: 0 unless a node failed
         print("tdct-bringup: stopped by signal" + ("" if bad else "; every node exited cleanly"),
               flush=True)
@@ -191,7 +233,26 @@ def main(argv: list[str] | None = None) -> int:
     return status
 
 
-def _run_experiment(suite: Suite, args, out: Path, interrupted: threading.Event) -> int:
+def _watch_for_twins(domain: int, interrupted: threading.Event) -> list[str]:
+    """Look (in a thread, for the first 30 s) for a second suite that started with this one:
+    the list fills with the names found twice, and the run is refused."""
+    twins: list[str] = []
+
+    def look() -> None:
+        found = twin_nodes(domain, list(NODE_NAMES), 30.0, interrupted)
+        if found:
+            print(f"tdct-bringup: another suite runs on ROS_DOMAIN_ID {domain} (two of each "
+                  f"of {', '.join(found)}): refusing (results would mix); use --domain-id",
+                  file=sys.stderr, flush=True)
+            twins.extend(found)
+            interrupted.set()  # ends the run's wait loops; the exit is not 0
+
+    threading.Thread(target=look, name="twin-check", daemon=True).start()
+    return twins
+
+
+def _run_experiment(suite: Suite, args, out: Path, interrupted: threading.Event,
+                    twins: list[str] | None = None) -> int:
     import rclpy  # noqa: PLC0415 - only this path needs ROS in-process
     from rclpy.executors import SingleThreadedExecutor  # noqa: PLC0415
     from rclpy.parameter import Parameter  # noqa: PLC0415
@@ -201,7 +262,9 @@ def _run_experiment(suite: Suite, args, out: Path, interrupted: threading.Event)
     ctx = rclpy.Context()
     rclpy.init(context=ctx, signal_handler_options=rclpy.SignalHandlerOptions.NO)
     summary = out / "summary.csv"
-    runner = ExperimentRunner(context=ctx, parameter_overrides=[
+    remaps = (["--ros-args", *sim_remaps(suite.run_id)] if suite.run_id and suite.simulate
+              else None)
+    runner = ExperimentRunner(context=ctx, cli_args=remaps, parameter_overrides=[
         Parameter("experiment", value=str(args.experiment)),
         Parameter("output", value=str(summary)),
         Parameter("max_cases", value=int(args.max_cases)),
@@ -219,18 +282,24 @@ def _run_experiment(suite: Suite, args, out: Path, interrupted: threading.Event)
 
     spin = threading.Thread(target=spin_until_stopped, daemon=True)
     spin.start()
+    reason = ""
     try:
         while not runner.finished.wait(0.5):
             if interrupted.is_set():
-                print("tdct-bringup: interrupted", file=sys.stderr)
+                reason = ("another suite on the domain: " + ", ".join(twins) if twins
+                          else "stopped by signal")
+                print(f"tdct-bringup: {reason}", file=sys.stderr)
                 break
             dead = suite.dead()
             if dead:
-                print(f"tdct-bringup: {dead} died during the experiment", file=sys.stderr)
+                reason = ", ".join(f"{n} died (exit code {suite.procs[n].returncode})"
+                                   for n in dead)
+                print(f"tdct-bringup: {reason} during the experiment", file=sys.stderr)
                 break
     finally:
+        runner.stop(reason)  # the running case fails with the reason, finished ones stay
+        runner.finished.wait(10.0)  # (its case ends at the next wait and is recorded)
         stopping.set()
-        runner.stop()
         executor.shutdown(timeout_sec=5.0)
         spin.join(timeout=5.0)
         runner.destroy_node()

@@ -16,6 +16,7 @@ from __future__ import annotations
 import csv
 import dataclasses
 import math
+import os
 import threading
 import time
 from collections import deque
@@ -42,6 +43,7 @@ from tdct_model import DEFAULT_PARAMS_FILE, TDCTModel, load_params
 from . import experiments
 from .action_calls import ActionCaller
 from .diagnostics import ERROR, OK, WARN, DiagnosticsUpdater
+from .halt import REASON, subscribe_halt
 from .node_support import LATCHED_QOS, descriptor, run_node
 
 # /diagnostics names of the drivers whose ERROR fails the case it happens in
@@ -73,6 +75,13 @@ class ExperimentRunner(Node):
             "Tension settled when within this of the setpoint [N]", fmin=1e-4, fmax=5.0))
         self.declare_parameter("settle_time", 0.3, descriptor(
             "...for this long [s]", fmin=0.0, fmax=60.0))
+        self.declare_parameter("min_frame_rate", 20.0, descriptor(
+            "A case's shape errors count only if their frames came at least this fast [1/s] "
+            "(a starved FBGS stream or recorder: the case is retried, then failed)",
+            fmin=0.0, fmax=10000.0))
+        self.declare_parameter("steady_tolerance", 5e-4, descriptor(
+            "... and if their RMSE moved by at most this over the window [m] (the robot still "
+            "moving: 0.2 mm sensor noise moves it by ~0.02 mm)", fmin=0.0, fmax=1.0))
         self.declare_parameter("samples", 5, descriptor(
             "shape/error messages averaged per case", imin=1, imax=1000))
         self.declare_parameter("case_timeout", 30.0, descriptor(
@@ -114,6 +123,9 @@ class ExperimentRunner(Node):
                 mod.declare(self)
         self.planned = {n: int(m.planned(self)) for n, m in self.modules.items()}
         self.results: dict[str, list] = {n: [] for n in self.names}
+        self._hold: tuple[np.ndarray, list[str]] | None = None  # (wait_errors' window)
+        self._stop_reason = ""  # why the run was stopped (a node died): the case's reason
+        self._started_files: set[Path] = set()  # CSVs this run has begun
         self.current = ""
         self.finished = threading.Event()
         self._cond = threading.Condition()
@@ -150,6 +162,7 @@ class ExperimentRunner(Node):
         self.create_subscription(JointState, "insertion/joint_states", self._on_insertion, 10,
                                  callback_group=group)
         self._driver_errors: list[str] = []
+        self._halt = subscribe_halt(self, callback_group=group)
         self.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, 50,
                                  callback_group=group)
         # in a mutually exclusive group of its own (ActionCaller's default), with the guard
@@ -163,6 +176,16 @@ class ExperimentRunner(Node):
     def _on_tendons(self, msg: JointState) -> None:
         with self._cond:
             self._tensions = np.asarray(msg.effort, dtype=float)
+            hold = self._hold  # a measurement window: the tensions must stay where they are
+            if hold is not None and not hold[1]:
+                target, left = hold
+                tau = self._tensions
+                tol = float(self.get_parameter("settle_tolerance").value)
+                dev = (np.abs(np.nan_to_num(tau, nan=np.inf) - target) if tau.size ==
+                       target.size else np.array([np.inf]))
+                if np.any(dev > tol):
+                    left.append(f"measured {np.round(tau, 3).tolist()} N, setpoint "
+                                f"{np.round(target, 3).tolist()} N")
             self._cond.notify_all()
 
     def _on_predicted_tip(self, msg: PoseStamped) -> None:
@@ -204,9 +227,12 @@ class ExperimentRunner(Node):
             self._cond.notify_all()
 
     def wait(self, predicate, timeout: float) -> bool:
-        """Wait (bounded) until ``predicate()`` holds under the runner's lock, or a stop."""
+        """Wait (bounded) until ``predicate()`` holds under the runner's lock; False on
+        timeout or a stop (a stopped wait never reads as a met condition: the case then
+        fails with the stop's reason instead of measuring nothing)."""
         with self._cond:
-            return self._cond.wait_for(lambda: self._stop.is_set() or predicate(), timeout)
+            met = self._cond.wait_for(lambda: self._stop.is_set() or predicate(), timeout)
+            return bool(met) and not self._stop.is_set()
 
     @property
     def condition(self) -> threading.Condition:
@@ -270,10 +296,16 @@ class ExperimentRunner(Node):
     def checked(self, run_case, *args):
         """``run_case(*args)``, failed if a driver reported ERROR on /diagnostics meanwhile."""
         with self._cond:
-            mark = len(self._driver_errors)
+            mark, halts = len(self._driver_errors), self._halt.halts
         res = run_case(*args)
+        if res.ok and (self._halt.halted or self._halt.halts != halts):
+            return dataclasses.replace(res, ok=False, message=f"{REASON} during the case")
         with self._cond:
             errors = list(dict.fromkeys(self._driver_errors[mark:]))
+        if self.stopping and self._stop_reason:
+            # a node died or the run was stopped mid-case: the case fails with that reason,
+            # not with whatever its interrupted wait reported ("tension did not settle")
+            return dataclasses.replace(res, ok=False, message=self._stop_reason)
         if errors and res.ok:
             return dataclasses.replace(res, ok=False,
                                        message="driver ERROR during the case: " + errors[0])
@@ -285,7 +317,7 @@ class ExperimentRunner(Node):
         announced twice in a row)."""
         res = self.checked(run_case, *args)
         for attempt in range(int(self.get_parameter("case_retries").value)):
-            if res.ok or self.stopping:
+            if res.ok or self.stopping or self._halt.halted:
                 break
             self.get_logger().warning(f"{self.current}/{res.case_id} failed ({res.message}); "
                                       f"retry {attempt + 1}")
@@ -293,7 +325,28 @@ class ExperimentRunner(Node):
             if self.stopping:
                 break
             res = self.checked(run_case, *args)
+        self._record(res)
         return res
+
+    def _record(self, res) -> None:
+        """Keep a finished case at once: in ``results`` (so a crash or a stop later keeps
+        it) and as a row appended to the experiment's CSV, flushed and fsynced."""
+        name = self.current
+        self.results.setdefault(name, []).append(res)
+        path = self.output_file(name)
+        if path is None:
+            return
+        row = asdict(res)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        new = path not in self._started_files
+        with path.open("w" if new else "a", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=list(row))
+            if new:
+                w.writeheader()
+            w.writerow(row)
+            f.flush()
+            os.fsync(f.fileno())
+        self._started_files.add(path)
 
     def close_window(self) -> None:
         """Close the experiment's last case window (once): what follows (loads taken off,
@@ -357,28 +410,60 @@ class ExperimentRunner(Node):
                 since = None
         return False
 
-    def wait_errors(self, n: int, timeout: float) -> tuple[list[ShapeError] | None, str]:
+    def wait_errors(self, n: int, timeout: float, *, hold: Sequence[float] | None = None
+                    ) -> tuple[list[ShapeError] | None, str]:
         """The first ``n`` ``shape/error`` messages measured from now on, and compared with a
-        prediction made from inputs after now; (None, why) after ``timeout``.
+        prediction made from inputs after now; (None, why) after ``timeout`` or when the
+        window's data are not sound: frames slower than ``min_frame_rate``, a shape error
+        that moved by more than ``steady_tolerance`` over the window (the robot was still
+        moving), or (``hold``: the commanded tensions) a measured tension that left
+        ``settle_tolerance`` of them meanwhile.
 
         Call it once the rig has settled: under load, frames measured before may still be on
-        their way (shape/error carries the measured shape's stamp), and the model's stream
-        may still be predicting from older inputs (the recorder compares with the last)."""
+        their way (shape/error carries the measured shape's stamp; the recorder pairs each
+        frame with the prediction for the inputs in force when it was measured)."""
         settled_ns = self.get_clock().now().nanoseconds
         if not self.wait(lambda: self._predicted_ns > settled_ns, timeout):
             return None, "no prediction after the tensions settled (is the model running?)"
         settled_ns = self.get_clock().now().nanoseconds
         with self._cond:
             start = len(self._errors)
+            left_tolerance = []
+            self._hold = (np.asarray(hold, dtype=float), left_tolerance) if hold else None
 
         def after() -> list[ShapeError]:
             return [e for e in self._errors[start:]
                     if e.header.stamp.sec * 1_000_000_000 + e.header.stamp.nanosec > settled_ns]
 
-        if not self.wait(lambda: len(after()) >= n, timeout):
-            return None, "no shape/error (is the recorder running and FBGS streaming?)"
+        try:
+            if not self.wait(lambda: len(after()) >= n, timeout):
+                return None, "no shape/error (is the recorder running and FBGS streaming?)"
+        finally:
+            with self._cond:
+                self._hold = None
         with self._cond:
-            return after()[:n], ""
+            errs = after()[:n]
+        return self._sound(errs, left_tolerance)
+
+    def _sound(self, errs: list[ShapeError], left_tolerance: list[str]
+               ) -> tuple[list[ShapeError] | None, str]:
+        """(errs, '') if the window's data are sound, else (None, why)."""
+        if left_tolerance:
+            return None, f"tension left the setpoint during the window ({left_tolerance[0]})"
+        stamps = sorted(e.header.stamp.sec + e.header.stamp.nanosec * 1e-9 for e in errs)
+        if len(stamps) >= 2:
+            rate = (len(stamps) - 1) / max(stamps[-1] - stamps[0], 1e-9)
+            min_rate = float(self.get_parameter("min_frame_rate").value)
+            if rate < min_rate:
+                return None, (f"FBGS frames at {rate:.1f}/s during the window (below "
+                              f"min_frame_rate {min_rate:g}/s)")
+        rmse = [e.rmse for e in errs]
+        spread = max(rmse) - min(rmse) if rmse else 0.0
+        tol = float(self.get_parameter("steady_tolerance").value)
+        if spread > tol:
+            return None, (f"shape not steady: its error moved {spread * 1e3:.2f} mm over the "
+                          f"window (steady_tolerance {tol * 1e3:g} mm)")
+        return errs, ""
 
     @property
     def model(self) -> TDCTModel:
@@ -466,6 +551,8 @@ class ExperimentRunner(Node):
         try:
             self._diag.update(WARN, "waiting for the rig (tension and insertion states)")
             if not self._wait_ready(float(self.get_parameter("ready_timeout").value)):
+                if self.stopping:
+                    return
                 self._diag.update(ERROR, "rig not ready: no finite tendon tensions and "
                                   "insertion position")
                 self.get_logger().error("rig not ready: no finite tendon tensions and "
@@ -477,8 +564,13 @@ class ExperimentRunner(Node):
                 self.current = name
                 self.get_logger().info(f"experiment {name}: {self.planned[name]} cases")
                 self._closed = False
-                self.results[name] = mod.run(self)
-                self.close_window()
+                self.results[name] = []  # filled case by case (_record)
+                try:
+                    out = mod.run(self)
+                finally:
+                    self.close_window()
+                if out is not None and len(out) >= len(self.results[name]):
+                    self.results[name] = list(out)  # (the module's final list)
                 self._write_output(name)
             bad = sum(not r.ok for rs in self.results.values() for r in rs)
             total = sum(len(rs) for rs in self.results.values())
@@ -505,14 +597,22 @@ class ExperimentRunner(Node):
         if path is None or not results:
             return
         path.parent.mkdir(parents=True, exist_ok=True)
-        with path.open("w", newline="") as f:
+        tmp = path.with_name(path.name + ".tmp")  # the rows so far stay until replaced whole
+        with tmp.open("w", newline="") as f:
             w = csv.DictWriter(f, fieldnames=list(asdict(results[0])))
             w.writeheader()
             for r in results:
                 w.writerow(asdict(r))
+            f.flush()
+            os.fsync(f.fileno())
+        tmp.replace(path)
+        self._started_files.add(path)
 
-    def stop(self) -> None:
-        """Ask the sequence to end (it finishes the wait it is in, then returns)."""
+    def stop(self, reason: str = "") -> None:
+        """Ask the sequence to end (it finishes the wait it is in, then returns); a
+        ``reason`` (e.g. "fbgs_node died (exit code -9)") becomes the running case's."""
+        if reason and not self._stop_reason:
+            self._stop_reason = reason
         self._stop.set()
         with self._cond:
             self._cond.notify_all()

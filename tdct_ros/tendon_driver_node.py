@@ -15,6 +15,8 @@ reconnect), so a slow or unplugged drive never blocks the executor or the other 
   is refused whole (log + WARN). A stale force (watchdog), the tension cut-off, a drive fault
   or a lost link stops that axis, shows ERROR and drops its setpoint; the next setpoint message
   re-arms it;
+* subscribes ``halt`` (std_msgs/Bool, latched; :mod:`tdct_ros.halt`): true stops every axis at
+  once, drops the setpoint and refuses new ones (reason ``halted``); false re-arms;
 * service ``~/enable`` (std_srvs/Trigger): clear latched drive faults and re-enable the axes.
 
 With ``simulate: true`` each tendon gets the simulator of its backend and the real driver is
@@ -51,7 +53,9 @@ from hw_drivers.tension_control import PIGains, TensionController, TensionCutoff
 
 from .axis_worker import AxisWorker
 from .diagnostics import ERROR, WARN, DiagnosticsUpdater
+from .halt import REASON, subscribe_halt
 from .node_support import Backoff, descriptor, run_node
+from .thread_served import InputThread
 
 __all__ = [
     "BACKENDS",
@@ -167,6 +171,7 @@ class TendonDriverNode(Node):
         self._active = [False] * self.count
         # the force watchdog stopped the axis and its ERROR stands until the samples are back
         self._tripped = [False] * self.count
+        self.halt = subscribe_halt(self, self._on_halt)
 
         for i, (name, axis) in enumerate(zip(self.names, self.axes, strict=True)):
             diag = DiagnosticsUpdater(self, f"tdct/tendon_driver/{name}",
@@ -177,15 +182,23 @@ class TendonDriverNode(Node):
                 period=period, state_timeout=p["state_timeout"],
                 backoff=Backoff(p["reconnect_delay"], p["reconnect_max_delay"]),
                 control=lambda ax, st, i=i: self._control(i, ax, st),
-                on_failure=lambda reason, i=i: self._on_axis_failure(i, reason)))
+                on_failure=lambda reason, i=i: self._on_axis_failure(i, reason),
+                halt=self.halt))
 
         self._pub = self.create_publisher(JointState, "tendons/joint_states", 10)
-        self.create_subscription(TensionSetpoint, "tendons/tension_setpoint",
-                                 self._on_setpoint, 10)
+        # setpoints and the force stream on a thread of their own (InputThread: through
+        # the executor the 4 x 50 Hz force samples cost ~0.1 core); the callbacks only
+        # store, under locks
+        self._inputs = InputThread(self, "tendon-inputs", on_error=lambda exc: self
+                                   .get_logger().error(f"input failed: {exc!r}",
+                                                       throttle_duration_sec=2.0))
+        self._inputs.subscribe(TensionSetpoint, "tendons/tension_setpoint", self._on_setpoint,
+                               10)
         for i in range(self.count):
-            self.create_subscription(WrenchStamped, f"force/tendon_{i + 1}",
-                                     lambda msg, i=i: self._on_force(i, msg),
-                                     qos_profile_sensor_data)
+            self._inputs.subscribe(WrenchStamped, f"force/tendon_{i + 1}",
+                                   lambda msg, i=i: self._on_force(i, msg),
+                                   qos_profile_sensor_data)
+        self._inputs.start()
         group = ReentrantCallbackGroup()
         self.create_service(Trigger, "~/enable", self._on_enable, callback_group=group)
         self.add_on_set_parameters_callback(self._on_set_parameters)
@@ -235,6 +248,10 @@ class TendonDriverNode(Node):
         declare("heartbeat_period", 0.1, descriptor(
             "CANopen heartbeat producer time [s], 0 = off (canopen402)", fmin=0.0, fmax=10.0,
             **ro))
+        declare("tpdo_period", 0.02, descriptor(
+            "Event timer of the drive's state TPDOs [s], set at connect; 0 = the drive's own "
+            "(canopen402). The state is read at the loop rate: faster TPDOs only cost CPU",
+            fmin=0.0, fmax=0.049, **ro))
         declare("ports", [f"/dev/ttyACM{i}" for i in range(4)], descriptor(
             "Serial port per tendon (tmcl; prefer /dev/serial/by-id/...)", **ro))
         declare("baudrate", 9600, descriptor(
@@ -301,7 +318,8 @@ class TendonDriverNode(Node):
             for i, node_id in enumerate(ids):
                 configs.append({**common, "name": self.names[i], "interface": p["can_interface"],
                                 "channel": p["can_channel"], "node_id": node_id,
-                                "heartbeat_period": p["heartbeat_period"]})
+                                "heartbeat_period": p["heartbeat_period"],
+                                "tpdo_period": p["tpdo_period"]})
         else:
             ports = ["sim"] * n if p["simulate"] else per_axis("ports")
             addresses = per_axis("module_addresses")
@@ -361,7 +379,9 @@ class TendonDriverNode(Node):
     def _on_setpoint(self, msg: TensionSetpoint) -> None:
         tensions = [float(t) for t in msg.tensions]
         reason = None
-        if len(tensions) != self.count:
+        if self.halt.halted:
+            reason = REASON
+        elif len(tensions) != self.count:
             reason = f"expected {self.count} tensions, got {len(tensions)}"
         else:
             bad = [f"{self.names[i]} = {t!r} N" for i, t in enumerate(tensions)
@@ -380,6 +400,13 @@ class TendonDriverNode(Node):
         for worker, t in zip(self.workers, tensions, strict=True):
             worker.clear_condition("setpoint")
             worker.set_values(setpoint=t)
+
+    def _on_halt(self, halted: bool) -> None:
+        """Halted: forget the setpoint (the workers stop the axes); a release waits for a new
+        one."""
+        if halted:
+            with self._lock:
+                self._desired = None
 
     def _on_enable(self, _request: Trigger.Request, response: Trigger.Response
                    ) -> Trigger.Response:
@@ -463,6 +490,8 @@ class TendonDriverNode(Node):
         if getattr(self, "_closed", True):
             return
         self._closed = True
+        if getattr(self, "_inputs", None) is not None:
+            self._inputs.stop()
         for worker in self.workers:
             worker.signal_stop()
         for worker in self.workers:

@@ -53,8 +53,8 @@ def _hex(a) -> list[str]:
 
 def test_tdct_table3_bitwise_as_before():
     """The paper's file gives bit for bit what main gave before the section keys existed
-    (values recorded at 6d9d856 with the same code path: Table 3, tip x, y, z, angle)."""
-    ref = json.loads((DATA / "main_6d9d856.json").read_text())
+    (values recorded at main d6cc4be with the same calls: Table 3, tip x, y, z, angle)."""
+    ref = json.loads((DATA / "main_d6cc4be.json").read_text())
     model = TDCTModel(load_params())
     rows = analyses.table3(model)
     got = [[r.tip_x.hex(), r.tip_y.hex(), r.tip_z.hex(), r.tip_angle.hex()] for r in rows]
@@ -63,7 +63,7 @@ def test_tdct_table3_bitwise_as_before():
 
 
 def test_tdct_solve_compliance_analyses_bitwise_as_before():
-    ref = json.loads((DATA / "main_6d9d856.json").read_text())
+    ref = json.loads((DATA / "main_d6cc4be.json").read_text())
     p = load_params()
     model = TDCTModel(p)
     res = model.solve([6, 0, 2, 0], 0.05, tip_force=[0.1, -0.2, 0.05])
@@ -252,3 +252,17 @@ def test_calibration_fits_a_section_stiffness(wire):
                                                               rel=1e-6)
     with pytest.raises(ValueError, match="cannot fit body_youngs_modulus"):
         calibrate(wire.params, cases, fit=["body_youngs_modulus"])
+
+
+def test_a_stiffer_body_scales_whatever_the_section_is(params, wire):
+    """The load estimate's model-error column needs a stiffer body on either kind of robot:
+    E1 for the TDCT, all four given stiffnesses for another robot."""
+    assert params.body_stiffer(1.02).bending_stiffness == pytest.approx(1.02 * params.bending_stiffness)
+    w = wire.params.body_stiffer(1.02)
+    for key in SECTION_KEYS:
+        assert getattr(w, key) == pytest.approx(1.02 * getattr(wire.params, key))
+    # a 2 % stiffer wire under the same load sags 2 % less (linear regime)
+    f = [0, -2e-5, 0]
+    y0 = wire.solve([0, 0, 0], 0.0, tip_force=f).tip_position[1]
+    y1 = TDCTModel(w).solve([0, 0, 0], 0.0, tip_force=f).tip_position[1]
+    assert y1 == pytest.approx(y0 / 1.02, rel=1e-6)
