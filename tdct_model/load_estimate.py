@@ -307,9 +307,7 @@ def _stiffness_column(model: TDCTModel, result: ForwardResult, s: Array) -> Arra
     self-weight both scale with 1/EI)."""
     stiffer = _stiffer_models.get(model)
     if stiffer is None:
-        p = model.params
-        stiffer = TDCTModel(p.replace(
-            body_youngs_modulus=p.body_youngs_modulus * (1 + STIFFNESS_STEP)))
+        stiffer = TDCTModel(model.params.body_stiffer(1 + STIFFNESS_STEP))
         _stiffer_models[model] = stiffer
     with np.errstate(all="ignore"):
         other = stiffer.solve(result.tensions, result.depth, tip_force=result.tip_force,
