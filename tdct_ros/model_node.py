@@ -144,7 +144,8 @@ class ModelNode(Node):
         self._response_poses: list = []  # reused by _srv_forward (service thread only)
         self._pending: Header | None = None
         self._stopping = False
-        self._stream_group = ThreadServedGroup(self.context)
+        # one message per input topic per wake: each input is predicted before the next
+        self._stream_group = ThreadServedGroup(self.context, max_batch=1)
         self._service_group = ThreadServedGroup(self.context)
         self._pub_shape = self.create_publisher(RobotShape, "shape/predicted", OUTPUT_QOS)
         self._pub_path = self.create_publisher(PathMsg, "shape/predicted_path", 1)

@@ -50,14 +50,16 @@ class ThreadServedGroup(CallbackGroup):
     after that thread has ended.
     """
 
-    max_batch = 64  # messages taken per subscription per wake
-
-    def __init__(self, context: Context, *, event_period: float = 0.5) -> None:
-        """``event_period``: the subscriptions' QoS events (incompatible QoS, messages
+    def __init__(self, context: Context, *, event_period: float = 0.5,
+                 max_batch: int = 64) -> None:
+        """``max_batch``: see below. ``event_period``: the subscriptions' QoS events (incompatible QoS, messages
         lost: status changes a person reads) are looked at this often, not on every wake:
         adding 2 event handlers per subscription to each wait cost the recorder (18
         topics) more than taking its 600 messages/s (py-spy --gil). 0: on every wake."""
         super().__init__()
+        # messages taken per subscription per wake: a burst costs one wait-set round; 1 for a
+        # worker that must act on each message before the next (the model's stream)
+        self.max_batch = max(1, int(max_batch))
         self._event_period = event_period
         self._events_due = 0.0
         self._context = context

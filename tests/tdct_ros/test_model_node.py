@@ -468,3 +468,42 @@ def test_another_robot_is_served_from_its_parameter_file(ros_context, tmp_path):
     finally:
         client.destroy_node()
         node.destroy_node()
+
+
+def test_every_input_of_a_burst_gets_its_own_prediction_in_order(graph):
+    """Actuation sent back to back (a burst the stream thread takes in one wake): one
+    prediction per input, stamped with it, in order, each for that input's tension; none
+    coalesced into the newest."""
+    from builtin_interfaces.msg import Time  # noqa: PLC0415
+    from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: PLC0415
+    from tdct_msgs.msg import Actuation  # noqa: PLC0415
+
+    node, client, _ = graph
+    tips = Collector()
+    client.create_subscription(PoseStamped, "/tdct/shape/predicted_tip", tips,
+                               QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
+    pub = client.create_publisher(Actuation, "/tdct/actuation",
+                                  QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
+    idle = threading.Event()
+    for _ in range(200):  # discovery both ways
+        if (pub.get_subscription_count() and
+                node.count_publishers("/tdct/shape/predicted_tip") and
+                client.count_publishers("/tdct/shape/predicted_tip")) or idle.wait(0.05):
+            break
+    # a first input, so the stream's subscription and the probe's are known to work
+    pub.publish(Actuation(tendon_tensions=[1.0, 0, 0, 0], insertion_depth=0.05))
+    tips.wait_for(lambda m: len(m) >= 1)
+    start = len(tips.messages)
+    model = TDCTModel(load_params())
+    tensions = [2.0 + 0.25 * k for k in range(20)]
+    for k, t in enumerate(tensions):
+        msg = Actuation(tendon_tensions=[t, 0.0, 0.0, 0.0], insertion_depth=0.05)
+        msg.header.stamp = Time(sec=1000 + k, nanosec=0)
+        pub.publish(msg)
+    tips.wait_for(lambda m: len(m) >= start + len(tensions))
+    got = tips.messages[start:start + len(tensions)]
+    assert [m.header.stamp.sec for m in got] == [1000 + k for k in range(len(tensions))]
+    for m, t in zip(got, tensions, strict=True):
+        tip = model.solve([t, 0, 0, 0], 0.05).tip_position
+        assert np.allclose([m.pose.position.x, m.pose.position.y, m.pose.position.z], tip,
+                           atol=1e-8)
