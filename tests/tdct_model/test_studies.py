@@ -77,7 +77,7 @@ def test_a_bad_design_is_named_before_anything_is_solved(params):
 def test_scheduler_choice():
     assert resolve_scheduler(None, 1) == "none"
     assert resolve_scheduler(None, 2) == "local"
-    assert resolve_scheduler("tcp://10.0.0.1:8786", 5) == "tcp://10.0.0.1:8786"
+    assert resolve_scheduler("tcp://127.0.0.1:8786", 5) == "tcp://127.0.0.1:8786"
     with pytest.raises(ValueError, match="--scheduler must be none, local or an address"):
         resolve_scheduler("threads", 3)
 
