@@ -21,8 +21,6 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
-import yaml
-
 from hw_drivers import registry
 from hw_drivers.errors import DriverError, DriverTimeout
 
@@ -63,14 +61,9 @@ def load_node_params(path: str | Path) -> dict[str, dict[str, Any]]:
     Raises:
         ValueError: unreadable file or not a params file (the message says which).
     """
-    try:
-        data = yaml.safe_load(Path(path).read_text())
-    except OSError as exc:
-        msg = f"cannot read parameter file {path}: {exc.strerror}"
-        raise ValueError(msg) from None
-    except yaml.YAMLError as exc:
-        msg = f"parameter file {path} is not valid YAML: {exc}"
-        raise ValueError(msg) from None
+    from tdct_model.params import read_yaml_file  # noqa: PLC0415 - the one reader
+
+    data = read_yaml_file(path)
     if not isinstance(data, dict):
         msg = f"parameter file {path} holds no node sections"
         raise ValueError(msg)

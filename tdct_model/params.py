@@ -16,7 +16,8 @@ from typing import Any
 import numpy as np
 import yaml
 
-__all__ = ["DEFAULT_PARAMS_FILE", "SECTION_KEYS", "RobotParams", "load_params", "parse_override"]
+__all__ = ["DEFAULT_PARAMS_FILE", "SECTION_KEYS", "RobotParams", "load_params", "parse_override",
+           "read_yaml_file"]
 
 # Table 2 of the paper, shipped inside the package (package data), so a colcon install, a wheel
 # and the venv all find it without the source tree; config/tdct_paper.yaml is the copy a user
@@ -341,6 +342,22 @@ def parse_override(text: str) -> tuple[str, str]:
     return key.strip(), value.strip()
 
 
+def read_yaml_file(path: str | Path) -> Any:
+    """The YAML document of a parameter file (robot or node parameters).
+
+    Raises:
+        ValueError: unreadable, or not YAML (the message names the file).
+    """
+    try:
+        return yaml.safe_load(Path(path).read_text())
+    except OSError as exc:
+        msg = f"cannot read parameter file {path}: {exc.strerror}"
+        raise ValueError(msg) from None
+    except yaml.YAMLError as exc:
+        msg = f"parameter file {path} is not valid YAML: {exc}"
+        raise ValueError(msg) from None
+
+
 def load_params(path: str | Path | None = None, overrides: dict[str, str] | list[str] | None = None) -> RobotParams:
     """Load robot parameters from YAML (default: the packaged ``tdct_model/data/tdct_paper.yaml``).
 
@@ -351,14 +368,7 @@ def load_params(path: str | Path | None = None, overrides: dict[str, str] | list
         ValueError: unreadable file, unknown key or bad value (the message names the field).
     """
     path = Path(path) if path not in (None, "") else DEFAULT_PARAMS_FILE
-    try:
-        data = yaml.safe_load(path.read_text())
-    except OSError as exc:
-        msg = f"cannot read parameter file {path}: {exc.strerror}"
-        raise ValueError(msg) from None
-    except yaml.YAMLError as exc:
-        msg = f"parameter file {path} is not valid YAML: {exc}"
-        raise ValueError(msg) from None
+    data = read_yaml_file(path)
     if not isinstance(data, dict):
         msg = f"parameter file {path} must hold a mapping, got {type(data).__name__}"
         raise ValueError(msg)

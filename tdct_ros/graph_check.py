@@ -8,27 +8,41 @@ window and names every node it finds.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import random
 import sys
 import threading
+from collections.abc import Iterator
 
 __all__ = ["choose_domain", "foreign_nodes", "twin_nodes"]
 
 BRINGUP_DOMAINS = range(101, 150)  # the tests use 1..100, manual runs 150..230
 
 
-def foreign_nodes(domain_id: int, window: float = 5.0) -> list[str]:
-    """Full names of the nodes seen on ``domain_id`` within ``window`` seconds (returns as
-    soon as one is seen; hidden nodes, whose names start with '_', do not count)."""
+@contextlib.contextmanager
+def _graph_node(domain_id: int, name: str) -> Iterator:
+    """A node of its own context on ``domain_id``, only to look at the graph; both are gone
+    after the block."""
     import rclpy  # noqa: PLC0415 - only bringup needs ROS for this
 
     ctx = rclpy.Context()
     rclpy.init(context=ctx, domain_id=domain_id,
                signal_handler_options=rclpy.SignalHandlerOptions.NO)
     try:
-        node = rclpy.create_node("tdct_bringup_graph_check", context=ctx,
-                                 start_parameter_services=False)
+        node = rclpy.create_node(name, context=ctx, start_parameter_services=False)
+        try:
+            yield node
+        finally:
+            node.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=ctx)
+
+
+def foreign_nodes(domain_id: int, window: float = 5.0) -> list[str]:
+    """Full names of the nodes seen on ``domain_id`` within ``window`` seconds (returns as
+    soon as one is seen; hidden nodes, whose names start with '_', do not count)."""
+    with _graph_node(domain_id, "tdct_bringup_graph_check") as node:
         me = node.get_fully_qualified_name()
         done = threading.Event()
         found: list[str] = []
@@ -39,10 +53,7 @@ def foreign_nodes(domain_id: int, window: float = 5.0) -> list[str]:
                 if (ns.rstrip("/") + "/" + name) != me and not name.startswith("_"))
             if found or done.wait(0.1):
                 break
-        node.destroy_node()
-        return found
-    finally:
-        rclpy.try_shutdown(context=ctx)
+    return found
 
 
 def choose_domain(requested: int | None) -> int | None:
@@ -69,14 +80,7 @@ def twin_nodes(domain_id: int, names: list[str], window: float, stop: threading.
     Why: two bringups started within the same discovery window each find the domain empty
     and start; once both suites are up, every name of theirs is there twice. A bringup
     that sees that refuses (both do), instead of mixing two suites' results."""
-    import rclpy  # noqa: PLC0415
-
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx, domain_id=domain_id,
-               signal_handler_options=rclpy.SignalHandlerOptions.NO)
-    try:
-        node = rclpy.create_node("tdct_bringup_twin_check", context=ctx,
-                                 start_parameter_services=False)
+    with _graph_node(domain_id, "tdct_bringup_twin_check") as node:
         wanted = set(names)
         twins: list[str] = []
         for _ in range(max(1, int(window / 0.25))):
@@ -87,7 +91,4 @@ def twin_nodes(domain_id: int, names: list[str], window: float, stop: threading.
             twins = sorted(n for n, c in seen.items() if c > 1 and n in wanted)
             if twins or stop.wait(0.25):
                 break
-        node.destroy_node()
-        return twins
-    finally:
-        rclpy.try_shutdown(context=ctx)
+    return twins
