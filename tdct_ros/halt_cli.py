@@ -1,8 +1,9 @@
 """tdct-halt: stop every actuator of the suite now (``--release``: re-arm).
 
 Publishes ``/tdct/halt`` (std_msgs/Bool, latched: reliable + transient local) on this shell's
-ROS_DOMAIN_ID, waits (up to ``--wait``) until both drivers that move axes are among its
-subscribers and the set has settled, until they have acknowledged it, names them, and exits:
+ROS_DOMAIN_ID, waits (up to ``--wait``) until both drivers that move axes, and each of the suite's
+commanders that is running (tip controller, scheduler, runner), are among its subscribers
+and the set has settled, until they have acknowledged it, names them, and exits:
 0 when both drivers got it, 1 otherwise (saying which was not seen: nothing listening on this
 domain, or a driver not running). The nodes latch the state themselves, so it holds after
 this program exits; a node started later starts un-halted.
@@ -24,6 +25,9 @@ __all__ = ["main"]
 TOPIC = "/tdct/halt"
 # the nodes that stop axes: the halt is not done until they have it
 DRIVERS = ("/tdct/tendon_driver", "/tdct/insertion_driver")
+# the suite's other commanders: when running (on the graph), the halt is not done until they
+# have it too (the latch dies with this program: a commander discovered late would miss it)
+COMMANDERS = ("/tdct/tip_controller", "/tdct/stiffness_scheduler", "/tdct/experiment_runner")
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -39,6 +43,12 @@ def _parser() -> argparse.ArgumentParser:
 def _subscribers(node) -> list[str]:
     return sorted({f"{i.node_namespace.rstrip('/')}/{i.node_name}"
                    for i in node.get_subscriptions_info_by_topic(TOPIC)})
+
+
+def _required(node) -> set[str]:
+    """The drivers, and each commander that is running now."""
+    running = {f"{ns.rstrip('/')}/{name}" for name, ns in node.get_node_names_and_namespaces()}
+    return set(DRIVERS) | {c for c in COMMANDERS if c in running}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -65,7 +75,7 @@ def main(argv: list[str] | None = None) -> int:
             now_seen = _subscribers(node)
             if now_seen != seen:
                 seen, since = now_seen, time.monotonic()
-            elif set(DRIVERS) <= set(seen) and time.monotonic() - since >= 0.5:
+            elif _required(node) <= set(seen) and time.monotonic() - since >= 0.5:
                 break
             pause.wait(0.05)
         left = max(0.5, deadline - time.monotonic())
@@ -80,7 +90,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"tdct-halt: {what} sent on {TOPIC}, domain {domain}; "
               f"{'acknowledged' if acked else 'NOT acknowledged by all'} by "
               f"{len(seen)} node(s): {', '.join(seen)}", flush=True)
-        missing = [d for d in DRIVERS if d not in seen]
+        missing = sorted(_required(node) - set(seen))
         if missing:
             print(f"tdct-halt: {', '.join(missing)} not seen within {args.wait:g} s: it did not "
                   "get this (is it running, on this domain?)", file=sys.stderr)

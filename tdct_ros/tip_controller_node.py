@@ -73,7 +73,7 @@ from tdct_model.tip_control import (
 from . import cdr
 from . import conversions as conv
 from .diagnostics import ERROR, OK, WARN, DiagnosticsUpdater
-from .halt import REASON, subscribe_halt
+from .halt import HALTED_MESSAGE, REASON, subscribe_halt
 from .joint_states import joint_values, single_joint, tendon_joint_names
 from .node_support import LATCHED_QOS, descriptor, run_node
 from .thread_served import ThreadServedGroup
@@ -145,6 +145,10 @@ def _check_choices(p: dict[str, Any]) -> None:
     if p["max_frames"] < p["frames"]:
         msg = f"max_frames ({p['max_frames']}) must be >= frames ({p['frames']})"
         raise ValueError(msg)
+
+
+# what a halted driver's /diagnostics status says
+HALTED_MARK = HALTED_MESSAGE.split(":")[0]
 
 
 class TipControllerNode(Node):
@@ -347,7 +351,11 @@ class TipControllerNode(Node):
                 if not st.name.startswith(DRIVER_PREFIXES):
                     continue
                 key = f"diag:{st.name}"
-                if st.level == ERROR:
+                if HALTED_MARK in st.message:
+                    # a driver that is halted refuses setpoints: a goal cannot move, even
+                    # if this node's own halt subscription has not heard the halt (yet)
+                    self._faults[key] = REASON
+                elif st.level == ERROR:
                     self._faults[key] = f"{st.name}: {st.message}"
                 else:
                     self._faults.pop(key, None)
@@ -493,7 +501,7 @@ class TipControllerNode(Node):
 
     def _fault(self, now: float) -> str:
         """Why the controller must stop now ('' = fine). Caller holds the lock."""
-        if self._halt.halted:
+        if self._halt.halted or REASON in self._faults.values():
             return REASON
         for name, age, timeout in self._watchdog.expired(now):
             old = "none received" if math.isinf(age) else f"{age:.2f} s old"

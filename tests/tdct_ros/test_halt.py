@@ -161,6 +161,8 @@ def test_halt_stops_refuses_and_release_rearms(rig):
     out = halt_cli(env)
     assert "HALT (true)" in out.stdout and "/tdct/tendon_driver" in out.stdout, out.stdout
     assert "/tdct/insertion_driver" in out.stdout, out.stdout
+    # the running commanders got it too (a late-discovered one would miss the latch)
+    assert "/tdct/tip_controller" in out.stdout, out.stdout
 
     rdone = threading.Event()
     result_fut.add_done_callback(lambda _f: rdone.set())
