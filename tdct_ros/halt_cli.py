@@ -27,6 +27,7 @@ TOPIC = "/tdct/halt"
 DRIVERS = ("/tdct/tendon_driver", "/tdct/insertion_driver")
 # the suite's other commanders: when running (on the graph), the halt is not done until they
 # have it too (the latch dies with this program: a commander discovered late would miss it)
+SETTLE = 1.0  # [s] the graph unchanged this long counts as discovered
 COMMANDERS = ("/tdct/tip_controller", "/tdct/stiffness_scheduler", "/tdct/experiment_runner")
 
 
@@ -69,15 +70,19 @@ def main(argv: list[str] | None = None) -> int:
         pub.publish(Bool(data=not args.release))
         # discovery: until both drivers are seen and the set has been the same for 0.5 s
         deadline = time.monotonic() + max(0.0, args.wait)
-        seen, since = _subscribers(node), time.monotonic()
+        # and the graph (nodes and subscribers) has been the same for SETTLE s: discovery
+        # reports participants one by one, a commander can come after both drivers
+        graph = (_subscribers(node), _required(node))
+        since = time.monotonic()
         pause = threading.Event()
         while time.monotonic() < deadline:
-            now_seen = _subscribers(node)
-            if now_seen != seen:
-                seen, since = now_seen, time.monotonic()
-            elif _required(node) <= set(seen) and time.monotonic() - since >= 0.5:
+            now = (_subscribers(node), _required(node))
+            if now != graph:
+                graph, since = now, time.monotonic()
+            elif graph[1] <= set(graph[0]) and time.monotonic() - since >= SETTLE:
                 break
             pause.wait(0.05)
+        seen = graph[0]
         left = max(0.5, deadline - time.monotonic())
         acked = pub.wait_for_all_acked(Duration(seconds=left))
         what = "release (false)" if args.release else "HALT (true)"
