@@ -6,8 +6,9 @@ Node ``tip_controller`` (namespace /tdct), a thin adapter over
 * action ``tip_controller/move_tip`` (tdct_msgs/action/MoveTip): a target tip position
   and/or an orientation (theta_tip, or a tip direction in any bending plane); a bad goal
   (NaN, no target, an angle and a direction together, a zero direction, unknown mode, depth
-  outside the limits) is rejected at goal time; an unreachable target is
-  aborted at once with the inverse's reason and nothing is commanded; otherwise the
+  outside the limits) is accepted and aborted at once, before anything is commanded, with
+  the reason (``bad goal: ...``) in the result (a rejection would carry no reason to the
+  client); an unreachable target is aborted at once with the inverse's reason and nothing is commanded; otherwise the
   feed-forward is slewed in, then measure-and-correct cycles run until the measured tip is
   within tolerance (success; no more setpoints are sent, the drivers hold the last ones);
 * topic ``tip/target`` (geometry_msgs/PoseStamped, ``tdct_base``): streaming targets for
@@ -41,7 +42,6 @@ import math
 import threading
 import time
 from collections import deque
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -61,13 +61,15 @@ from tdct_model import DEFAULT_PARAMS_FILE, TDCTModel, load_params
 from tdct_model.inverse import MODES
 from tdct_model.tip_control import (
     FEEDBACK_LAWS,
+    POSE_ORIENTATIONS,
     ControlLimits,
     Inputs,
+    Request,
+    TargetRunner,
     TipControlLaw,
     TipGoal,
-    TipServo,
-    Unreachable,
     Watchdog,
+    pose_goal,
 )
 
 from . import cdr
@@ -86,53 +88,20 @@ FEEDBACK_PERIOD = 0.1  # s
 SHAPE, TENDONS, INSERTION = "shape/measured", "tendons/joint_states", "insertion/joint_states"
 
 
-@dataclass(eq=False)
-class _Request:
-    """One target handed to the control thread; ``done`` is set with the outcome."""
-
-    goal: TipGoal | None
-    timeout: float
-    source: str  # "goal" | "stream"
-    error: str = ""
-    done: threading.Event = field(default_factory=threading.Event)
-    cancel: bool = False
-    success: bool = False
-    reason: str = ""
-    servo: TipServo | None = None
-    started: float = field(default_factory=time.monotonic)
-    elapsed: float = 0.0
-
-
-STREAM_ORIENTATIONS = ("angle", "direction")
+STREAM_ORIENTATIONS = POSE_ORIENTATIONS
 
 
 def goal_from_pose(msg: PoseStamped, mode: str, depth: float, defaults: dict[str, float], *,
                    frame: str = "tdct_base", orientation: str = "angle") -> TipGoal:
-    """A streaming target -> TipGoal: the position and, unless the quaternion is all zeros,
-    the tip tangent R e3 as theta_tip (``orientation`` "angle") or as the target direction
-    with the position dropped (``orientation`` "direction": pointing; a position and a
-    direction are 5 constraints on 4 inputs). Raises: ValueError (wrong frame, NaN)."""
+    """A streaming target -> TipGoal (:func:`tdct_model.tip_control.pose_goal`: R e3 of the
+    quaternion as theta_tip, or as the direction alone). Raises: ValueError (wrong frame,
+    NaN)."""
     if msg.header.frame_id not in ("", frame):
         errmsg = f"tip/target must be in {frame!r}, got frame {msg.header.frame_id!r}"
         raise ValueError(errmsg)
     p, q = msg.pose.position, msg.pose.orientation
-    quat = np.array([q.x, q.y, q.z, q.w], dtype=float)
-    angle = direction = None
-    if not np.all(np.isfinite(quat)):
-        errmsg = f"tip/target orientation must be finite, got {quat.tolist()}"
-        raise ValueError(errmsg)
-    if np.any(quat != 0.0):
-        x, y, z, w = quat / np.linalg.norm(quat)
-        t = np.array([2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)])
-        if orientation == "direction":
-            direction = t
-        else:
-            angle = math.atan2(t[1], t[2])
-    position = None if direction is not None else np.array([p.x, p.y, p.z])
-    return TipGoal(position=position, angle=angle, direction=direction, mode=mode,
-                   depth=depth if mode == "fixed" else None,
-                   position_tolerance=defaults["position_tolerance"],
-                   angle_tolerance=defaults["angle_tolerance"])
+    return pose_goal([p.x, p.y, p.z], [q.x, q.y, q.z, q.w], mode, depth, defaults,
+                     orientation=orientation)
 
 
 def _check_choices(p: dict[str, Any]) -> None:
@@ -172,9 +141,13 @@ class TipControllerNode(Node):
         self.law.warm_up()
         self.p = p
         self._lock = threading.Lock()
-        self._pending: _Request | None = None
-        self._active: _Request | None = None
-        self._servo: TipServo | None = None  # also holds after a goal succeeded
+        # the targets' state machine (pending, running, their ends): tdct_model.tip_control
+        self._runner = TargetRunner(self.law, self.limits, on_finish=self._log_end,
+                                    servo_options={
+                                        "frames": p["frames"], "max_frames": p["max_frames"],
+                                        "tension_tolerance": p["tension_tolerance"],
+                                        "depth_tolerance": p["depth_tolerance"],
+                                        "settle_delay": p["settle_delay"]})
         self._shape: tuple[np.ndarray, np.ndarray, float, float] | None = None  # s, P, stamp, rx
         # shapes not yet fed to the servo (a stalled tick gets the whole burst, not the last)
         self._new_shapes: deque[tuple[np.ndarray, np.ndarray, float, float]] = deque(maxlen=25)
@@ -375,14 +348,11 @@ class TipControllerNode(Node):
             self.get_logger().warning(f"tip/target refused: {exc}", throttle_duration_sec=2.0)
             self._diag.update(WARN, f"tip/target refused: {exc}")
             return
-        self._submit(_Request(goal, math.inf, "stream"))
+        self._submit(Request(goal, math.inf, "stream"))
 
-    def _submit(self, req: _Request) -> None:
-        with self._lock:
-            old, self._pending = self._pending, req
+    def _submit(self, req: Request) -> None:
+        self._runner.submit(req)
         self._inputs.wake()
-        if old is not None:
-            self._finish(old, False, "pre-empted by a new target")
 
     # ------------------------------------------------------------------ action
     def _goal_from_request(self, g: Any) -> TipGoal:
@@ -412,23 +382,26 @@ class TipControllerNode(Node):
             tip_force=force, tip_moment=moment)
 
     def _on_goal(self, request: Any) -> GoalResponse:
+        """Accept every goal: a bad one is refused in :meth:`_execute` at once (aborted
+        before anything is commanded), so its reason reaches the client in the result: a
+        REJECT carries no reason (``ros2 action send_goal`` prints only "Goal was
+        rejected.")."""
         try:
             self._goal_from_request(request)
         except ValueError as exc:
-            self.get_logger().warning(f"move_tip goal rejected: {exc}")
-            return GoalResponse.REJECT
+            self.get_logger().warning(f"move_tip goal refused: {exc}")
         return GoalResponse.ACCEPT
 
     def _execute(self, goal_handle: Any) -> MoveTip.Result:
         result = MoveTip.Result()
         try:
             goal = self._goal_from_request(goal_handle.request)
-        except ValueError as exc:  # checked at goal time; the tip load may have changed
-            result.success, result.reason = False, f"bad goal: {exc}"
+        except ValueError as exc:  # refused: nothing is commanded, the reason is the result's
+            self._fill_result(result, Request(None, 0.0, reason=f"bad goal: {exc}"))
             goal_handle.abort()
             return result
         timeout = goal_handle.request.timeout or self.p["goal_timeout"]
-        req = _Request(goal, timeout, "goal")
+        req = Request(goal, timeout, "goal")
         self._submit(req)
         feedback = MoveTip.Feedback()
         while not req.done.wait(FEEDBACK_PERIOD):
@@ -449,7 +422,7 @@ class TipControllerNode(Node):
             goal_handle.abort()
         return result
 
-    def _fill_result(self, result: Any, req: _Request) -> None:
+    def _fill_result(self, result: Any, req: Request) -> None:
         result.success, result.reason = req.success, req.reason
         result.elapsed = req.elapsed
         servo = req.servo
@@ -477,28 +450,14 @@ class TipControllerNode(Node):
         result.feedforward_depth = servo.feedforward.depth
         result.corrections = servo.corrections
 
-    def _finish(self, req: _Request, success: bool, reason: str) -> None:
-        if req.done.is_set():
-            return
-        req.success, req.reason = success, reason
-        req.elapsed = time.monotonic() - req.started
-        req.done.set()
+    def _log_end(self, req: Request) -> None:
         # (one call site per severity: rclpy refuses a severity change at a call site)
-        if success:
-            self.get_logger().info(f"{req.source} succeeded: {reason}")
+        if req.success:
+            self.get_logger().info(f"{req.source} succeeded: {req.reason}")
         else:
-            self.get_logger().warning(f"{req.source} ended: {reason}")
+            self.get_logger().warning(f"{req.source} ended: {req.reason}")
 
     # ------------------------------------------------------------------ control thread
-    def _held(self) -> Inputs:
-        """The inputs held now: the last command, else the measured actuation."""
-        if self._servo is not None:
-            return self._servo.command
-        tau = np.zeros(self.n) if self._tendons is None else np.nan_to_num(self._tendons[0])
-        d = 0.0 if self._depth is None or not math.isfinite(self._depth[0]) else self._depth[0]
-        return Inputs(np.clip(tau, 0.0, self.limits.max_tension),
-                      min(max(d, self.limits.min_depth), self.limits.max_depth))
-
     def _fault(self, now: float) -> str:
         """Why the controller must stop now ('' = fine). Caller holds the lock."""
         if self._halt.halted or REASON in self._faults.values():
@@ -512,43 +471,10 @@ class TipControllerNode(Node):
             return "driver fault: " + "; ".join(sorted(self._faults.values()))
         return ""
 
-    def _start(self, req: _Request) -> None:
-        held = self._held()
-        if self._active is not None:
-            self._finish(self._active, False, "pre-empted by a new target")
-        self._active = None
-        self._servo = None  # whatever ran is over; a refused target leaves the robot still
-        with self._lock:
-            fault = self._fault(time.monotonic())
-        if fault:
-            self._finish(req, False, fault)
-            return
-        assert req.goal is not None
-        try:
-            servo = TipServo(self.law, req.goal, held, frames=self.p["frames"],
-                             max_frames=self.p["max_frames"],
-                             tension_tolerance=self.p["tension_tolerance"],
-                             depth_tolerance=self.p["depth_tolerance"],
-                             settle_delay=self.p["settle_delay"])
-        except (Unreachable, RuntimeError) as exc:
-            self._finish(req, False, str(exc))  # the robot holds: nothing new is commanded
-            return
-        req.servo = servo
-        self._servo = servo
-        self._active = req
-
-    def _stop(self, reason: str) -> None:
-        """Hold still: no more setpoints; end the running goal with the reason."""
-        if self._active is not None:
-            self._finish(self._active, False, reason)
-            self._active = None
-        if self._servo is not None:
-            self._diag.update(ERROR, f"stopped: {reason}")
-        self._servo = None
-
     def _run(self) -> None:
         period = 1.0 / self.p["rate"]
         next_tick = time.monotonic()
+        runner = self._runner
         while not self.stopping.is_set():
             try:  # the input callbacks run here, in this thread
                 self._inputs.spin_once(max(0.0, next_tick - time.monotonic()))
@@ -556,16 +482,18 @@ class TipControllerNode(Node):
                 if self.stopping.is_set() or not self.context.ok():
                     break
                 self.get_logger().error(f"input callback failed: {exc!r}")
+            req = runner.take()
             with self._lock:
-                req, self._pending = self._pending, None
                 tendons, depth = self._tendons, self._depth
                 now = time.monotonic()
-                fault = self._fault(now) if self._servo is not None else ""
+                fault = self._fault(now) if (runner.running or req is not None) else ""
             if self.stopping.is_set():
                 break
             try:
                 if req is not None:
-                    self._start(req)
+                    held = runner.held(None if tendons is None else tendons[0],
+                                       None if depth is None else depth[0])
+                    runner.start(req, held, fault)
                     continue
                 if now < next_tick:
                     continue
@@ -573,53 +501,30 @@ class TipControllerNode(Node):
                 with self._lock:
                     shapes = list(self._new_shapes)
                     self._new_shapes.clear()
-                self._tick(period, fault, shapes, tendons, depth)
+                actuation = None
+                if tendons is not None and depth is not None:
+                    actuation = (tendons[0], depth[0], min(tendons[1], depth[1]))
+                self._act(runner.tick(period, fault, shapes, actuation=actuation,
+                                      on_bad_shape=self._bad_shape))
             except Exception as exc:  # a failing solve must not kill the thread
                 self.get_logger().error(f"control step failed: {exc!r}")
-                self._stop(f"control step failed: {exc}")
+                if runner.stop(f"control step failed: {exc}"):
+                    self._diag.update(ERROR, f"stopped: control step failed: {exc}")
 
-    def _tick(self, dt: float, fault: str, shapes: list, tendons: Any, depth: Any) -> None:
-        servo, req = self._servo, self._active
-        if servo is None:
-            return
-        if req is not None and req.cancel:
-            self._finish(req, False, "canceled")
-            self._active = None
-            self._servo = None
-            return
-        if fault:
-            self._stop(fault)
-            return
-        if tendons is not None and depth is not None:
-            servo.actuation(tendons[0], depth[0], min(tendons[1], depth[1]))
-        for shape in shapes:
-            try:
-                servo.measurement(shape[0], shape[1], shape[2])
-            except ValueError as exc:
-                self.get_logger().warning(f"measured shape skipped: {exc}",
-                                          throttle_duration_sec=2.0)
-        if servo.failed:
-            self._stop(servo.failed)
-            return
-        if req is not None:
-            if servo.settled and req.source == "goal":
-                # done: send nothing more, the drivers hold the last setpoints (and other
-                # commanders, e.g. the experiment runner, may take over)
-                self._finish(req, True, "settled")
-                self._active = None
-                self._servo = None
-                self._diag.update(OK, "settled, holding the last setpoints")
-                return
-            if time.monotonic() - req.started > req.timeout:
-                self._stop(f"timeout after {req.timeout:g} s (errors "
-                           f"{servo.errors[0] * 1e3:.2f} mm, {math.degrees(servo.errors[1]):.2f}"
-                           " deg)")
-                return
-        cmd = servo.step(dt)
-        self._publish(cmd)
-        pe, ae = servo.last_errors
-        self._diag.update(OK, servo.phase, position_error=pe, angle_error=ae,
-                          corrections=servo.corrections)
+    def _bad_shape(self, exc: ValueError) -> None:
+        self.get_logger().warning(f"measured shape skipped: {exc}", throttle_duration_sec=2.0)
+
+    def _act(self, step: Any) -> None:
+        """Send what a tick asks for, and say it on /diagnostics."""
+        if step.command is not None:
+            self._publish(step.command)
+            pe, ae = step.errors
+            self._diag.update(OK, step.phase, position_error=pe, angle_error=ae,
+                              corrections=step.corrections)
+        elif step.stopped:
+            self._diag.update(ERROR, f"stopped: {step.stopped}")
+        elif step.settled:
+            self._diag.update(OK, "settled, holding the last setpoints")
 
     def _publish(self, cmd: Inputs) -> None:
         msg = TensionSetpoint()
@@ -634,9 +539,7 @@ class TipControllerNode(Node):
         self._inputs.wake()
         if self._thread.is_alive():
             self._thread.join(5.0)
-        for req in (self._pending, self._active):
-            if req is not None:
-                self._finish(req, False, "controller shutting down")
+        self._runner.close("controller shutting down")
         self._action.destroy()
         if not self._thread.is_alive():
             self._inputs.destroy()

@@ -11,7 +11,8 @@ from numpy.typing import NDArray
 
 from ..inverse import MODES
 
-__all__ = ["ControlLimits", "Inputs", "TipGoal", "Unreachable", "angle_between", "wrap"]
+__all__ = ["POSE_ORIENTATIONS", "ControlLimits", "Inputs", "TipGoal", "Unreachable",
+           "angle_between", "pose_goal", "wrap"]
 
 Array = NDArray[np.float64]
 
@@ -151,3 +152,42 @@ class TipGoal:
     def oriented(self) -> bool:
         """True if the goal asks for an orientation (angle or direction)."""
         return self.angle is not None or self.direction is not None
+
+
+POSE_ORIENTATIONS = ("angle", "direction")
+
+
+def pose_goal(position: Array, quaternion: Array, mode: str, depth: float,
+              tolerances: dict[str, float], *, orientation: str = "angle") -> TipGoal:
+    """A target pose (position m, quaternion x, y, z, w in ``tdct_base``) -> TipGoal.
+
+    The tip tangent is R e3 of the quaternion (scipy's Rotation). ``orientation`` "angle":
+    the position and the tangent as theta_tip; "direction": the tangent as the target
+    direction and no position (pointing: a position and a direction are 5 constraints on 4
+    inputs). An all-zero quaternion asks for the position only. ``tolerances`` gives
+    ``position_tolerance`` and ``angle_tolerance``.
+
+    Raises:
+        ValueError: a NaN quaternion, an unknown orientation, a goal TipGoal refuses.
+    """
+    from scipy.spatial.transform import Rotation  # noqa: PLC0415 - only streamed targets
+
+    if orientation not in POSE_ORIENTATIONS:
+        msg = f"orientation must be one of {', '.join(POSE_ORIENTATIONS)}, got {orientation!r}"
+        raise ValueError(msg)
+    quat = np.asarray(quaternion, dtype=float).reshape(-1)
+    if quat.size != 4 or not np.all(np.isfinite(quat)):
+        msg = f"tip/target orientation must be finite, got {quat.tolist()}"
+        raise ValueError(msg)
+    angle = direction = None
+    if np.any(quat != 0.0):
+        t = Rotation.from_quat(quat).apply([0.0, 0.0, 1.0])
+        if orientation == "direction":
+            direction = t
+        else:
+            angle = math.atan2(t[1], t[2])
+    target = None if direction is not None else np.asarray(position, dtype=float)
+    return TipGoal(position=target, angle=angle, direction=direction, mode=mode,
+                   depth=depth if mode == "fixed" else None,
+                   position_tolerance=tolerances["position_tolerance"],
+                   angle_tolerance=tolerances["angle_tolerance"])

@@ -375,17 +375,28 @@ def test_unreachable_target_is_aborted_with_a_reason_and_the_robot_holds(rig):
     assert np.allclose(after, before, atol=0.1)
 
 
-def test_bad_goal_is_rejected_at_goal_time(rig):
+def test_bad_goal_is_refused_with_its_reason_and_nothing_moves(rig):
+    """A bad goal is accepted and aborted at once with the reason in the result (what a
+    client, e.g. ``ros2 action send_goal``, can read); nothing is commanded."""
     _, probe = rig
-    handle, _, _ = probe.send(MoveTip.Goal())  # no target at all
-    assert not handle.accepted
-    handle, _, _ = probe.send(angle_goal(10.0, 0.5))  # depth beyond the robot
-    assert not handle.accepted
-    handle, _, _ = probe.send(angle_goal(10.0, 0.03, use_direction=True,
-                                         target_direction=Vector3(z=1.0)))  # angle and direction
-    assert not handle.accepted
-    handle, _, _ = probe.send(direction_goal(Vector3(), 0.03))  # a zero direction
-    assert not handle.accepted
+    with probe.cond:
+        n_sp = len(probe.setpoints)
+    nan = angle_goal(10.0, 0.03)
+    nan.target_angle = math.nan
+    for goal, why in [
+            (MoveTip.Goal(), "needs a target position, a target orientation"),
+            (nan, "angle must be finite"),
+            (angle_goal(10.0, 0.5), "insertion_depth 0.5 m outside the depth limits"),
+            (angle_goal(10.0, 0.03, use_direction=True, target_direction=Vector3(z=1.0)),
+             "a target tip angle or a target direction, not both"),
+            (direction_goal(Vector3(), 0.03), "direction must be a nonzero vector"),
+            (MoveTip.Goal(use_angle=True, target_angle=0.1, insertion_mode="deepest"),
+             "mode must be one of")]:
+        result = probe.move(goal, timeout=20.0)
+        assert not result.success
+        assert result.reason.startswith("bad goal: ") and why in result.reason, result.reason
+    with probe.cond:
+        assert len(probe.setpoints) == n_sp  # nothing was commanded
 
 
 def test_a_new_goal_preempts_the_running_one(rig):
