@@ -1,25 +1,34 @@
 """A small /diagnostics publisher shared by every tdct node.
 
 Each node keeps one status (level, message, key values) current and this helper publishes it
-on ``/diagnostics`` at a fixed period, as diagnostic_aggregator expects.
+on ``/diagnostics`` at a fixed period, as diagnostic_aggregator expects. On top of the status
+a node can hold *conditions* (a problem with a key, e.g. an input it cannot read: WARN until
+cleared) and *rate watches* (:class:`~tdct_ros.rate_watch.RateWatch`: WARN while a stream is
+below its minimum); the published level is the worst of them, the message names each. A
+publish that comes late (the node itself stalled: descheduled, stopped, blocked) says so for
+one period: the node cannot report while stalled, but it reports that it was.
 """
 
 from __future__ import annotations
 
 import contextlib
 import threading
+import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.node import Node
 
 from .conversions import diagnostic_status
+from .rate_watch import RateWatch
 
-__all__ = ["ERROR", "OK", "STALE", "WARN", "DiagnosticsUpdater"]
+__all__ = ["ERROR", "OK", "STALE", "WARN", "DiagnosticsUpdater", "RateWatch"]
 
 OK = DiagnosticStatus.OK
 WARN = DiagnosticStatus.WARN
 ERROR = DiagnosticStatus.ERROR
 STALE = DiagnosticStatus.STALE
+# a publish this many periods after the last one reports a stall
+STALL_PERIODS = 2.5
 
 
 class DiagnosticsUpdater:
@@ -34,6 +43,10 @@ class DiagnosticsUpdater:
         self._level = STALE
         self._message = "starting"
         self._values: dict[str, object] = {}
+        self._conditions: dict[str, tuple[bytes, str]] = {}
+        self._watches: list[RateWatch] = []
+        self._period = period
+        self._last_publish: float | None = None
         self._pub = node.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self._timer = node.create_timer(period, self.publish, callback_group=callback_group)
         # publish_soon(): another thread asks, the executor publishes (no publishing from
@@ -51,9 +64,55 @@ class DiagnosticsUpdater:
             self._message = message
             self._values.update(values)
 
+    def set_values(self, **values: object) -> None:
+        """Update key values without changing the status."""
+        with self._lock:
+            self._values.update(values)
+
+    def set_condition(self, key: str, level: bytes, message: str) -> None:
+        """Hold a problem (``level`` > OK) under ``key`` until :meth:`clear_condition`; a new
+        one is published at once."""
+        with self._lock:
+            new = self._conditions.get(key) != (level, message)
+            self._conditions[key] = (level, message)
+        if new:
+            self.publish_soon()
+
+    def clear_condition(self, key: str) -> bool:
+        """Drop the condition ``key``; returns whether there was one."""
+        with self._lock:
+            had = self._conditions.pop(key, None) is not None
+        if had:
+            self.publish_soon()
+        return had
+
+    def watch_rate(self, what: str, min_rate: float, window: float = 1.0) -> RateWatch:
+        """A rate watch judged at each publish (WARN while slow). ``tick()`` it per event."""
+        watch = RateWatch(what, min_rate, window)
+        with self._lock:
+            self._watches.append(watch)
+        return watch
+
+    def _current(self, now: float) -> tuple[bytes, str]:
+        """The worst of the status, the conditions, the watches and a stall; caller locks."""
+        level, parts = self._level, [self._message]
+        problems = list(self._conditions.values())
+        problems += [(WARN, why) for why in (w.problem() for w in self._watches) if why]
+        last = self._last_publish
+        if last is not None and now - last > STALL_PERIODS * self._period:
+            problems.append((WARN, f"stalled: {now - last:.1f} s since the last status "
+                                   f"(period {self._period:g} s)"))
+        for lvl, why in problems:
+            level = max(level, lvl)
+            parts.append(why)
+        return level, "; ".join(p for p in parts if p)
+
     def publish(self) -> None:
         with self._lock:
-            st = diagnostic_status(self._name, self._level, self._message, dict(self._values),
+            now = time.monotonic()
+            level, message = self._current(now)
+            self._last_publish = now
+            st = diagnostic_status(self._name, level, message, dict(self._values),
                                    self._hardware_id)
         msg = DiagnosticArray()
         msg.header.stamp = self._node.get_clock().now().to_msg()

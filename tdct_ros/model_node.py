@@ -43,6 +43,8 @@ from .client import SERVICE_QOS
 from .diagnostics import ERROR, OK, WARN, DiagnosticsUpdater
 from .joint_states import joint_values, single_joint, tendon_joint_names
 from .node_support import LATCHED_QOS, descriptor, run_node
+from .rate_watch import RateWatch
+from .service_stats import ServiceStats
 from .thread_served import ThreadServedGroup
 from .tip_load_estimator import TipLoadEstimator
 
@@ -99,6 +101,13 @@ class ModelNode(Node):
             read_only=True))
         self.declare_parameter("diagnostics_period", 1.0, descriptor(
             "Period of /diagnostics [s]", fmin=0.05, fmax=60.0, read_only=True))
+        self.declare_parameter("min_prediction_rate", 20.0, descriptor(
+            "Predictions below this rate [Hz] while tendon states (or actuation) arrive at "
+            "least this fast are a WARN on /diagnostics (0 = not watched)", fmin=0.0,
+            fmax=10000.0, read_only=True))
+        self.declare_parameter("service_p99_limit", 0.5, descriptor(
+            "A 99th-percentile service time (receipt to answer, over 5 s) above this [s] is "
+            "a WARN on /diagnostics (0 = not watched)", fmin=0.0, fmax=60.0, read_only=True))
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
         path = self.get_parameter("robot_params_file").value or str(DEFAULT_PARAMS_FILE)
@@ -173,6 +182,14 @@ class ModelNode(Node):
         self._diag.update(WARN, "waiting for actuation (tendons/joint_states + "
                           "insertion/joint_states, or actuation)", tendons=nt,
                           steps=params.steps)
+        # degradation seen: predictions slower than their triggers arrive (judged only while
+        # the triggers come at least that fast), and slow services (receipt to answer)
+        min_rate = float(self.get_parameter("min_prediction_rate").value)
+        self._triggers = RateWatch("prediction triggers", 0.0, 1.0)
+        self._predictions = self._diag.watch_rate("predictions", min_rate, 1.0)
+        self._service_stats = ServiceStats(float(self.get_parameter("service_p99_limit").value))
+        s.on_answered = self._service_stats.record
+        self._next_check = 0.0
         self._warm_up()
         self._solver = threading.Thread(target=self._solver_loop, name="model-stream",
                                         daemon=True)
@@ -259,6 +276,7 @@ class ModelNode(Node):
         """Mark a prediction due (runs in the stream thread; the loop solves once for the
         inputs taken together, at most one message per input topic)."""
         self._pending = header
+        self._triggers.tick()
 
     def _counted(self, key: str, callback):
         """The input callback, counting inputs lost on the way (a full queue, a best-effort
@@ -270,20 +288,36 @@ class ModelNode(Node):
                 if last is not None and seq > last + 1:
                     with self._stats_lock:
                         self._dropped += seq - last - 1
+                    if key != "insertion":  # the sent triggers, not only those taken
+                        self._triggers.tick(seq - last - 1)
                 self._last_seq[key] = seq  # (a lower one: another publisher; start again)
             callback(msg)
         return on_input
 
     def _check_stream(self) -> None:
         """A stream that stopped says so: rate 0 and a WARN once no prediction came for 2 s
-        (the rate is otherwise only updated by predictions)."""
-        idle = time.monotonic() - self._last_prediction
+        (the rate is otherwise only updated by predictions). The prediction watch is judged
+        while its triggers arrive at its minimum rate; the services' figures go out too."""
+        now = time.monotonic()
+        if now >= self._next_check:  # (4 Hz: the watches judge over 1 s and 5 s)
+            self._next_check = now + 0.25
+            self._check_health()
+        idle = now - self._last_prediction
         if idle > 2.0 and not self._stopped_reported:
             self._stopped_reported = True
             self._stream_rate = 0.0
             self._diag.update(WARN, f"stream stopped: no prediction for {idle:.1f} s "
                               "(no input?)", predictions_per_s=0.0, dropped=self._dropped,
                               solves=self._solves)
+
+    def _check_health(self) -> None:
+        self._predictions.expect(self._triggers.rate() >= self._predictions.min_rate)
+        stats = self._service_stats
+        self._diag.set_values(**{f"service_{k}": v for k, v in stats.figures().items()})
+        if why := stats.problem():
+            self._diag.set_condition("services", WARN, why)
+        else:
+            self._diag.clear_condition("services")
 
     def _solver_loop(self) -> None:
         """The stream: take the queued inputs (at most one per topic), solve, publish; all in
@@ -375,6 +409,7 @@ class ModelNode(Node):
         self._pub_shape.publish(shape)
         self._pub_tip.publish(tip)
         now = time.monotonic()
+        self._predictions.tick()
         self._last_prediction, self._stopped_reported = now, False
         self._window_count += 1
         if now - self._window_start >= 1.0:  # stream figures over ~1 s windows

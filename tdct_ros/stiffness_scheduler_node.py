@@ -119,6 +119,8 @@ class StiffnessSchedulerNode(Node):
         self._last_tick = time.monotonic()
         self._pub = self.create_publisher(Float64, "insertion/setpoint", 10)
         self._halt = subscribe_halt(self)
+        self._diag = DiagnosticsUpdater(self, "tdct/stiffness_scheduler")
+        self._diag.update(OK, f"mode {self.get_parameter('mode').value}")
         # the inputs on a thread of their own (thread_served.InputThread): ~150 messages/s
         # through the executor cost 0.1 core; the callbacks only store under self._cond
         self._inputs = InputThread(self, "scheduler-in", on_error=lambda exc: self.get_logger()
@@ -129,8 +131,6 @@ class StiffnessSchedulerNode(Node):
         self._inputs.subscribe(WrenchStamped, "model/tip_wrench_estimate", self._on_estimate,
                                10)
         self._inputs.start()
-        self._diag = DiagnosticsUpdater(self, "tdct/stiffness_scheduler")
-        self._diag.update(OK, f"mode {self.get_parameter('mode').value}")
         self._planner = threading.Thread(target=self._plan_loop, name="scheduler-plan",
                                          daemon=True)
         self._planner.start()
@@ -198,9 +198,11 @@ class StiffnessSchedulerNode(Node):
         if missing:
             self._tensions_rejected += 1
             why = f"tendons/joint_states has no finite effort for {missing}: ignored"
-            self._diag.update(WARN, why, tensions_rejected=self._tensions_rejected)
+            self._diag.set_values(tensions_rejected=self._tensions_rejected)
+            self._diag.set_condition("tendons", WARN, why)  # until a readable message
             self.get_logger().warning(why, throttle_duration_sec=5.0)
             return
+        self._diag.clear_condition("tendons")
         with self._cond:
             self._tensions = np.maximum(np.array(efforts, dtype=float), 0.0)
             self._cond.notify_all()
@@ -213,9 +215,11 @@ class StiffnessSchedulerNode(Node):
             self._insertion_rejected += 1
             why = (f"insertion/joint_states lacks a finite position of "
                    f"{self._insertion_joint!r} (joints {list(msg.name)}): ignored")
-            self._diag.update(WARN, why, insertion_rejected=self._insertion_rejected)
+            self._diag.set_values(insertion_rejected=self._insertion_rejected)
+            self._diag.set_condition("insertion", WARN, why)  # until a readable message
             self.get_logger().warning(why, throttle_duration_sec=5.0)
             return
+        self._diag.clear_condition("insertion")
         with self._cond:
             self._measured = depth
             self._cond.notify_all()

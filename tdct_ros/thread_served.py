@@ -60,6 +60,9 @@ class ThreadServedGroup(CallbackGroup):
         # messages taken per subscription per wake: a burst costs one wait-set round; 1 for a
         # worker that must act on each message before the next (the model's stream)
         self.max_batch = max(1, int(max_batch))
+        # told of each answered request: (seconds from its receipt to the answer, requests
+        # still queued behind it); e.g. tdct_ros.service_stats.ServiceStats.record
+        self.on_answered: Callable[[float, int], None] | None = None
         self._event_period = event_period
         self._events_due = 0.0
         self._context = context
@@ -121,7 +124,7 @@ class ThreadServedGroup(CallbackGroup):
         for callback, args in taken:
             with errors:
                 callback(*args)
-        for srv, request, header in requests:
+        for i, (srv, request, header) in enumerate(requests):
             try:
                 response = srv.callback(request, srv.srv_type.Response())
             except Exception as exc:
@@ -129,6 +132,9 @@ class ThreadServedGroup(CallbackGroup):
                 response = _failure(srv.srv_type.Response(), exc)
             with errors, contextlib.suppress(InvalidHandle):  # destroyed: nobody to answer
                 srv.send_response(response, header)
+            if self.on_answered is not None:
+                with errors:
+                    self.on_answered(_latency(header), len(requests) - 1 - i)
         errors.raise_first()
         return len(taken) + len(requests)
 
@@ -184,10 +190,13 @@ class ThreadServedGroup(CallbackGroup):
             ready = set(wait_set.get_ready_entities("service"))
             requests = []
             for srv in (s for s in services if s.handle.pointer in ready):
-                with errors:
-                    request, header = srv.handle.service_take_request(srv.srv_type.Request)
-                    if header is not None:
-                        requests.append((srv, request, header))
+                for _ in range(self.max_batch):  # every request queued: the queue is seen
+                    request = header = None
+                    with errors:
+                        request, header = srv.handle.service_take_request(srv.srv_type.Request)
+                    if header is None:
+                        break
+                    requests.append((srv, request, header))
         return events, taken, requests
 
     def wake(self) -> None:
@@ -214,6 +223,13 @@ def _hold(held: contextlib.ExitStack, entities: list, handle) -> list:
             continue
         live.append(entity)
     return live
+
+
+def _latency(header) -> float:
+    """Seconds from the middleware's receipt of a request (system clock, ns) to now."""
+    received = getattr(header, "received_timestamp", 0) or getattr(header, "source_timestamp",
+                                                                    0)
+    return max(0.0, time.time() - received * 1e-9) if received else float("nan")
 
 
 class _Errors:

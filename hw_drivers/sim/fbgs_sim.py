@@ -20,6 +20,7 @@ module only encodes a shape on the wire; it computes none.
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import datetime as _dt
 import math
 import random
@@ -33,6 +34,9 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from hw_drivers.fbgs import CURVATURE_LABEL, POINT_SPACING, FiberMapping, rotation_from_rpy
+
+# bytes queued for a client beyond which it gets no new frame (it is not reading: ~20 frames)
+MAX_BACKLOG = 256 * 1024
 
 __all__ = [
     "FbgsSimulator",
@@ -186,6 +190,7 @@ class FbgsSimulator:
         self._thread: threading.Thread | None = None
         self._server: asyncio.Server | None = None
         self._writers: set[asyncio.StreamWriter] = set()
+        self._producer: asyncio.Future | None = None
         self._ready = threading.Event()
         self._lock = threading.Lock()
         self._cv = threading.Condition(self._lock)
@@ -328,19 +333,39 @@ class FbgsSimulator:
         return struct.pack(">i", len(new)) + new
 
     async def _client(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
+        """One client: registered for the frames until it closes (what it sends is read and
+        ignored). The frames come from one producer for every client."""
         self._writers.add(writer)
         with self._cv:
             self.connections += 1
             self._cv.notify_all()
+        if self._producer is None or self._producer.done():
+            self._producer = asyncio.ensure_future(self._produce())
+        try:
+            while not writer.is_closing() and await reader.read(4096):
+                pass
+        except (ConnectionError, asyncio.CancelledError):
+            pass
+        finally:
+            self._writers.discard(writer)
+            writer.transport.abort()
+
+    async def _produce(self) -> None:
+        """One frame per period, the same to every client, as an interrogator samples once
+        for all its clients: a client that does not read (its socket buffer full beyond
+        :data:`MAX_BACKLOG`) loses frames, and never slows the others (50 idle connections
+        cut a per-client stream from ~50 to ~14 frames/s)."""
         period = 1.0 / self.rate_hz
         loop = asyncio.get_running_loop()
         next_t = loop.time()
-        try:
-            while not writer.is_closing():
-                with self._lock:
-                    stalled = self._stalled
-                    kind = self._garble.popleft() if self._garble and not stalled else None
-                if not stalled:
+        while self._writers:
+            with self._lock:
+                stalled = self._stalled
+                kind = self._garble.popleft() if self._garble and not stalled else None
+            if not stalled:
+                ready = [w for w in self._writers if not w.is_closing()
+                         and w.transport.get_write_buffer_size() <= MAX_BACKLOG]
+                if ready:
                     body = self.make_frame()
                     data = (
                         self._corrupt(body, kind) if kind else struct.pack(">i", len(body)) + body
@@ -348,15 +373,11 @@ class FbgsSimulator:
                     with self._cv:  # counted before the write, so a reader never outruns it
                         self.frames_sent += 1
                         self._cv.notify_all()
-                    writer.write(data)
-                    await writer.drain()
-                next_t += period
-                await asyncio.sleep(max(0.0, next_t - loop.time()))
-        except (ConnectionError, asyncio.CancelledError):
-            pass
-        finally:
-            self._writers.discard(writer)
-            writer.transport.abort()
+                    for w in ready:
+                        with contextlib.suppress(ConnectionError, RuntimeError):
+                            w.write(data)
+            next_t = max(next_t + period, loop.time() - period)  # late: no catch-up burst
+            await asyncio.sleep(max(0.0, next_t - loop.time()))
 
 
 class _SimContext:

@@ -289,6 +289,22 @@ def test_read_latest_skips_queued_frames(sim: FbgsSimulator, drv: FbgsShapeSenso
     assert drv.read().sample > latest
 
 
+def test_idle_clients_do_not_thin_the_stream(sim: FbgsSimulator, drv: FbgsShapeSensor) -> None:
+    """50 clients that connect and never read: the driver still gets every frame the
+    interrogator samples (one sample per period for all clients: consecutive numbers), and
+    the idle ones are not sent more than their backlog (per-client frames cut the stream
+    from ~50 to ~14 frames/s on the simulated rig)."""
+    idle = [socket.create_connection(("127.0.0.1", sim.port)) for _ in range(50)]
+    try:
+        assert sim.wait_connections(51)
+        drv.read_latest()
+        samples = [drv.read().sample for _ in range(150)]
+        assert np.all(np.diff(samples) == 1), np.diff(samples)
+    finally:
+        for s in idle:
+            s.close()
+
+
 def test_timeout_when_stalled(sim: FbgsSimulator, drv: FbgsShapeSensor) -> None:
     drv.read()
     sim.stall()

@@ -270,5 +270,14 @@ def test_tensions_are_read_by_joint_name(ros_context):
         assert diags.wait_for(lambda msgs: any(
             st.name == "tdct/stiffness_scheduler" and st.level == DiagnosticStatus.WARN
             and "no finite effort" in st.message for m in msgs for st in m.status))
+        # readable again: the WARN clears on its own (mode off too: it stayed WARN before)
+        n = len(diags.messages)
+
+        def ok_since(msgs) -> bool:
+            return any(st.name == "tdct/stiffness_scheduler" and st.level == DiagnosticStatus.OK
+                       for m in msgs[n:] for st in m.status)
+
+        assert publish_until(pub, JointState(name=names, effort=[4.0, 3.0, 2.0, 1.0]),
+                             lambda: ok_since(diags.messages))
     node.destroy_node()
     client.destroy_node()
