@@ -23,6 +23,7 @@ from datetime import datetime, timezone
 from pathlib import Path
 
 from . import experiments, installed
+from .child_diagnostics import ChildDiagnostics
 from .graph_check import choose_domain, twin_nodes
 
 __all__ = ["NODES", "main"]
@@ -191,6 +192,7 @@ def main(argv: list[str] | None = None) -> int:
     old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     print(f"tdct-bringup: domain {domain}, run {run_id}, output {out}", flush=True)
     suite.start(bag_name="bag")
+    children = ChildDiagnostics(lambda: dict(suite.procs))  # a status per child process
     twins = _watch_for_twins(domain, interrupted)
     status = 0
     try:
@@ -211,7 +213,9 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"tdct-bringup: {name} exited early:\n{suite.tail(name)}", file=sys.stderr)
             status = status or 1
     finally:
+        children.stopping = True
         codes = suite.stop()
+        children.close()
         for s, h in old.items():
             signal.signal(s, h)
     bad = {n: c for n, c in codes.items() if c not in (0, -signal.SIGINT)}

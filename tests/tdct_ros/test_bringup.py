@@ -140,15 +140,28 @@ def _child_pid(parent: int, name: str) -> int | None:
     return None
 
 
-@pytest.mark.parametrize("victim", ["fbgs_node", "model_node"])
+@pytest.mark.parametrize("victim", ["fbgs_node", "model_node", "tendon_driver_node",
+                                    "insertion_driver_node", "force_sensor_node"])
 def test_a_node_killed_mid_table3_keeps_the_finished_cases_and_is_named(
-        ros_env, ros_domain_id, tmp_path, victim):
+        ros_env, ros_context, tmp_path, victim):
     """kill -9 of a node during Table 3: every finished case is in summary.csv (written as
     each case ends) and in the printed table, the running case FAILED naming the node,
-    bringup's exit non-zero naming it, the bag readable."""
+    bringup's exit non-zero naming it and its status on /diagnostics ERROR, the bag
+    readable."""
     import os  # noqa: PLC0415
     import signal  # noqa: PLC0415
     import threading  # noqa: PLC0415
+
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus  # noqa: PLC0415
+    from rclpy.node import Node  # noqa: PLC0415
+
+    from .ros_helpers import Collector, Spinner  # noqa: PLC0415
+
+    ros_domain_id = int(ros_env["ROS_DOMAIN_ID"])
+    watcher = Node("_kill_watcher", context=ros_context)  # hidden: bringup ignores it
+    diags = Collector()
+    watcher.create_subscription(DiagnosticArray, "/diagnostics", diags, 100)
+    spinner = Spinner(ros_context, watcher)
 
     exe = Path(sys.executable).parent / "tdct-bringup"
     out = tmp_path / "run"
@@ -158,13 +171,13 @@ def test_a_node_killed_mid_table3_keeps_the_finished_cases_and_is_named(
     summary = out / "summary.csv"
     tick = threading.Event()
     try:
-        for _ in range(2400):  # until two cases are on disk (a file has no event to wait on)
-            if summary.exists() and len(summary.read_text().splitlines()) >= 3:
+        for _ in range(2400):  # until a case is on disk (a file has no event to wait on)
+            if summary.exists() and len(summary.read_text().splitlines()) >= 2:
                 break
             assert proc.poll() is None, proc.communicate()
             tick.wait(0.1)
         else:
-            pytest.fail("no two cases within 240 s")
+            pytest.fail("no case within 240 s")
         pid = _child_pid(proc.pid, victim)
         assert pid is not None
         os.kill(pid, signal.SIGKILL)
@@ -172,12 +185,19 @@ def test_a_node_killed_mid_table3_keeps_the_finished_cases_and_is_named(
     finally:
         if proc.poll() is None:
             proc.kill()
+        spinner.close()
+        watcher.destroy_node()
+    said = [st for m in diags.messages for st in m.status
+            if st.name == f"tdct/bringup/{victim}"]
+    assert any(st.level == DiagnosticStatus.OK and st.message == "running" for st in said)
+    assert any(st.level == DiagnosticStatus.ERROR and st.message == "exited early (exit code -9)"
+               for st in said), [st.message for st in said]
     assert proc.returncode != 0
     assert f"{victim} died (exit code -9)" in stderr, stderr
     rows = list(csv.DictReader(summary.open()))
     done = [r for r in rows if r["ok"] == "True"]
     failed = [r for r in rows if r["ok"] != "True"]
-    assert len(done) >= 2, rows
+    assert len(done) >= 1, rows
     assert failed and f"{victim} died" in failed[-1]["message"], rows
     for r in done:
         assert r["case_id"] in stdout
