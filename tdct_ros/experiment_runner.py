@@ -448,15 +448,10 @@ class ExperimentRunner(Node):
     def _sound(self, errs: list[ShapeError], left_tolerance: list[str]
                ) -> tuple[list[ShapeError] | None, str]:
         """(errs, '') if the window's data are sound, else (None, why)."""
-        if left_tolerance:
-            return None, f"tension left the setpoint during the window ({left_tolerance[0]})"
-        stamps = sorted(e.header.stamp.sec + e.header.stamp.nanosec * 1e-9 for e in errs)
-        if len(stamps) >= 2:
-            rate = (len(stamps) - 1) / max(stamps[-1] - stamps[0], 1e-9)
-            min_rate = float(self.get_parameter("min_frame_rate").value)
-            if rate < min_rate:
-                return None, (f"FBGS frames at {rate:.1f}/s during the window (below "
-                              f"min_frame_rate {min_rate:g}/s)")
+        stamps = [e.header.stamp.sec + e.header.stamp.nanosec * 1e-9 for e in errs]
+        why = self._window_problem(stamps, left_tolerance)
+        if why:
+            return None, why
         rmse = [e.rmse for e in errs]
         spread = max(rmse) - min(rmse) if rmse else 0.0
         tol = float(self.get_parameter("steady_tolerance").value)
@@ -464,6 +459,53 @@ class ExperimentRunner(Node):
             return None, (f"shape not steady: its error moved {spread * 1e3:.2f} mm over the "
                           f"window (steady_tolerance {tol * 1e3:g} mm)")
         return errs, ""
+
+    def _window_problem(self, stamps: Sequence[float], left_tolerance: list[str]) -> str:
+        """Why a measurement window is not sound ('' = sound): a tension that left the
+        setpoint, or frames slower than ``min_frame_rate``."""
+        if left_tolerance:
+            return f"tension left the setpoint during the window ({left_tolerance[0]})"
+        stamps = sorted(stamps)
+        if len(stamps) >= 2:
+            rate = (len(stamps) - 1) / max(stamps[-1] - stamps[0], 1e-9)
+            min_rate = float(self.get_parameter("min_frame_rate").value)
+            if rate < min_rate:
+                return (f"FBGS frames at {rate:.1f}/s during the window (below "
+                        f"min_frame_rate {min_rate:g}/s)")
+        return ""
+
+    def wait_sound_shapes(self, n: int, timeout: float, since_ns: int | None = None, *,
+                          hold: Sequence[float] | None = None
+                          ) -> tuple[list[tuple[int, np.ndarray, np.ndarray]] | None, str]:
+        """The first ``n`` measured shapes stamped after ``since_ns`` (default: now), if the
+        window is sound (as :meth:`wait_errors`: frames at ``min_frame_rate``, the tensions
+        within ``settle_tolerance`` of ``hold`` throughout, and the robot still: the mean tip
+        of the window's second half within ``steady_tolerance`` of its first half's);
+        else (None, why)."""
+        since = self.now_ns() if since_ns is None else since_ns
+        with self._cond:
+            left_tolerance: list[str] = []
+            self._hold = ((np.asarray(hold, dtype=float), left_tolerance)
+                          if hold is not None else None)
+        try:
+            shapes = self.wait_shapes(n, timeout, since)
+        finally:
+            with self._cond:
+                self._hold = None
+        if shapes is None:
+            return None, "no shape/measured in the window (is FBGS streaming?)"
+        why = self._window_problem([t * 1e-9 for t, _, _ in shapes], left_tolerance)
+        if why:
+            return None, why
+        tips = np.array([p[-1] for _, _, p in shapes])
+        half = len(tips) // 2
+        if half:
+            drift = float(np.linalg.norm(tips[half:].mean(axis=0) - tips[:half].mean(axis=0)))
+            tol = float(self.get_parameter("steady_tolerance").value)
+            if drift > tol:
+                return None, (f"shape not steady: the tip moved {drift * 1e3:.2f} mm over the "
+                              f"window (steady_tolerance {tol * 1e3:g} mm)")
+        return shapes, ""
 
     @property
     def model(self) -> TDCTModel:

@@ -105,21 +105,24 @@ def planned(runner: ExperimentRunner) -> int:
     return len(_targets(runner))
 
 
-def _measure(runner: ExperimentRunner, n: int, timeout: float) -> float | None:
+def _measure(runner: ExperimentRunner, n: int, timeout: float, hold
+             ) -> tuple[float | None, str]:
     """theta_tip from the next ``n`` measured shapes (stamped from now), with the model at
-    the measured actuation as the fit's prior (None on timeout)."""
-    shapes = runner.wait_shapes(n, timeout)
+    the measured actuation as the fit's prior; (None, why) on timeout or an unsound window
+    (runner.wait_sound_shapes: the tensions held at ``hold``, the robot still, frames at
+    rate)."""
+    shapes, why = runner.wait_sound_shapes(n, timeout, hold=hold)
     if shapes is None:
-        return None
+        return None, why
     tau = runner.measured_tensions
     d = runner.measured_depth
     if tau is None or not np.all(np.isfinite(tau)) or not math.isfinite(d):
-        return None
+        return None, "no measured actuation"
     model = runner.model
     prior = model.solve(np.maximum(tau, 0.0), min(max(d, 0.0), model.max_depth))
     angles = [measure_tip(s, p, prior=prior if prior.converged else None).angle
               for _, s, p in shapes]
-    return float(np.mean(angles))
+    return float(np.mean(angles)), ""
 
 
 def _move_tip(runner: ExperimentRunner, target: Target, timeout: float
@@ -165,9 +168,9 @@ def run_target(runner: ExperimentRunner, tg: Target, n: int, goal_timeout: float
         return failed(f"insertion: {why}")
     if not runner.settle(tg.tensions, timeout):
         return failed("tension did not settle")
-    open_angle = _measure(runner, n, timeout)
+    open_angle, why = _measure(runner, n, timeout, tg.tensions)
     if open_angle is None:
-        return failed("no measured shape (is FBGS streaming?)")
+        return failed(f"open loop: {why}")
     open_deg = math.degrees(open_angle)
     runner.announce(f"{tg.case}_closed@{want:.3f}", tg.tensions, tg.depth, zero)
     ok, why, elapsed, corr = _move_tip(runner, tg, goal_timeout)
@@ -176,9 +179,9 @@ def run_target(runner: ExperimentRunner, tg: Target, n: int, goal_timeout: float
     held = runner.measured_tensions
     runner.announce(f"{tg.case}_hold@{want:.3f}",
                     held if held is not None else tg.tensions, runner.measured_depth, zero)
-    closed_angle = _measure(runner, n, timeout)
+    closed_angle, why = _measure(runner, n, timeout, held)
     if closed_angle is None:
-        return failed("no measured shape while holding", open_deg)
+        return failed(f"while holding: {why}", open_deg)
     closed_deg = math.degrees(closed_angle)
     return TargetResult(tg.case, want, tg.depth, open_deg, closed_deg, abs(open_deg - want),
                         abs(closed_deg - want), elapsed, corr, True, "ok")

@@ -100,10 +100,12 @@ def run_case(runner: ExperimentRunner, tension: float, mass: float) -> MassResul
     if depth is None:
         return failed("the scheduler's setpoint and the axis did not settle")
     since = runner.now_ns()
-    shapes = runner.wait_shapes(n, timeout, since)
+    shapes, why = runner.wait_sound_shapes(n, timeout, since, hold=tau)
+    if shapes is None:
+        return failed(f"at the chosen depth: {why}")
     est = runner.wait_estimates(n, timeout, since)
-    if shapes is None or est is None:
-        return failed("no measured shapes / estimates at the chosen depth")
+    if est is None:
+        return failed("no estimates at the chosen depth")
     measured_tau = runner.measured_tensions
     d_meas = runner.measured_depth
     tip_y = float(np.mean([p[-1, 1] for _, _, p in shapes]))

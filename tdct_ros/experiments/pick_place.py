@@ -72,9 +72,9 @@ def run_step(runner: ExperimentRunner, depth: float) -> StepResult:
     if not runner.settle(tau, timeout):
         return failed("tension did not settle")
     n = int(runner.get_parameter("samples").value)
-    shapes = runner.wait_shapes(n, timeout)
+    shapes, why = runner.wait_sound_shapes(n, timeout, hold=tau)
     if shapes is None:
-        return failed("no shape/measured after the settle (is FBGS streaming?)")
+        return failed(why)
     tip = np.mean([p[-1] for _, _, p in shapes], axis=0)
     measured_tau = runner.measured_tensions
     d_meas = runner.measured_depth

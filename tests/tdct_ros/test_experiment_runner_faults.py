@@ -8,6 +8,9 @@ real topic, not a flag set by hand."""
 from __future__ import annotations
 
 import threading
+import time
+
+import numpy as np
 
 import pytest
 
@@ -57,6 +60,7 @@ def test_driver_error_during_a_case_fails_it(ros_context):
     assert clean.ok
 
 
+@pytest.mark.parametrize("window", ["errors", "shapes"])
 @pytest.mark.parametrize(("period", "jump", "off", "expect"), [
     (0.02, 0.0, 0.0, ""),
     (0.2, 0.0, 0.0, "FBGS frames at 5.0/s"),
@@ -64,51 +68,68 @@ def test_driver_error_during_a_case_fails_it(ros_context):
     (0.02, 0.0, 0.5, "tension left the setpoint"),
 ])
 def test_a_case_s_window_counts_only_if_its_data_are_sound(ros_context, period, jump, off,
-                                                           expect):
-    """wait_errors over a window of shape errors published over DDS with their stamps: a
-    healthy 50 Hz window is taken; frames at 5 Hz (a starved stream), an error that moved
-    by 2 mm (the robot still moving) or a tension 0.5 N off its setpoint are refused with
-    the reason (the case is then retried, then FAILED; never ok)."""
+                                                           expect, window):
+    """wait_errors (Table 3) and wait_sound_shapes (pick_place, payload, orientation) over a
+    window published over DDS with its stamps: a healthy 50 Hz window is taken; frames at
+    5 Hz (a starved stream), a robot still moving (its error or tip moving 2 mm per 8
+    frames) or a tension 0.5 N off its setpoint every other state are refused with the
+    reason (the case is then retried, then FAILED; never ok)."""
     from geometry_msgs.msg import PoseStamped  # noqa: PLC0415
     from sensor_msgs.msg import JointState  # noqa: PLC0415
-    from tdct_msgs.msg import ShapeError  # noqa: PLC0415
+    from std_msgs.msg import Header  # noqa: PLC0415
+    from tdct_msgs.msg import RobotShape, ShapeError  # noqa: PLC0415
+
+    from tdct_ros.conversions import shape_from_arrays  # noqa: PLC0415
 
     runner = ExperimentRunner(context=ros_context)
     rig = Node("fake_rig", namespace="/tdct", context=ros_context)
     pub_tip = rig.create_publisher(PoseStamped, "shape/predicted_tip", 10)
     pub_err = rig.create_publisher(ShapeError, "shape/error", 50)
+    pub_shape = rig.create_publisher(RobotShape, "shape/measured", 50)
     pub_js = rig.create_publisher(JointState, "tendons/joint_states", 10)
     idle = threading.Event()
     stop = threading.Event()
     result: list = []
+    s = np.linspace(0.0, 0.15, 16)
 
     def feed() -> None:
         k = 0
+        t0 = time.monotonic()
         while not stop.is_set():
             now = rig.get_clock().now()
+            moved = jump * k / 8  # moving all along: every window sees it
             tip = PoseStamped()
             tip.header.stamp = now.to_msg()
             pub_tip.publish(tip)
             js = JointState(name=["tendon_1", "tendon_2", "tendon_3", "tendon_4"],
-                            effort=[5.0 + (off if k > 3 else 0.0), 0.0, 0.0, 0.0])
+                            effort=[5.0 + off * (k % 2), 0.0, 0.0, 0.0])
             js.header.stamp = now.to_msg()
             pub_js.publish(js)
-            err = ShapeError(rmse=1e-3 + (jump if k > 3 else 0.0), tip_error=1e-3,
-                             max_error=2e-3, point_count=50)
+            err = ShapeError(rmse=1e-3 + moved, tip_error=1e-3, max_error=2e-3,
+                             point_count=50)
             err.header.stamp = now.to_msg()
             pub_err.publish(err)
+            pos = np.column_stack([np.zeros_like(s), moved * s / s[-1], s])
+            pub_shape.publish(shape_from_arrays(Header(stamp=now.to_msg(), frame_id="tdct_base"),
+                                                s, pos, None))
             k += 1
-            stop.wait(period)
+            # on a schedule (the stamps' rate is the test's figure, not the loop's)
+            stop.wait(max(0.0, t0 + k * period - time.monotonic()))
 
     try:
         with Spinner(ros_context, runner, rig):
             for _ in range(200):  # discovery
                 if min(pub_err.get_subscription_count(), pub_js.get_subscription_count(),
-                       pub_tip.get_subscription_count()) > 0 or idle.wait(0.05):
+                       pub_tip.get_subscription_count(),
+                       pub_shape.get_subscription_count()) > 0 or idle.wait(0.05):
                     break
             t = threading.Thread(target=feed, daemon=True)
             t.start()
-            result.append(runner.wait_errors(8, 30.0, hold=[5.0, 0.0, 0.0, 0.0]))
+            if window == "errors":
+                result.append(runner.wait_errors(8, 30.0, hold=[5.0, 0.0, 0.0, 0.0]))
+            else:
+                result.append(runner.wait_sound_shapes(8, 30.0,
+                                                       hold=np.array([5.0, 0.0, 0.0, 0.0])))
     finally:
         stop.set()
         runner.stop()
@@ -116,6 +137,6 @@ def test_a_case_s_window_counts_only_if_its_data_are_sound(ros_context, period, 
         runner.destroy_node()
     errs, why = result[0]
     if not expect:
-        assert errs is not None and len(errs) == 8 and why == ""
+        assert errs is not None and len(errs) == 8 and why == "", why
     else:
         assert errs is None and why.startswith(expect), why
