@@ -21,10 +21,15 @@ MARGIN = 1e-3  # ... plus this (m): the sensor noise and the model's error stay 
 
 
 def suspect_cases(rmse: Sequence[float], groups: Sequence[Hashable], *,
-                  factor: float = FACTOR, margin: float = MARGIN) -> list[str]:
+                  factor: float = FACTOR, margin: float = MARGIN, label: str = "RMSE",
+                  unit: str = "mm", scale: float = 1e3) -> list[str]:
     """For each case, '' or why it is suspect. ``groups[i]``: the neighbourhood of case i
     (e.g. its depth and tip load); NaN RMSEs (failed cases) neither judge nor are judged.
-    A case with no finite neighbour is judged against every other finished case."""
+    A case with no finite neighbour is judged against every other finished case.
+
+    Any per-case error works (a tip error in m, an angle error in deg, a mass error in kg):
+    ``margin`` is in its unit; the reason names it as ``label``, shown times ``scale`` in
+    ``unit``."""
     finite = [i for i, r in enumerate(rmse) if math.isfinite(r)]
     out = []
     for i, r in enumerate(rmse):
@@ -39,8 +44,9 @@ def suspect_cases(rmse: Sequence[float], groups: Sequence[Hashable], *,
             continue
         ref = _median(near)
         limit = factor * ref + margin
-        out.append(f"suspect: RMSE {r * 1e3:.2f} mm, above {factor:g} x its neighbours' "
-                   f"median {ref * 1e3:.2f} mm + {margin * 1e3:g} mm" if r > limit else "")
+        out.append(f"suspect: {label} {r * scale:.2f} {unit}, above {factor:g} x its "
+                   f"neighbours' median {ref * scale:.2f} {unit} + {margin * scale:g} {unit}"
+                   if r > limit else "")
     return out
 
 

@@ -21,10 +21,13 @@ in registry order.
 from __future__ import annotations
 
 import importlib
+import math
+from collections.abc import Callable, Hashable
 from pathlib import Path
 from types import ModuleType
+from typing import Any
 
-__all__ = ["ALL", "EXPERIMENTS", "expand", "load", "names", "output_path"]
+__all__ = ["ALL", "EXPERIMENTS", "expand", "flag_suspects", "load", "names", "output_path"]
 
 # name -> module; the order is the order ``all`` runs them in.
 EXPERIMENTS: dict[str, str] = {
@@ -71,3 +74,18 @@ def output_path(output: str | Path, name: str) -> Path:
     if name == "table3":
         return path
     return path.with_name(f"{path.stem}_{name}{path.suffix or '.csv'}")
+
+
+def flag_suspects(results: list, error: Callable[[Any], float],
+                  group: Callable[[Any], Hashable] = lambda _r: 0, **guard: Any) -> list:
+    """The guard on the results themselves (:func:`tdct_model.case_guard.suspect_cases`): an
+    ok case whose ``error`` is far above its neighbours' (same ``group``) is not ok, with the
+    reason; ``guard``: the guard's margin, label, unit and scale."""
+    from tdct_model.case_guard import suspect_cases  # noqa: PLC0415
+
+    why = suspect_cases([error(r) if r.ok else math.nan for r in results],
+                        [group(r) for r in results], **guard)
+    for r, w in zip(results, why, strict=True):
+        if w:
+            r.ok, r.message = False, w
+    return results

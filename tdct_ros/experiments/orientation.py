@@ -29,6 +29,7 @@ from tdct_model import TDCTModel
 from tdct_model.tip_control import measure_tip
 
 from ..action_calls import ActionCaller
+from . import flag_suspects
 from ..node_support import descriptor
 
 if TYPE_CHECKING:
@@ -38,6 +39,9 @@ __all__ = ["Target", "TargetResult", "declare", "format_table", "planned", "run"
            "targets"]
 
 NAME = "orientation"
+# deg: a closed-loop error above 3 x the other targets' median + this is suspect (the loop
+# settles within its 0.15 deg tolerance)
+SUSPECT_MARGIN_DEG = 0.5
 
 
 @dataclass(frozen=True)
@@ -146,9 +150,12 @@ def _move_tip(runner: ExperimentRunner, target: Target, timeout: float
 
 def run(runner: ExperimentRunner) -> list[TargetResult]:
     try:
-        return _run(runner)
+        results = _run(runner)
     finally:
         runner.close_window()
+    # the guard on the results: a closed-loop error far above the other targets' is suspect
+    return flag_suspects(results, lambda r: r.closed_error_deg, margin=SUSPECT_MARGIN_DEG,
+                         label="closed-loop error", unit="deg", scale=1.0)
 
 
 def run_target(runner: ExperimentRunner, tg: Target, n: int, goal_timeout: float

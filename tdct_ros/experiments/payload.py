@@ -20,6 +20,8 @@ import numpy as np
 
 from tdct_model.analyses import AnalysisError, optimal_depth
 
+from . import flag_suspects
+
 if TYPE_CHECKING:
     from ..experiment_runner import ExperimentRunner
 
@@ -35,6 +37,9 @@ MASS_TOLERANCE = 0.003  # kg, Done-when: estimate within 3 g of the truth
 HEIGHT_TOLERANCE = 0.0005  # m, Done-when: the model's height at the chosen depth within 0.5 mm
 STEADY_HOLD = 1.5  # s the scheduler's setpoint and the axis stay put before sampling
 STEADY_TOLERANCE = 3e-4  # m
+# kg: a mass error above 3 x the other cases' median + this is suspect (the estimator's own
+# error is well under 1 g on the simulated rig)
+SUSPECT_MARGIN = 0.001
 REPLAN_DELAY = 1.0  # s: the scheduler's estimate window (0.5 s) + re-plan period (0.2 s)
 
 
@@ -140,7 +145,9 @@ def run(runner: ExperimentRunner) -> list[MassResult]:
         runner.close_window()
         runner.set_remote_parameter(SCHEDULER, "mode", "off")
         runner.set_payload((0.0, 0.0, 0.0))
-    return out
+    # the guard on the results: a mass estimate far worse than the others' is suspect
+    return flag_suspects(out, lambda r: abs(r.estimated_mass - r.true_mass),
+                         margin=SUSPECT_MARGIN, label="mass error", unit="g", scale=1e3)
 
 
 def format_table(results: list[MassResult]) -> str:

@@ -14,6 +14,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from . import flag_suspects
+
 if TYPE_CHECKING:
     from ..experiment_runner import ExperimentRunner
 
@@ -105,7 +107,8 @@ def run(runner: ExperimentRunner) -> list[StepResult]:
             f"model {res.predicted_y * 1e3:.2f} mm ({res.message})")
     runner.close_window()
     runner.set_payload((0.0, 0.0, 0.0))
-    return out
+    # the guard on the results: a step far above the others' tip error is suspect
+    return flag_suspects(out, lambda r: r.error, label="tip error")
 
 
 def format_table(results: list[StepResult]) -> str:

@@ -14,8 +14,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from . import flag_suspects as guard_results
 from tdct_model.analyses import TABLE3_DEPTHS, TABLE3_TENSIONS, TABLE3_TIP_MASSES
-from tdct_model.case_guard import suspect_cases
 
 if TYPE_CHECKING:
     from ..experiment_runner import ExperimentRunner
@@ -117,14 +117,9 @@ def run(runner: ExperimentRunner) -> list[CaseResult]:
 
 
 def flag_suspects(results: list[CaseResult]) -> list[CaseResult]:
-    """The guard on the results themselves (tdct_model.case_guard): a case far above its
-    neighbours (same depth and tip load) is not ok, with the reason."""
-    why = suspect_cases([r.rmse if r.ok else math.nan for r in results],
-                        [(round(r.depth, 6), round(r.tip_mass, 6)) for r in results])
-    for r, w in zip(results, why, strict=True):
-        if w:
-            r.ok, r.message = False, w
-    return results
+    """A case far above its neighbours (same depth and tip load) is not ok, with the reason."""
+    return guard_results(results, lambda r: r.rmse,
+                                     lambda r: (round(r.depth, 6), round(r.tip_mass, 6)))
 
 
 def format_table(results: list[CaseResult]) -> str:
