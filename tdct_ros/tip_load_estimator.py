@@ -30,6 +30,7 @@ from tdct_model.load_estimate import LoadEstimate, estimate_tip_load
 from . import cdr
 from .diagnostics import OK, WARN, DiagnosticsUpdater
 from .node_support import descriptor
+from .rate_watch import RateWatch
 from .thread_served import ThreadServedGroup
 
 __all__ = ["LOAD_MODES", "TipLoadEstimator"]
@@ -59,6 +60,10 @@ class TipLoadEstimator:
         node.declare_parameter("estimate_moment", True, descriptor(
             "Fit a tendon-moment nuisance (absorbs a tendon-offset / stiffness model error)",
             read_only=True))
+        node.declare_parameter("min_estimate_rate", 20.0, descriptor(
+            "Estimates below this rate [Hz] while shape/measured arrives at least this fast "
+            "are a WARN on /diagnostics (0 = not watched)", fmin=0.0, fmax=10000.0,
+            read_only=True))
         self._mode = str(node.get_parameter("estimate_load").value)
         if self._mode not in LOAD_MODES:
             msg = f"estimate_load must be one of {LOAD_MODES}, got {self._mode!r}"
@@ -84,6 +89,11 @@ class TipLoadEstimator:
                               raw=True)  # (read straight from the CDR: cdr.py)
         self._diag = DiagnosticsUpdater(node, "tdct/model/tip_load_estimate", "tdct_model")
         self._diag.update(WARN, "waiting for shape/measured and the actuation", mode=self._mode)
+        # estimates slower than the shapes they come from: WARN (judged while shapes arrive
+        # at least that fast; 0 = not watched)
+        min_rate = float(node.get_parameter("min_estimate_rate").value)
+        self._shapes_in = RateWatch("shape/measured", 0.0, 1.0)
+        self._estimates_out = self._diag.watch_rate("estimates", min_rate, 1.0)
         self._thread = threading.Thread(target=self._loop, name="model-estimate", daemon=True)
         self._thread.start()
 
@@ -99,6 +109,10 @@ class TipLoadEstimator:
                                               throttle_duration_sec=2.0)
 
     def _count(self, estimated: bool) -> None:
+        self._shapes_in.tick()
+        if estimated:
+            self._estimates_out.tick()
+        self._estimates_out.expect(self._shapes_in.rate() >= self._estimates_out.min_rate)
         start, shapes, estimates = self._window
         shapes += 1
         estimates += int(estimated)
