@@ -1,47 +1,50 @@
-"""FBGS "Shape Sensing" TCP client: strict frame parser, fiber -> base mapping, resampling.
+"""FBGS "Shape Sensing" TCP client: the ``ShapeSensor`` backend ``fbgs_tcp``.
 
-The FBGS Shape Sensing software serves its results over TCP (default port 5001). Each frame
-is a big-endian int32 byte count followed by that many bytes of tab-separated ASCII::
-
-    date  time  sample_no  n_channels
-    per channel:  channel_no  n_gratings  err0 err1 err2 err3  n x wavelength  n x power
-    per sensor:   "Curvature [1/cm]"  n x curvature  <label>  n x angle [rad]
-                  <label>  N  N x x [cm]   <label>  N  N x y [cm]   <label>  N  N x z [cm]
-
-where ``n`` (curvature points) of sensor k is the grating count of its first channel,
-channel ``channels_per_sensor * k`` (4 cores per multicore fiber), and the shape points are
-1 mm apart along the fiber starting at its first grating. Layout as read by the public
-C++ client of the Continuum Robotics Laboratory (FBGS-sensing, ``shape_sensing_interface``).
-
-:func:`parse_frame` is strict: byte cap, ASCII only, exact field counts, decimal numbers only
-(``nan``/``inf``/``1_0`` refused), no trailing fields; it raises :class:`ProtocolError` or
-returns a valid :class:`FbgsFrame`. :class:`FiberMapping` holds the rigid transform from the
-fiber frame to ``tdct_base`` and the arc-length offset of the robot base along the fiber;
-:func:`fiber_to_base` applies it, converts cm -> m and resamples to an arc-length grid by
-linear interpolation. :class:`FbgsShapeSensor` is the ``ShapeSensor`` backend ``fbgs_tcp``.
+:class:`FbgsShapeSensor` reads length-prefixed frames from the Shape Sensing server (default
+port 5001), parses them (:mod:`hw_drivers.fbgs_codec`) and maps the chosen sensor's points
+to ``tdct_base`` on an arc-length grid (:mod:`hw_drivers.fbgs_geometry`). The codec's and
+geometry's public names are re-exported here, so ``hw_drivers.fbgs`` stays the one import of
+the FBGS driver.
 """
 
 from __future__ import annotations
 
 import contextlib
 import math
-import re
 import socket
-import struct
 import threading
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, field
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
 from hw_drivers.errors import ConfigError, DeviceDisconnected, DriverTimeout, ProtocolError
+from hw_drivers.fbgs_codec import (
+    CURVATURE_LABEL,
+    MAX_FRAME_BYTES,
+    FbgsChannel,
+    FbgsFrame,
+    FbgsSensor,
+    FrameReader,
+    parse_frame,
+)
+from hw_drivers.fbgs_geometry import (
+    POINT_SPACING,
+    FiberMapping,
+    check_grid,
+    fiber_to_base,
+    rotation_from_rpy,
+    tangent_frames,
+    uniform_grid,
+)
 from hw_drivers.interfaces import ShapeFrame
 
 __all__ = [
     "CURVATURE_LABEL",
     "DEFAULT_PORT",
+    "MAX_FRAME_BYTES",
+    "POINT_SPACING",
     "FbgsChannel",
     "FbgsFrame",
     "FbgsSensor",
@@ -51,310 +54,11 @@ __all__ = [
     "fiber_to_base",
     "parse_frame",
     "rotation_from_rpy",
+    "tangent_frames",
+    "uniform_grid",
 ]
 
 DEFAULT_PORT = 5001
-CURVATURE_LABEL = "Curvature [1/cm]"
-MAX_FRAME_BYTES = 1_000_000
-POINT_SPACING = 0.001  # m between shape points along the fiber
-_LEN = struct.Struct(">i")
-_INT_RE = re.compile(r"[+-]?\d{1,10}")
-_FLOAT = r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d{1,3})?"
-_FLOAT_RE = re.compile(_FLOAT)
-_FLOATS_RE = re.compile(f"{_FLOAT}(?:\t{_FLOAT})*")
-MAX_CHANNELS = 256
-MAX_GRATINGS = 10_000
-MAX_POINTS = 200_000
-
-
-# --------------------------------------------------------------------------- parsing
-
-
-@dataclass(frozen=True, slots=True)
-class FbgsChannel:
-    number: int
-    errors: tuple[int, int, int, int]
-    wavelengths: NDArray[np.float64]  # nm
-    powers: NDArray[np.float64]
-
-
-@dataclass(frozen=True, slots=True)
-class FbgsSensor:
-    curvature: NDArray[np.float64]  # 1/cm, as sent
-    angle: NDArray[np.float64]  # rad
-    points_cm: NDArray[np.float64]  # (N, 3) fiber frame, cm
-
-
-@dataclass(frozen=True, slots=True)
-class FbgsFrame:
-    date: str
-    time: str
-    sample: int
-    channels: tuple[FbgsChannel, ...]
-    sensors: tuple[FbgsSensor, ...]
-
-
-class _Tokens:
-    def __init__(self, tokens: list[str]) -> None:
-        self.t = tokens
-        self.i = 0
-
-    def remaining(self) -> int:
-        return len(self.t) - self.i
-
-    def next(self, what: str) -> str:
-        if self.i >= len(self.t):
-            msg = f"frame ended before {what} (field {self.i})"
-            raise ProtocolError(msg)
-        tok = self.t[self.i]
-        self.i += 1
-        return tok
-
-    def integer(self, what: str, lo: int, hi: int) -> int:
-        tok = self.next(what)
-        if not _INT_RE.fullmatch(tok):
-            msg = f"{what} {tok[:20]!r} (field {self.i - 1}) is not an integer"
-            raise ProtocolError(msg)
-        val = int(tok)
-        if not lo <= val <= hi:
-            msg = f"{what} {val} outside {lo}..{hi}"
-            raise ProtocolError(msg)
-        return val
-
-    def floats(self, what: str, n: int) -> NDArray[np.float64]:
-        if n > self.remaining():
-            msg = f"{what}: {n} values announced, {self.remaining()} fields left"
-            raise ProtocolError(msg)
-        toks = self.t[self.i : self.i + n]
-        # one regex over the block (the frame's hot path: ~1000 numbers at 50 Hz); only a
-        # bad block is searched token by token, for the message
-        if n and not _FLOATS_RE.fullmatch("\t".join(toks)):
-            for k, tok in enumerate(toks):
-                if not _FLOAT_RE.fullmatch(tok):
-                    msg = f"{what}[{k}] {tok[:20]!r} is not a decimal number"
-                    raise ProtocolError(msg)
-        self.i += n
-        out = np.array(toks, dtype=np.float64)
-        if not np.all(np.isfinite(out)):
-            msg = f"{what} holds a value out of float range"
-            raise ProtocolError(msg)
-        return out
-
-    def label(self, what: str) -> str:
-        tok = self.next(what)
-        if not tok or _FLOAT_RE.fullmatch(tok) or tok.lower() in ("nan", "inf", "-inf"):
-            msg = f"expected the {what} label, got {tok[:20]!r} (field {self.i - 1})"
-            raise ProtocolError(msg)
-        return tok
-
-
-def parse_frame(
-    payload: bytes,
-    *,
-    channels_per_sensor: int = 4,
-    max_bytes: int = MAX_FRAME_BYTES,
-) -> FbgsFrame:
-    """Parse one frame body (the bytes after the length prefix).
-
-    Raises:
-        ProtocolError: any deviation from the layout (the message names the field).
-    """
-    if len(payload) == 0 or len(payload) > max_bytes:
-        msg = f"frame of {len(payload)} bytes outside 1..{max_bytes}"
-        raise ProtocolError(msg)
-    try:
-        text = payload.decode("ascii")
-    except UnicodeDecodeError as exc:
-        msg = f"frame is not ASCII (byte {exc.start})"
-        raise ProtocolError(msg) from None
-    tk = _Tokens(text.rstrip("\r\n\t ").split("\t"))
-    date = tk.next("date").strip()
-    clock = tk.next("time").strip()
-    if not date or not clock:
-        msg = "empty date or time field"
-        raise ProtocolError(msg)
-    sample = tk.integer("sample number", 0, 2**63 - 1)
-    n_ch = tk.integer("channel count", 0, MAX_CHANNELS)
-    channels = []
-    for c in range(n_ch):
-        num = tk.integer(f"channel {c} number", 0, 10_000)
-        n = tk.integer(f"channel {c} grating count", 0, MAX_GRATINGS)
-        errs = tuple(tk.integer(f"channel {c} error {e}", -(2**31), 2**31 - 1) for e in range(4))
-        wl = tk.floats(f"channel {c} wavelengths", n)
-        pw = tk.floats(f"channel {c} powers", n)
-        channels.append(FbgsChannel(num, errs, wl, pw))  # type: ignore[arg-type]
-    sensors: list[FbgsSensor] = []
-    while tk.remaining():
-        k = len(sensors)
-        lab = tk.next(f"sensor {k} curvature label")
-        if lab != CURVATURE_LABEL:
-            msg = (
-                f"expected {CURVATURE_LABEL!r} or end of frame, got {lab[:30]!r} (field {tk.i - 1})"
-            )
-            raise ProtocolError(msg)
-        first = channels_per_sensor * k
-        if first >= len(channels):
-            msg = f"sensor {k} needs channel {first}, frame has {len(channels)} channels"
-            raise ProtocolError(msg)
-        n = len(channels[first].wavelengths)
-        curv = tk.floats(f"sensor {k} curvature", n)
-        tk.label(f"sensor {k} angle")
-        angle = tk.floats(f"sensor {k} angle", n)
-        axes = []
-        n_points = None
-        for ax in "xyz":
-            tk.label(f"sensor {k} {ax}")
-            npt = tk.integer(f"sensor {k} {ax} point count", 1, MAX_POINTS)
-            if n_points is not None and npt != n_points:
-                msg = f"sensor {k}: {npt} {ax} points but {n_points} x points"
-                raise ProtocolError(msg)
-            n_points = npt
-            axes.append(tk.floats(f"sensor {k} {ax}", npt))
-        sensors.append(FbgsSensor(curv, angle, np.column_stack(axes)))
-    return FbgsFrame(date, clock, sample, tuple(channels), tuple(sensors))
-
-
-class FrameReader:
-    """Splits a byte stream into length-prefixed frames (no I/O; fed by the socket loop)."""
-
-    def __init__(self, max_bytes: int = MAX_FRAME_BYTES) -> None:
-        self.max_bytes = max_bytes
-        self._buf = bytearray()
-
-    def feed(self, data: bytes) -> None:
-        self._buf += data
-
-    def clear(self) -> None:
-        self._buf.clear()
-
-    def next_payload(self) -> bytes | None:
-        """The next complete frame body, or None if more bytes are needed.
-
-        Raises:
-            ProtocolError: the length prefix is <= 0 or above the cap (framing is lost; the
-                buffer is cleared and the connection should be dropped).
-        """
-        if len(self._buf) < 4:
-            return None
-        (n,) = _LEN.unpack_from(self._buf)
-        if n <= 0 or n > self.max_bytes:
-            self._buf.clear()
-            msg = f"frame length prefix {n} outside 1..{self.max_bytes}"
-            raise ProtocolError(msg)
-        if len(self._buf) < 4 + n:
-            return None
-        payload = bytes(self._buf[4 : 4 + n])
-        del self._buf[: 4 + n]
-        return payload
-
-
-# --------------------------------------------------------------------------- geometry
-
-
-def rotation_from_rpy(roll: float, pitch: float, yaw: float) -> NDArray[np.float64]:
-    """R = Rz(yaw) Ry(pitch) Rx(roll) (fixed-axis x-y-z, as ROS/URDF rpy)."""
-    cr, sr = math.cos(roll), math.sin(roll)
-    cp, sp = math.cos(pitch), math.sin(pitch)
-    cy, sy = math.cos(yaw), math.sin(yaw)
-    return np.array(
-        [
-            [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
-            [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
-            [-sp, cp * sr, cp * cr],
-        ]
-    )
-
-
-@dataclass(frozen=True)
-class FiberMapping:
-    """Fiber frame -> ``tdct_base``: ``p_base = R @ p_fiber + t``, base at ``arc_offset`` m
-    of fiber arc length (the fiber's lead-in before the robot base is dropped)."""
-
-    rotation: NDArray[np.float64] = field(default_factory=lambda: np.eye(3))
-    translation: NDArray[np.float64] = field(default_factory=lambda: np.zeros(3))
-    arc_offset: float = 0.0
-
-    def __post_init__(self) -> None:
-        r = np.asarray(self.rotation, dtype=np.float64)
-        t = np.asarray(self.translation, dtype=np.float64).reshape(-1)
-        if r.shape != (3, 3) or not np.all(np.isfinite(r)):
-            msg = f"rotation must be a finite 3x3 matrix, got shape {r.shape}"
-            raise ConfigError(msg)
-        if not np.allclose(r @ r.T, np.eye(3), atol=1e-6) or np.linalg.det(r) < 0:
-            msg = "rotation must be orthonormal with det +1"
-            raise ConfigError(msg)
-        if t.shape != (3,) or not np.all(np.isfinite(t)):
-            msg = f"translation must be 3 finite numbers (m), got {self.translation!r}"
-            raise ConfigError(msg)
-        if not (math.isfinite(self.arc_offset) and self.arc_offset >= 0):
-            msg = f"arc_offset must be >= 0 m, got {self.arc_offset!r}"
-            raise ConfigError(msg)
-        object.__setattr__(self, "rotation", r)
-        object.__setattr__(self, "translation", t)
-        object.__setattr__(self, "arc_offset", float(self.arc_offset))
-
-    def to_base(self, points: ArrayLike) -> NDArray[np.float64]:
-        p = np.asarray(points, dtype=np.float64)
-        return p @ self.rotation.T + self.translation
-
-    def to_fiber(self, points: ArrayLike) -> NDArray[np.float64]:
-        p = np.asarray(points, dtype=np.float64)
-        return (p - self.translation) @ self.rotation
-
-
-def _check_grid(grid: ArrayLike | None) -> NDArray[np.float64] | None:
-    if grid is None:
-        return None
-    g = np.asarray(grid, dtype=np.float64).reshape(-1)
-    if g.size == 0 or not np.all(np.isfinite(g)) or g[0] < 0 or np.any(np.diff(g) < 0):
-        msg = "grid must be a non-empty, finite, non-decreasing array of arc lengths >= 0 m"
-        raise ConfigError(msg)
-    return g
-
-
-def fiber_to_base(
-    points_cm: ArrayLike,
-    mapping: FiberMapping,
-    grid: ArrayLike | None = None,
-    *,
-    spacing: float = POINT_SPACING,
-) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Fiber points (cm, ``spacing`` m apart) -> (arc length from the base, base-frame points, m).
-
-    Without ``grid`` the result starts at the base (s = 0, interpolated) followed by every
-    fiber point beyond it; with ``grid`` it is interpolated linearly along arc length at the
-    grid's arc lengths.
-
-    Raises:
-        ConfigError: the fiber does not reach the base or the end of the grid.
-    """
-    p = np.asarray(points_cm, dtype=np.float64) * 0.01
-    s_f = np.arange(p.shape[0]) * spacing
-    off = mapping.arc_offset
-    length = s_f[-1] - off if p.shape[0] else -1.0
-    g = _check_grid(grid)
-    if g is None:
-        if length < 0:
-            msg = (
-                f"fiber of {s_f[-1] if p.shape[0] else 0:.4f} m does not reach the base at {off} m"
-            )
-            raise ConfigError(msg)
-        beyond = s_f > off + 1e-12
-        s = np.concatenate([[0.0], s_f[beyond] - off])
-    else:
-        if g[-1] > length + 0.5 * spacing:  # within half a point: clamp to the last point
-            msg = (
-                f"grid reaches {g[-1]:.4f} m but the fiber covers {max(length, 0):.4f} m "
-                "past the base"
-            )
-            raise ConfigError(msg)
-        s = g
-    q = s + off
-    pos = np.column_stack([np.interp(q, s_f, p[:, i]) for i in range(3)])
-    return s, mapping.to_base(pos)
-
-
-# --------------------------------------------------------------------------- client
 
 
 class FbgsShapeSensor:
@@ -408,7 +112,7 @@ class FbgsShapeSensor:
             translation=np.asarray(translation, dtype=float),
             arc_offset=float(arc_offset),
         )
-        self.grid = _check_grid(grid)
+        self.grid = check_grid(grid)
         for name, val in (
             ("timeout", timeout),
             ("connect_timeout", connect_timeout),

@@ -45,6 +45,7 @@ from hw_drivers.errors import (
     DriverTimeout,
     ProtocolError,
 )
+from hw_drivers.fbgs_geometry import tangent_frames, uniform_grid
 from hw_drivers.interfaces import StreamingShapeSensor
 from hw_drivers.preflight import fbgs_cause
 from tdct_model import DEFAULT_PARAMS_FILE, load_params
@@ -55,48 +56,12 @@ from .diagnostics import ERROR, OK, WARN, DiagnosticsUpdater
 from .node_support import LATCHED_QOS, Backoff, descriptor, run_node
 from .retry_notice import RetryNotice
 
-__all__ = ["FbgsNode", "main", "tangent_frames", "uniform_grid"]
+__all__ = ["FbgsNode", "main"]
 
 OUTPUT_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 STALE_RECONNECT = 3  # consecutive read timeouts before the connection is reopened
 NOT_CONFIGURED = ("not configured: parameter host is unset; set it to the interrogator PC's "
                   "address (FBGS Shape Sensing, port 5001) in the parameter file")
-
-
-def uniform_grid(length: float, step: float) -> np.ndarray:
-    """Arc lengths 0, step, 2 step, ... up to and including ``length`` (m)."""
-    g = np.arange(0.0, length + 1e-12, step)
-    if length - g[-1] > 1e-9:
-        g = np.append(g, length)
-    return g
-
-
-def tangent_frames(positions: np.ndarray, half_window: int = 1) -> np.ndarray:
-    """(N, 3) points -> (N, 3, 3) frames whose z is the unit tangent, without twist (the
-    smallest rotation taking +z onto the tangent).
-
-    The tangent at point i is the chord from point i - w to i + w (``w = half_window``,
-    shortened at the ends): for a circular arc the symmetric chord is parallel to the tangent,
-    and a wider chord averages the point noise.
-    """
-    p = np.asarray(positions, dtype=float)
-    n = len(p)
-    i = np.arange(n)
-    t = p[np.minimum(i + half_window, n - 1)] - p[np.maximum(i - half_window, 0)]
-    norm = np.linalg.norm(t, axis=1, keepdims=True)
-    t = np.where(norm > 0, t / np.where(norm > 0, norm, 1.0), [0.0, 0.0, 1.0])
-    # Rodrigues for e3 -> t: R = I + [v]x + [v]x^2 / (1 + c), v = e3 x t, c = t_z
-    v = np.column_stack([-t[:, 1], t[:, 0], np.zeros(n)])
-    c = t[:, 2]
-    vx = np.zeros((n, 3, 3))
-    vx[:, 0, 1], vx[:, 0, 2] = -v[:, 2], v[:, 1]
-    vx[:, 1, 0], vx[:, 1, 2] = v[:, 2], -v[:, 0]
-    vx[:, 2, 0], vx[:, 2, 1] = -v[:, 1], v[:, 0]
-    back = c < -1 + 1e-9  # tangent along -z: half turn about x
-    scale = np.where(back, 0.0, 1.0 / np.where(back, 1.0, 1.0 + c))
-    rot = np.eye(3) + vx + (vx @ vx) * scale[:, None, None]
-    rot[back] = np.diag([1.0, -1.0, -1.0])
-    return rot
 
 
 class FbgsNode(Node):

@@ -32,7 +32,8 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from hw_drivers.fbgs import CURVATURE_LABEL, POINT_SPACING, FiberMapping, rotation_from_rpy
+from hw_drivers.fbgs_codec import CURVATURE_LABEL
+from hw_drivers.fbgs_geometry import POINT_SPACING, FiberMapping, rotation_from_rpy
 
 __all__ = [
     "FbgsSimulator",

@@ -22,6 +22,7 @@ from hw_drivers.fbgs import (
     fiber_to_base,
     parse_frame,
     rotation_from_rpy,
+    tangent_frames,
 )
 from hw_drivers.interfaces import ShapeSensor
 from hw_drivers.sim.fbgs_sim import (
@@ -170,17 +171,24 @@ def test_fuzz_truncated_valid_frames(n_gratings: int, n_points: int, data) -> No
 
 
 @settings(max_examples=100, deadline=None)
-@given(st.lists(st.binary(max_size=64), max_size=10))
-def test_fuzz_frame_reader_chunks(chunks: list[bytes]) -> None:
-    r = FrameReader(max_bytes=10_000)
+@given(st.lists(st.binary(min_size=1, max_size=64), max_size=10), st.data())
+def test_fuzz_frame_reader_chunks(payloads: list[bytes], data) -> None:
+    """However the stream is cut into reads, the reader gives back exactly the framed
+    payloads, in order, and nothing more."""
+    stream = b"".join(struct.pack(">i", len(p)) + p for p in payloads)
+    cuts = sorted(data.draw(st.lists(st.integers(0, len(stream)), max_size=12)))
+    chunks = [stream[a:b] for a, b in zip([0, *cuts], [*cuts, len(stream)], strict=True)]
+    r = FrameReader(max_bytes=64)
+    got = []
     for c in chunks:
         r.feed(c)
-        try:
-            while (p := r.next_payload()) is not None:
-                with contextlib.suppress(ProtocolError):
-                    parse_frame(p)
-        except ProtocolError:
-            r.clear()
+        while (p := r.next_payload()) is not None:
+            got.append(p)
+    assert got == payloads
+    r.feed(struct.pack(">i", 65))  # one byte over the cap: framing lost, buffer cleared
+    with pytest.raises(ProtocolError, match="prefix"):
+        r.next_payload()
+    assert r.next_payload() is None
 
 
 # ------------------------------------------------------------------ geometry
@@ -195,6 +203,20 @@ def test_mapping_inverse_roundtrip(rpy, t) -> None:
     m = FiberMapping(rotation=rotation_from_rpy(*rpy), translation=np.array(t))
     p = np.array([[0.1, -0.2, 0.3], [0.0, 0.0, 0.0]])
     assert np.allclose(m.to_base(m.to_fiber(p)), p, atol=1e-12)
+
+
+def test_tangent_frames_of_an_arc_are_its_exact_tangents():
+    kappa = 8.0
+    s = np.linspace(0.0, 0.16, 81)
+    pts = np.column_stack([np.zeros_like(s), (1 - np.cos(kappa * s)) / kappa,
+                           np.sin(kappa * s) / kappa])
+    rot = tangent_frames(pts, half_window=3)
+    assert np.allclose(rot @ rot.transpose(0, 2, 1), np.eye(3), atol=1e-12)
+    assert np.allclose(np.linalg.det(rot), 1.0)
+    tangent = np.column_stack([np.zeros_like(s), np.sin(kappa * s), np.cos(kappa * s)])
+    assert np.allclose(rot[3:-3, :, 2], tangent[3:-3], atol=1e-12)  # symmetric chords: exact
+    assert np.allclose(rot[:, 0, :], [[1.0, 0.0, 0.0]] * len(s), atol=1e-12)  # no twist
+    assert np.allclose(tangent_frames(-pts)[5], np.diag([1.0, -1.0, -1.0]), atol=0.2)
 
 
 def test_mapping_validation() -> None:

@@ -31,8 +31,9 @@ from tdct_msgs.msg import RobotShape  # noqa: E402
 
 from tdct_model import TDCTModel, load_params  # noqa: E402
 from tdct_ros.conversions import shape_arrays  # noqa: E402
+from hw_drivers.fbgs_geometry import uniform_grid  # noqa: E402
 from hw_drivers.sim.rig import apply_overrides  # noqa: E402
-from tdct_ros.fbgs_node import FbgsNode, tangent_frames, uniform_grid  # noqa: E402
+from tdct_ros.fbgs_node import FbgsNode  # noqa: E402
 from tdct_ros.sim_rig_node import SimRigNode  # noqa: E402
 
 from .ros_helpers import Collector, Spinner  # noqa: E402
@@ -196,20 +197,6 @@ def test_simulated_robot_is_measured_only_once_coupled_to_the_actuation(rig):
     probe.actuate(sim, TENSIONS, DEPTH)
     assert len(probe.next_shapes(3)) == 3
     probe.wait_status(DiagnosticStatus.OK, "measuring")
-
-
-def test_tangent_frames_of_an_arc_are_its_exact_tangents():
-    kappa = 8.0
-    s = np.linspace(0.0, 0.16, 81)
-    pts = np.column_stack([np.zeros_like(s), (1 - np.cos(kappa * s)) / kappa,
-                           np.sin(kappa * s) / kappa])
-    rot = tangent_frames(pts, half_window=3)
-    assert np.allclose(rot @ rot.transpose(0, 2, 1), np.eye(3), atol=1e-12)
-    assert np.allclose(np.linalg.det(rot), 1.0)
-    tangent = np.column_stack([np.zeros_like(s), np.sin(kappa * s), np.cos(kappa * s)])
-    assert np.allclose(rot[3:-3, :, 2], tangent[3:-3], atol=1e-12)  # symmetric chords: exact
-    assert np.allclose(rot[:, 0, :], [[1.0, 0.0, 0.0]] * len(s), atol=1e-12)  # no twist
-    assert np.allclose(tangent_frames(-pts)[5], np.diag([1.0, -1.0, -1.0]), atol=0.2)
 
 
 def test_dropped_connection_and_stall_show_as_error_then_recover(rig):
