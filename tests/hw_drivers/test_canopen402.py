@@ -80,17 +80,22 @@ def test_timeout_when_drive_hangs_but_heartbeats(make_rig, contract):
 
 
 def test_hung_drive_pdo_values_expire_then_timeout(make_rig):
-    """A hung drive stops its TPDOs: their last values serve for ``pdo_max_age``, then the
-    SDO fallback times out (heartbeats still arrive: DriverTimeout, not disconnected)."""
-    rig = make_rig("canopen402", heartbeat_period=0.2)
+    """A hung drive stops its TPDOs: their last values serve for ``pdo_max_age`` (no SDO
+    read), then the SDO fallback times out (heartbeats still arrive: DriverTimeout, not
+    disconnected)."""
+    max_age = 0.5  # long enough that the first read surely falls inside it on a loaded machine
+    rig = make_rig("canopen402", heartbeat_period=0.2, pdo_max_age=max_age)
+    axis = rig.axis
+    before = axis.sdo_reads
     rig.device.responsive = False
-    stopped = time.monotonic()
-    time.sleep(rig.axis.config.pdo_max_age * 2)  # the age limit under test
+    assert axis.read_state().position == pytest.approx(rig.device_position(), abs=COUNT)
+    assert axis.sdo_reads == before  # served from the last TPDOs, not by SDO
+    time.sleep(max_age)  # the last TPDO (sent before the hang) is now older than max_age
     with pytest.raises(DriverTimeout):
-        rig.axis.read_state()
-    assert time.monotonic() - stopped > rig.axis.config.pdo_max_age
+        axis.read_state()
+    assert axis.sdo_reads > before  # the stale values were refused: SDO was asked
     rig.device.responsive = True
-    assert rig.axis.read_state().position == pytest.approx(rig.device_position(), abs=COUNT)
+    assert axis.read_state().position == pytest.approx(rig.device_position(), abs=COUNT)
 
 
 def test_unplug_mid_motion_then_reconnect(make_rig, contract):
@@ -182,11 +187,16 @@ def test_drive_reset_is_seen_and_reconnect_configures_it_again(make_rig):
     rig = make_rig("canopen402")
     rig.device._on_nmt(0, bytearray([129, rig.device.node_id]), 0.0)  # reset node (another master)
     assert rig.device.state == "SWITCH ON DISABLED"
-    deadline = time.monotonic() + 2.0
-    while not rig.axis._rebooted:  # the boot-up frame reaches the driver's notifier
-        assert time.monotonic() < deadline
-    with pytest.raises(DeviceDisconnected, match="boot-up"):
-        rig.axis.read_state()
+    # Until the boot-up frame reaches the driver's notifier a read still answers (each read
+    # blocks on the bus: TPDO wait, then SDO); then it refuses with the reason.
+    deadline = time.monotonic() + 5.0
+    while True:
+        try:
+            rig.axis.read_state()
+        except DeviceDisconnected as exc:
+            assert "boot-up" in str(exc)
+            break
+        assert time.monotonic() < deadline, "the boot-up frame was never seen"
     rig.axis.connect()
     rig.axis.enable()
     assert rig.device.nmt_state == "OPERATIONAL"

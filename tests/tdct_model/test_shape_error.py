@@ -29,13 +29,19 @@ def test_model_is_interpolated_to_measured_arc_lengths():
     assert err.max_error == pytest.approx(0.003)
 
 
-def test_rmse_matches_the_definition_on_random_points():
-    rng = np.random.default_rng(1)
-    s = np.linspace(0, 0.16, 30)
-    a = rng.normal(size=(30, 3))
-    b = rng.normal(size=(30, 3))
-    err = shape_error(s, a, s, b)
-    assert err.rmse == pytest.approx(np.sqrt(np.mean(np.sum((a - b) ** 2, axis=1))))
+def test_rmse_is_the_root_mean_square_of_the_point_distances():
+    # Point offsets of hand-picked lengths 5, 0, 3, 1 mm (3-4-5 and 1-2-2 triangles):
+    # Eq. (39) gives sqrt((25 + 0 + 9 + 1) / 4) mm; the mean (2.25 mm) or the largest (5 mm)
+    # would be other numbers.
+    s = np.array([0.0, 0.04, 0.08, 0.12])
+    model = np.column_stack([np.zeros(4), np.zeros(4), s])
+    offsets = np.array([[0.003, 0.004, 0.0], [0.0, 0.0, 0.0],
+                        [0.001, 0.002, 0.002], [0.0, 0.0, 0.001]])
+    err = shape_error(s, model + offsets, s, model)
+    assert err.rmse == pytest.approx(np.sqrt(8.75) * 1e-3)
+    assert err.max_error == pytest.approx(0.005)
+    assert err.tip_error == pytest.approx(0.001)
+    assert err.point_count == 4
 
 
 @pytest.mark.parametrize(
