@@ -128,7 +128,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     add_inverse_parser(sub, parents=[common])
     add_calibrate_parser(sub, parents=[common])
-    from ..load_estimate_cli import add_estimate_load_parser  # noqa: PLC0415
+    from .estimate_load import add_estimate_load_parser  # noqa: PLC0415
 
     add_estimate_load_parser(sub, parents=[common])
     return p

@@ -7,9 +7,16 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from ..calibration import DEFAULT_FIT, FITTABLE, _check_cases, _check_fit, calibrate, load_cases
+from ..calibration import DEFAULT_FIT, FITTABLE, calibrate, check_cases, check_fit, load_cases
 from ..jsonout import dump_json
-from .parsing import EXIT_NOT_CONVERGED, EXIT_OK, add_model_options, cli_error, load_model_params
+from .parsing import (
+    EXIT_NOT_CONVERGED,
+    EXIT_OK,
+    add_model_options,
+    add_option_unless_given,
+    cli_error,
+    load_model_params,
+)
 
 __all__ = ["add_calibrate_parser", "run_calibrate"]
 
@@ -29,8 +36,7 @@ def add_calibrate_parser(subparsers: Any, parents: tuple = ()) -> argparse.Argum
     p.add_argument("--write-params", metavar="OUT.yaml", default=None,
                    help="write the calibrated parameter file")
     add_model_options(p)
-    if "--json" not in p._option_string_actions:
-        p.add_argument("--json", action="store_true", help="print JSON")
+    add_option_unless_given(p, "--json", action="store_true", help="print JSON")
     p.set_defaults(func=run_calibrate)
     return p
 
@@ -42,10 +48,10 @@ def run_calibrate(args: argparse.Namespace, out: Any = None) -> int:
     try:
         if args.cases is None:
             raise ValueError("give the cases file: tdct-model calibrate CASES.{csv,json}")
-        fit = _check_fit(args.fit)
+        fit = check_fit(args.fit)
         params = load_model_params(args)
         cases = load_cases(args.cases)
-        _check_cases(cases, params)
+        check_cases(cases, params)
         wp = getattr(args, "write_params", None)
         if wp is not None and not str(wp).endswith((".yaml", ".yml")):
             raise ValueError(f"--write-params: file must end in .yaml, got {wp!r}")

@@ -14,6 +14,7 @@ from .parsing import (
     EXIT_NOT_CONVERGED,
     EXIT_OK,
     add_model_options,
+    add_option_unless_given,
     cli_error,
     load_model_params,
     optional_number,
@@ -49,8 +50,7 @@ def add_inverse_parser(subparsers: Any, parents: tuple = ()) -> argparse.Argumen
     p.add_argument("--tip-moment", metavar="MX,MY,MZ", default=None, help="tip moment, N m")
     p.add_argument("--tol", metavar="M", default=None, help="position tolerance, m (1e-9)")
     add_model_options(p)
-    if "--json" not in p._option_string_actions:
-        p.add_argument("--json", action="store_true", help="print JSON")
+    add_option_unless_given(p, "--json", action="store_true", help="print JSON")
     p.set_defaults(func=run_inverse)
     return p
 

@@ -8,12 +8,13 @@ stderr, exit code 2.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import math
 import os
 import sys
 from collections.abc import Sequence
 from pathlib import Path
-from typing import NoReturn
+from typing import Any, NoReturn
 
 import numpy as np
 
@@ -211,16 +212,23 @@ def optional_number(text: str | None, what: str) -> float | None:
     return None if text is None else number(text, what)
 
 
+def add_option_unless_given(p: argparse.ArgumentParser, *flags: str, **kwargs: Any) -> None:
+    """``p.add_argument(*flags, **kwargs)`` unless a parent parser already gave the option:
+    argparse refuses a second action with the same option string (``ArgumentError``, before
+    it registers anything), so that refusal is the public test of "already there"."""
+    with contextlib.suppress(argparse.ArgumentError):
+        p.add_argument(*flags, **kwargs)
+
+
 def add_model_options(p: argparse.ArgumentParser) -> None:
     """``--params`` / ``--set`` on a subcommand parser, unless a parent parser gave them."""
     # SUPPRESS: do not clobber --params/--set given to a parent parser
-    if "--params" not in p._option_string_actions:
-        p.add_argument("--params", metavar="FILE", default=argparse.SUPPRESS,
-                       help="robot parameter YAML (default: the packaged copy of "
-                            "config/tdct_paper.yaml)")
-    if "--set" not in p._option_string_actions:
-        p.add_argument("--set", metavar="KEY=VALUE", action="append", default=argparse.SUPPRESS,
-                       help="override a parameter (YAML key names); repeatable")
+    add_option_unless_given(p, "--params", metavar="FILE", default=argparse.SUPPRESS,
+                            help="robot parameter YAML (default: the packaged copy of "
+                                 "config/tdct_paper.yaml)")
+    add_option_unless_given(p, "--set", metavar="KEY=VALUE", action="append",
+                            default=argparse.SUPPRESS,
+                            help="override a parameter (YAML key names); repeatable")
 
 
 def load_model_params(args: argparse.Namespace):

@@ -42,8 +42,6 @@ derivative. :class:`InverseSolver` keeps the last solution to warm start from;
 
 from __future__ import annotations
 
-from typing import Any
-
 from .base import _TABLES, LM_BACKENDS, MODES  # noqa: F401 - _TABLES: the bench clears it
 from .result import MESSAGES, InverseResult
 from .solver import METHODS, InverseSolver, solve_inverse
@@ -57,17 +55,5 @@ __all__ = [
     "InverseResult",
     "InverseSolver",
     "TendonMap",
-    "add_inverse_parser",
-    "run_inverse",
     "solve_inverse",
 ]
-
-
-def __getattr__(name: str) -> Any:
-    # the CLI lives in tdct_model.cli.inverse; imported lazily (it imports this package)
-    if name in ("add_inverse_parser", "run_inverse"):
-        from ..cli import inverse as cli_inverse  # noqa: PLC0415
-
-        return getattr(cli_inverse, name)
-    msg = f"module {__name__!r} has no attribute {name!r}"
-    raise AttributeError(msg)

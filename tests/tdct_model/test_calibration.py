@@ -12,7 +12,6 @@ import pytest
 
 from tdct_model import TDCTModel
 from tdct_model.calibration import (
-    add_calibrate_parser,
     calibrate,
     case_errors,
     load_cases,
@@ -20,6 +19,7 @@ from tdct_model.calibration import (
     save_cases,
     synthetic_cases,
 )
+from tdct_model.cli.calibrate import add_calibrate_parser
 
 # the paper's Table 3 grid (single tendon, four depths) and a few 50 g tip loads
 INPUTS = [([t, 0.0, 0.0, 0.0], d) for t in (0.0, 3.0, 6.0, 8.0, 10.0)
@@ -168,7 +168,7 @@ def test_cli_calibrate_bad_input(capsys, argv, what):
 def test_one_point_at_the_base_is_not_identifiable(params):
     """The base (s = 0) is clamped: its position does not depend on any parameter. A fit
     from it alone is 'not identifiable', not 'converged' with an infinite error bar."""
-    from tdct_model.calibration import make_case
+    from tdct_model.calibration_cases import make_case
 
     case = make_case("base only", {"name": "a", "tensions": [5, 0, 0, 0], "depth": 0.05,
                                    "s": [0.0], "positions": [[0.0, 0.0, 0.0]]}, 4)

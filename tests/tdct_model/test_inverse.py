@@ -17,10 +17,9 @@ from tdct_model.inverse import (
     MESSAGES,
     InverseSolver,
     TendonMap,
-    add_inverse_parser,
-    run_inverse,
     solve_inverse,
 )
+from tdct_model.cli.inverse import add_inverse_parser, run_inverse
 
 TOL_M = 1e-6
 TOL_RAD = 1e-6

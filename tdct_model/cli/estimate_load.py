@@ -16,8 +16,9 @@ from typing import Any
 
 import numpy as np
 
-from .jsonout import dump_json
-from .load_estimate import estimate_tip_load
+from ..jsonout import dump_json
+from ..load_estimate import estimate_tip_load
+from .parsing import add_option_unless_given
 
 __all__ = ["add_estimate_load_parser", "read_shape_csv", "run_estimate_load"]
 
@@ -90,15 +91,14 @@ def add_estimate_load_parser(subparsers: Any, parents: tuple | list = ()) -> arg
     p.add_argument("--stiffness-std", default="0.03", metavar="REL",
                    help="how well the body's stiffness is known, relative 1 sigma (default "
                         "0.03; lower after calibrating): part of the reported std")
-    if "--json" not in p._option_string_actions:
-        p.add_argument("--json", action="store_true", help="print JSON")
+    add_option_unless_given(p, "--json", action="store_true", help="print JSON")
     p.set_defaults(func=run_estimate_load)
     return p
 
 
 def run_estimate_load(args: argparse.Namespace, out: Any = None) -> int:
-    from .params import load_params  # noqa: PLC0415
-    from .solver import TDCTModel  # noqa: PLC0415
+    from ..params import load_params  # noqa: PLC0415
+    from ..solver import TDCTModel  # noqa: PLC0415
 
     out = sys.stdout if out is None else out
     try:
