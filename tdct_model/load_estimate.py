@@ -37,6 +37,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from .loads import mass_from_force
 from .solver import ForwardResult, TDCTModel
 
 __all__ = ["LoadEstimate", "estimate_tip_load", "shape_sensitivity"]
@@ -541,7 +542,7 @@ def _assemble(A: Array, r_fit: Array, result: ForwardResult, x: Array, par: _Loa
                        t0, p)
     f, mt = par.wrench(x)
     cov_f = par.B @ cov[:par.q, :par.q] @ par.B.T
-    mass = float(f @ g / gn2) if gn2 > 0 else math.nan
+    mass = mass_from_force(f, g)
     mass_std = (float(np.sqrt(max(float(g @ cov_f @ g), 0.0))) / gn2 if gn2 > 0 else math.nan)
     std = np.sqrt(np.clip(np.diag(cov), 0.0, None)) * par.scale
     weak = [k for k in range(par.q) if std[k] * min_information > prior_std]

@@ -28,6 +28,7 @@ from tdct_model.jsonout import dump_json
 
 from . import analysis
 from .bag_io import BagReader, UnfinalizedBag
+from .conversions import shape_arrays
 
 __all__ = ["CaseWindow", "by_experiment", "case_windows", "main"]
 
@@ -96,9 +97,7 @@ def case_windows(bag: str | Path) -> list[CaseWindow]:
         if topic.endswith("shape/error"):
             cur.errors.append((stamp, float(msg.rmse), float(msg.tip_error)))
         elif topic.endswith("shape/measured"):
-            s = np.asarray(msg.arc_length, dtype=float)
-            p = np.array([[q.position.x, q.position.y, q.position.z] for q in msg.poses])
-            cur.shapes.append((stamp, s, p.reshape(-1, 3)))
+            cur.shapes.append((stamp, *shape_arrays(msg)))
         elif topic.endswith("tendons/joint_states"):
             cur.tensions_measured.append((stamp, np.asarray(msg.effort, dtype=float)))
         elif topic.endswith("insertion/joint_states") and len(msg.position):

@@ -40,10 +40,12 @@ from tdct_msgs.msg import ExperimentCase, RobotShape, ShapeError, TensionSetpoin
 
 from tdct_model import DEFAULT_PARAMS_FILE, TDCTModel, load_params
 
+from . import conversions as conv
 from . import experiments
 from .action_calls import ActionCaller
 from .diagnostics import ERROR, OK, WARN, DiagnosticsUpdater
 from .halt import REASON, subscribe_halt
+from .joint_states import joint_values, single_joint, tendon_joint_names
 from .node_support import LATCHED_QOS, descriptor, run_node
 
 # /diagnostics names of the drivers whose ERROR fails the case it happens in
@@ -114,6 +116,14 @@ class ExperimentRunner(Node):
         self.names = experiments.expand(str(self.get_parameter("experiment").value))
         self.modules = {n: experiments.load(n) for n in self.names}
         self.n_tendons = int(self.get_parameter("n_tendons").value)
+        self.declare_parameter("tendon_joints", [f"tendon_{i + 1}" for i in range(self.n_tendons)],
+                               descriptor("JointState names of the tendons, in tendon order",
+                                          read_only=True))
+        self.declare_parameter("insertion_joint", "insertion", descriptor(
+            "JointState name of the insertion axis", read_only=True))
+        self._tendon_joints = tendon_joint_names(self.get_parameter("tendon_joints").value,
+                                                 self.n_tendons)
+        self._insertion_joint = str(self.get_parameter("insertion_joint").value)
         self.tendon = int(self.get_parameter("tendon").value)
         if self.tendon > self.n_tendons:
             msg = f"tendon {self.tendon} does not exist on a robot with {self.n_tendons} tendons"
@@ -174,8 +184,10 @@ class ExperimentRunner(Node):
 
     # -------------------------------------------------------------- inputs
     def _on_tendons(self, msg: JointState) -> None:
+        """The measured tensions by joint name (``tendon_joints``), NaN where one is missing."""
+        efforts, _ = joint_values(msg, self._tendon_joints, "effort")
         with self._cond:
-            self._tensions = np.asarray(msg.effort, dtype=float)
+            self._tensions = np.array([math.nan if v is None else v for v in efforts])
             hold = self._hold  # a measurement window: the tensions must stay where they are
             if hold is not None and not hold[1]:
                 target, left = hold
@@ -198,9 +210,7 @@ class ExperimentRunner(Node):
         return stamp.sec * 1_000_000_000 + stamp.nanosec
 
     def _on_shape(self, msg: RobotShape) -> None:
-        s = np.asarray(msg.arc_length, dtype=float)
-        p = np.array([[q.position.x, q.position.y, q.position.z] for q in msg.poses],
-                     dtype=float).reshape(-1, 3)
+        s, p = conv.shape_arrays(msg)
         with self._cond:
             self._shapes.append((self._ns(msg.header.stamp), s, p))
             self._cond.notify_all()
@@ -222,8 +232,9 @@ class ExperimentRunner(Node):
             self._cond.notify_all()
 
     def _on_insertion(self, msg: JointState) -> None:
+        depth = single_joint(msg, self._insertion_joint, "position")
         with self._cond:
-            self._depth = float(msg.position[0]) if msg.position else math.nan
+            self._depth = math.nan if depth is None else depth
             self._cond.notify_all()
 
     def wait(self, predicate, timeout: float) -> bool:

@@ -36,6 +36,7 @@ from visualization_msgs.msg import MarkerArray
 
 from tdct_model import DEFAULT_PARAMS_FILE, ForwardResult, TDCTModel, ellipsoid, load_params
 from tdct_model.inverse import InverseSolver
+from tdct_model.tensions import TENSION_NOISE_FLOOR, clamp_slack_noise
 
 from . import cdr
 from . import conversions as conv
@@ -85,7 +86,7 @@ class ModelNode(Node):
                                descriptor("JointState names of the tendons, in tendon order"))
         self.declare_parameter("insertion_joint", "insertion", descriptor(
             "JointState name of the insertion axis"))
-        self.declare_parameter("tension_noise_floor", 0.2, descriptor(
+        self.declare_parameter("tension_noise_floor", TENSION_NOISE_FLOOR, descriptor(
             "Measured tensions down to minus this [N] are sensor noise around a slack tendon "
             "and count as 0; more negative ones are rejected", fmin=0.0, fmax=5.0))
         self.declare_parameter("stream_tolerance", 1e-9, descriptor(
@@ -334,10 +335,7 @@ class ModelNode(Node):
     def _predict(self, header: Header) -> None:
         if self._tensions is None or self._depth is None or not self.context.ok():
             return  # (no publishing into a context that is shutting down)
-        tensions = self._tensions
-        floor = self._noise_floor
-        if tensions.size and np.all(tensions >= -floor):  # NaN fails this and is rejected
-            tensions = np.maximum(tensions, 0.0)
+        tensions = clamp_slack_noise(self._tensions, self._noise_floor)
         try:
             res = self.model.solve(tensions, self._depth, tip_force=self._tip_force,
                                    tip_moment=self._tip_moment, guess=self._last,

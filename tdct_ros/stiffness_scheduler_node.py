@@ -32,6 +32,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 
 from tdct_model import DEFAULT_PARAMS_FILE, TDCTModel, load_params
+from tdct_model.loads import mass_from_force
 from tdct_model.scheduling import Hysteresis, payload_depth, slew
 from tdct_model.stiffness import DepthProfile, depth_for_compliance
 
@@ -228,7 +229,7 @@ class StiffnessSchedulerNode(Node):
             if not np.all(np.isfinite(force)) or not float(g @ g) > 0:
                 self._estimate_error = f"invalid estimate {force.tolist()} (held)"
                 return
-            mass = float(force @ g / (g @ g))
+            mass = mass_from_force(force, g)
             if mass < -0.005:  # noise around 0 is fine; a load pushing up is not a payload
                 self._estimate_error = f"estimate is not a payload (mass {mass * 1e3:.1f} g)"
                 return

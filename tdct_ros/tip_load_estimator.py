@@ -26,6 +26,7 @@ from tdct_msgs.msg import RobotShape
 
 from tdct_model import TDCTModel
 from tdct_model.load_estimate import LoadEstimate, estimate_tip_load
+from tdct_model.tensions import clamp_slack_noise
 
 from . import cdr
 from .diagnostics import OK, WARN, DiagnosticsUpdater
@@ -120,9 +121,8 @@ class TipLoadEstimator:
             self._count(False)
             self._diag.update(WARN, "shape/measured arrives but no actuation measured yet")
             return
-        floor = float(self._node.get_parameter("tension_noise_floor").value)
-        if tensions.size and np.all(tensions >= -floor):  # slack-tendon noise counts as 0
-            tensions = np.maximum(tensions, 0.0)
+        tensions = clamp_slack_noise(
+            tensions, float(self._node.get_parameter("tension_noise_floor").value))
         est = estimate_tip_load(self._model, s, pos, tensions, depth, noise=self._noise,
                                 load=self._mode, moment=self._moment, guess=self._last)
         self._count(est.converged)

@@ -10,12 +10,12 @@ import numpy as np
 
 from tdct_model import TDCTModel, load_params
 from tdct_model.analyses import AnalysisError, delta_y_max, optimal_depth
+from tdct_model.loads import mass_from_force
 
 __all__ = ["TOPICS", "plot", "print_text", "section"]
 
 ESTIMATE = "/tdct/model/tip_wrench_estimate"
 TOPICS: list[str] = [ESTIMATE]
-G = 9.81
 
 
 def section(windows, samples: int, model: TDCTModel | None = None) -> dict:
@@ -23,7 +23,7 @@ def section(windows, samples: int, model: TDCTModel | None = None) -> dict:
     g = np.asarray(model.params.gravity, dtype=float)
     cases = []
     for c in windows:
-        true_mass = float(c.tip_force @ g / (g @ g))
+        true_mass = mass_from_force(c.tip_force, g)
         shapes = c.settled(c.shapes, samples)
         ests = c.settled(c.messages.get(ESTIMATE, []), samples)
         taus = [t for _, t in c.settled(c.tensions_measured, samples) if np.all(np.isfinite(t))]
@@ -35,7 +35,7 @@ def section(windows, samples: int, model: TDCTModel | None = None) -> dict:
         if ests:
             f = np.array([[m.wrench.force.x, m.wrench.force.y, m.wrench.force.z]
                           for _, m in ests])
-            row["estimated_mass"] = float(np.mean(f @ g) / (g @ g))
+            row["estimated_mass"] = mass_from_force(f.mean(axis=0), g)
         if shapes:
             row["tip_y"] = float(np.mean([p[-1, 1] for _, _, p in shapes]))
         if taus and depths:

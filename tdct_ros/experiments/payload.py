@@ -19,6 +19,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from tdct_model.analyses import AnalysisError, optimal_depth
+from tdct_model.loads import mass_from_force, weight
 
 if TYPE_CHECKING:
     from ..experiment_runner import ExperimentRunner
@@ -26,7 +27,6 @@ if TYPE_CHECKING:
 __all__ = ["CASES", "MassResult", "format_table", "planned", "run"]
 
 NAME = "payload"
-G = 9.81
 SCHEDULER = "/tdct/stiffness_scheduler"
 # (tension on tendon 1 N, true mass kg): Fig. 13 at 10 N, and 50 g at 5 N
 CASES = ((10.0, 0.010), (10.0, 0.030), (10.0, 0.050), (10.0, 0.060), (10.0, 0.0),
@@ -63,7 +63,7 @@ def planned(runner: ExperimentRunner) -> int:
 
 def model_figures(model, tensions, depth: float, mass: float) -> tuple[float, float, float]:
     """(model tip y at ``depth`` for ``mass``, model's optimal depth, its tip y) for the truth."""
-    force = (0.0, -G * mass, 0.0)
+    force = weight(mass, model.params.gravity)
     res = model.solve(tensions, min(max(depth, 0.0), model.max_depth), tip_force=force)
     y = float(res.tip_position[1]) if res.converged else math.nan
     try:
@@ -77,7 +77,7 @@ def run_case(runner: ExperimentRunner, tension: float, mass: float) -> MassResul
     case_id = f"t{tension:g}_m{mass * 1e3:.0f}"
     tau = [0.0] * runner.n_tendons
     tau[runner.tendon - 1] = tension
-    force = (0.0, -G * mass, 0.0)
+    force = tuple(weight(mass, runner.model.params.gravity))
     nan = math.nan
 
     def failed(why: str) -> MassResult:
@@ -107,7 +107,7 @@ def run_case(runner: ExperimentRunner, tension: float, mass: float) -> MassResul
     measured_tau = runner.measured_tensions
     d_meas = runner.measured_depth
     tip_y = float(np.mean([p[-1, 1] for _, _, p in shapes]))
-    est_mass = float(np.mean([-f[1] for _, f in est])) / G
+    est_mass = mass_from_force(np.mean([f for _, f in est], axis=0), runner.model.params.gravity)
     tau_m = np.maximum(measured_tau, 0.0) if measured_tau is not None else np.asarray(tau)
     y_pred, d_opt, y_opt = model_figures(runner.model, tau_m, d_meas, mass)
     return MassResult(case_id, tension, mass, est_mass, d_meas, tip_y, y_pred, d_opt, y_opt,

@@ -14,13 +14,14 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from tdct_model.loads import mass_from_force, weight
+
 if TYPE_CHECKING:
     from ..experiment_runner import ExperimentRunner
 
 __all__ = ["DEPTHS", "MASS", "TENSION", "StepResult", "format_table", "planned", "run"]
 
 NAME = "pick_place"
-G = 9.81
 TENSION = 10.0  # N on tendon 1
 MASS = 0.050  # kg
 DEPTHS = (0.0, 0.04, 0.08, 0.12)  # m
@@ -57,7 +58,7 @@ def _tensions(runner: ExperimentRunner) -> list[float]:
 def run_step(runner: ExperimentRunner, depth: float) -> StepResult:
     case_id = f"d{depth * 1e3:.0f}"
     tau = _tensions(runner)
-    force = (0.0, -G * MASS, 0.0)
+    force = tuple(weight(MASS, runner.model.params.gravity))
     nan = math.nan
 
     def failed(why: str) -> StepResult:
@@ -86,7 +87,8 @@ def run_step(runner: ExperimentRunner, depth: float) -> StepResult:
         return failed(f"model: {res.message}")
     pred = res.tip_position
     est = runner.wait_estimates(n, 2.0, since_ns=shapes[0][0] - 1)
-    mass = (float(np.mean([-f[1] for _, f in est])) / G) if est else nan
+    mass = (mass_from_force(np.mean([f for _, f in est], axis=0), runner.model.params.gravity)
+            if est else nan)
     return StepResult(case_id, d_meas, *map(float, tip), *map(float, pred),
                       float(np.linalg.norm(tip - pred)), mass, len(shapes), True, "ok")
 

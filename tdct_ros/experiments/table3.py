@@ -16,6 +16,7 @@ import numpy as np
 
 from tdct_model.analyses import TABLE3_DEPTHS, TABLE3_TENSIONS, TABLE3_TIP_MASSES
 from tdct_model.case_guard import suspect_cases
+from tdct_model.loads import weight
 
 if TYPE_CHECKING:
     from ..experiment_runner import ExperimentRunner
@@ -23,7 +24,6 @@ if TYPE_CHECKING:
 __all__ = ["Case", "CaseResult", "format_table", "planned", "run", "table3_cases"]
 
 NAME = "table3"
-G = 9.81
 
 
 @dataclass(frozen=True)
@@ -74,7 +74,7 @@ def planned(runner: ExperimentRunner) -> int:
 
 def run_case(runner: ExperimentRunner, case: Case) -> CaseResult:
     timeout = runner.case_timeout
-    force = (0.0, -G * case.tip_mass, 0.0)
+    force = tuple(weight(case.tip_mass, runner.model.params.gravity))
     runner.announce(case.case_id, case.tensions, case.depth, force)
     runner.tell_model_load(force)
     runner.set_payload(force)  # Table 3: a known load, as in the paper (simulated rig: hung)
