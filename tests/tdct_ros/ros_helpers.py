@@ -59,6 +59,11 @@ class Collector:
             self.messages.append(msg)
             self._cond.notify_all()
 
+    def holds_within(self, predicate: Callable[[list], bool], timeout: float) -> bool:
+        """Whether ``predicate`` holds within ``timeout`` s (returns as soon as it does)."""
+        with self._cond:
+            return self._cond.wait_for(lambda: predicate(self.messages), timeout)
+
     def wait_for(self, predicate: Callable[[list], bool] = bool, timeout: float = 20.0) -> list:
         with self._cond:
             ok = self._cond.wait_for(lambda: predicate(self.messages), timeout)

@@ -286,8 +286,10 @@ def test_device_side_stop_fails_the_action_at_once_and_is_reported(graph: Graph)
     assert "stopped short" in result.result.message
     assert result.result.final_position < 0.14
     latency = _error_within(graph, "stopped short", stopped)
-    # the move's deadline is 2 x 3 s + 1 s away; the failure came from the stop itself
-    assert failed_after < 5.0
+    # "At once": the stop is seen at the worker's next cycle (rate 50 Hz, 20 ms); the move's
+    # deadline is 2 x 3 s + 1 s away and the start grace 0.25 s. 1 s bounds a loaded VM and
+    # still tells a stop seen at once from one waited out (a debounce, the deadline).
+    assert failed_after < 1.0
     print(f"\ndevice-side stop: action aborted after {failed_after:.3f} s, "
           f"/diagnostics ERROR after {latency:.3f} s")
 

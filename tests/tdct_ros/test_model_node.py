@@ -337,11 +337,21 @@ def test_config_section_is_the_node_s_parameters(ros_context, config):
 
 
 def test_diagnostics_report_the_stream_rate_and_latency(graph):
-    """Stamped actuation at 100 Hz: /diagnostics carries predictions_per_s near 100 and the
-    worst input-stamp-to-publish latency of the last window (finite, non-negative)."""
+    """Stamped actuation at 100 Hz: /diagnostics carries predictions_per_s, the rate of
+    predictions the subscriber receives, and the worst input-stamp-to-publish latency of the
+    last window, which cannot exceed the input-stamp-to-receipt latency seen here."""
     _, client, _ = graph
     diags = Collector()
     client.create_subscription(DiagnosticArray, "/diagnostics", diags, 50)
+    received: list[tuple[int, int]] = []  # (receipt ns, input stamp ns) of each prediction
+    seen = Collector()
+
+    def on_shape(msg):
+        received.append((client.get_clock().now().nanoseconds,
+                         msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec))
+        seen(msg)
+
+    client.create_subscription(RobotShape, "/tdct/shape/predicted", on_shape, 1000)
     pub = client.create_publisher(Actuation, "/tdct/actuation", 10)
 
     def tick():
@@ -350,22 +360,30 @@ def test_diagnostics_report_the_stream_rate_and_latency(graph):
         pub.publish(msg)
 
     timer = client.create_timer(0.01, tick)
-
-    def values(msgs):
-        for a in reversed(msgs):
-            for s in a.status:
-                if s.name == "tdct/model":
-                    v = {kv.key: kv.value for kv in s.values}
-                    if "predictions_per_s" in v and float(v["predictions_per_s"]) > 30:
-                        return v
-        return None
-
     try:
-        v = values(diags.wait_for(values, timeout=30.0))
+        # 3.5 s of predictions received: the node's ~1 s windows since then are full ones
+        seen.wait_for(lambda m: len(m) > 1 and received[-1][0] - received[0][0] > 3.5e9,
+                      timeout=60.0)
+        t_report = client.get_clock().now().nanoseconds
+
+        def after(msgs):
+            return [a for a in msgs if _stamp_ns(a) > t_report and _model_status([a])]
+
+        st = _model_status(after(diags.wait_for(after, 10.0)))
     finally:
         client.destroy_timer(timer)
-    assert 30 < float(v["predictions_per_s"]) < 200
-    assert 0.0 <= float(v["max_latency"]) < 1.0
+    # the rate this subscriber saw over the last 2 s before the report
+    recent = [t for t, _ in received if t_report - 2e9 <= t <= t_report]
+    rate = (len(recent) - 1) / ((recent[-1] - recent[0]) * 1e-9)
+    print(f"\nmodel stream: reported {st['predictions_per_s']} /s, received {rate:.1f} /s; "
+          f"max_latency {st['max_latency']} s")
+    assert float(st["predictions_per_s"]) == pytest.approx(rate, rel=0.25)
+    worst_received = max(t - s for t, s in received) * 1e-9
+    assert 0.0 <= float(st["max_latency"]) <= worst_received
+
+
+def _stamp_ns(msg) -> int:
+    return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
 
 
 def _model_status(diags: list) -> dict[str, str] | None:
@@ -400,7 +418,7 @@ def test_diagnostics_report_dropped_inputs_and_a_stopped_stream(ros_context):
             for _ in range(100):
                 pub.publish(prime)
                 primed += 1
-                if shapes.messages or threading.Event().wait(0.1):
+                if shapes.holds_within(bool, 0.1):  # returns at the first prediction
                     break
             shapes.wait_for(bool)
             for i in range(n):

@@ -51,6 +51,14 @@ class Feeder:
                 self._e.publish(w)
             self._stop.wait(0.05)
 
+    def matched(self, timeout: float) -> bool:
+        """Both joint-state publishers have a subscriber (graph discovery done)."""
+        deadline = time.monotonic() + timeout
+        while not (self._t.get_subscription_count() and self._d.get_subscription_count()):
+            if self._stop.wait(0.05) or time.monotonic() > deadline:
+                return False
+        return True
+
     def __enter__(self) -> Feeder:
         self._thread.start()
         return self
@@ -81,26 +89,32 @@ def test_off_mode_commands_nothing(ros_context):
     client = Node("listener", context=ros_context)
     setpoints = Collector()
     client.create_subscription(Float64, "/tdct/insertion/setpoint", setpoints, 10)
-    with Spinner(ros_context, node, client), Feeder(client, [3.0, 0, 0, 0], depth=0.02):
-        # 25 ticks of mode off with inputs flowing publish nothing; turned on, it publishes
-        # (so the silence was the mode, not discovery)
-        with node._cond:
-            assert node._cond.wait_for(lambda: node._tensions is not None, 10.0)
-        ticks = threading.Event()
-        count = [0]
+    diags = Collector()
+    client.create_subscription(DiagnosticArray, "/diagnostics", diags, 50)
+    with Spinner(ros_context, node, client), Feeder(client, [3.0, 0, 0, 0], depth=0.02) as f:
+        # Mode off with inputs flowing publishes nothing over two of the node's own
+        # /diagnostics periods (1 s each, 50 ticks at 50 Hz; its stamps are the clock, not a
+        # sleep here); turned on, it publishes (so the silence was the mode, not discovery).
+        assert f.matched(10.0), "the scheduler never subscribed to the feeder's topics"
+        since = client.get_clock().now().nanoseconds
 
-        def counted():
-            count[0] += 1
-            if count[0] >= 25:
-                ticks.set()
+        def stamps(msgs):
+            return [t for t in (_stamp_ns(m) for m in msgs if _scheduler_status(m)) if t > since]
 
-        client.create_timer(0.02, counted)
-        assert ticks.wait(10.0)
+        diags.wait_for(lambda m: len(stamps(m)) >= 2, timeout=15.0)
         assert not setpoints.messages
         assert node.set_parameters([Parameter("mode", value="profile")])[0].successful
         setpoints.wait_for(lambda m: len(m) >= 3)
     node.destroy_node()
     client.destroy_node()
+
+
+def _stamp_ns(msg: DiagnosticArray) -> int:
+    return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+
+
+def _scheduler_status(msg: DiagnosticArray) -> bool:
+    return any(s.name == "tdct/stiffness_scheduler" for s in msg.status)
 
 
 def test_profile_mode_starts_at_the_measured_depth_and_is_slew_limited(ros_context):

@@ -487,8 +487,15 @@ def test_stale_measurement_aborts_the_goal(rig):
     assert "(stale_timeout 0.3 s)" in res.reason, res.reason
     age = float(re.search(r"shape/measured ([0-9.]+) s old", res.reason).group(1))
     print(f"stale FBGS: the controller decided at a shape age of {age:.2f} s")
-    assert latency < 3.0  # only that it did not wait for the goal's timeout; the figure is
-    # printed here and measured over many stalls by bench/bench_tip_faults.py
+    # The figure promised (module docstring, Watchdog): it stops once the newest shape is
+    # older than stale_timeout, at the first control tick after that (rate 50 Hz): the age
+    # it judged by (its own receipt stamps, 2 decimals) is at least 0.3 s and at most the
+    # timeout + one period + 0.2 s of scheduling slack; and it was judged before the result
+    # reached here, on a shape not older than the last one seen here.
+    stale_timeout, period = 0.3, 1.0 / 50.0
+    assert stale_timeout - 0.005 <= age <= stale_timeout + period + 0.2, res.reason
+    assert age <= latency + 0.05  # (two receipts of one shape, a few ms apart)
+    # the spread over many stalls is measured by bench/bench_tip_faults.py
     probe.fresh_shapes(10, timeout=30)  # the stream comes back
 
 
@@ -506,7 +513,10 @@ def test_driver_fault_aborts_the_goal(rig):
     assert not res.success
     assert "driver fault" in res.reason
     print(f"driver fault: goal aborted {latency:.3f} s after the first NaN tension")
-    assert latency < 3.0  # loose (a loaded VM): the figure is printed
+    # the NaN itself stopped it (its reason names the missing tension reading), at a control
+    # tick (20 ms): before the state_timeout (0.4 s) watchdog on joint states could have
+    assert "no tension reading" in res.reason, res.reason
+    assert latency < 0.4
     # the force sensor is back: once no driver reports an ERROR, goals succeed again (the
     # tendon driver's watchdog leaves a WARN until the controller's setpoints re-arm it)
     t_back = time.monotonic()
