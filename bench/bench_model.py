@@ -25,7 +25,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from tdct_model import TDCTModel, compliance, compliance_fd, load_params  # noqa: E402
-from tdct_model.analyses import (  # noqa: E402
+from tdct_model.paper_analyses import (  # noqa: E402
     FIG9_DEPTHS,
     FIG9_TENSIONS,
     Sweep,

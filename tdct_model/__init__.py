@@ -2,7 +2,7 @@
 
 from .compliance import Compliance, compliance, compliance_fd, ellipsoid
 from .params import DEFAULT_PARAMS_FILE, RobotParams, load_params
-from .solver import ForwardResult, TDCTModel
+from .forward_model import ForwardResult, TDCTModel
 
 __all__ = [
     "DEFAULT_PARAMS_FILE",

@@ -32,7 +32,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from .calibration_cases import ShapeCase, check_cases, load_cases, save_cases
 from .params import RobotParams
-from .solver import ForwardResult, TDCTModel
+from .forward_model import ForwardResult, TDCTModel
 
 __all__ = [
     "DEFAULT_FIT",

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import csv
 import json
-import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -19,6 +18,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from .numbers import finite_float
 from .params import RobotParams
 
 __all__ = ["ShapeCase", "check_cases", "load_cases", "make_case", "save_cases"]
@@ -152,15 +152,7 @@ def _load_csv(path: Path) -> list[ShapeCase]:
             raise ValueError(msg)
 
         def num(h: str, row=row, ln=ln) -> float:
-            try:
-                v = float(row[col[h]])
-            except ValueError:
-                msg = f"{path}:{ln}: {h} = {row[col[h]]!r} is not a number"
-                raise ValueError(msg) from None
-            if not math.isfinite(v):
-                msg = f"{path}:{ln}: {h} must be finite"
-                raise ValueError(msg)
-            return v
+            return finite_float(row[col[h]], f"{path}:{ln}: {h}")
 
         name = row[col["case"]].strip()
         inputs = ([num(h) for h in tcols], num("depth"),

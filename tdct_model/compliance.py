@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from .solver import ForwardResult, TDCTModel
+from .forward_model import ForwardResult, TDCTModel
 
 __all__ = ["Compliance", "compliance", "compliance_fd", "ellipsoid"]
 

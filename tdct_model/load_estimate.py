@@ -38,7 +38,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .loads import mass_from_force
-from .solver import ForwardResult, TDCTModel
+from .forward_model import ForwardResult, TDCTModel
 
 __all__ = ["LoadEstimate", "estimate_tip_load", "shape_sensitivity"]
 

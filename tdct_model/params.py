@@ -16,6 +16,8 @@ from typing import Any
 import numpy as np
 import yaml
 
+from .numbers import finite_float
+
 __all__ = ["DEFAULT_PARAMS_FILE", "SECTION_KEYS", "RobotParams", "load_params", "parse_override",
            "read_yaml_file"]
 
@@ -25,20 +27,8 @@ __all__ = ["DEFAULT_PARAMS_FILE", "SECTION_KEYS", "RobotParams", "load_params", 
 DEFAULT_PARAMS_FILE = Path(str(resources.files("tdct_model") / "data" / "tdct_paper.yaml"))
 
 
-def _finite(name: str, value: Any) -> float:
-    try:
-        out = float(value)
-    except (TypeError, ValueError):
-        msg = f"{name} must be a number, got {value!r}"
-        raise ValueError(msg) from None
-    if not math.isfinite(out):
-        msg = f"{name} must be finite, got {value!r}"
-        raise ValueError(msg)
-    return out
-
-
 def _positive(name: str, value: Any) -> float:
-    out = _finite(name, value)
+    out = finite_float(value, name)
     if out <= 0.0:
         msg = f"{name} must be > 0, got {value!r}"
         raise ValueError(msg)
@@ -46,7 +36,7 @@ def _positive(name: str, value: Any) -> float:
 
 
 def _nonnegative(name: str, value: Any) -> float:
-    out = _finite(name, value)
+    out = finite_float(value, name)
     if out < 0.0:
         msg = f"{name} must be >= 0, got {value!r}"
         raise ValueError(msg)
@@ -64,7 +54,7 @@ def _vector(name: str, value: Any, size: int | None = None) -> tuple[float, ...]
     if size is not None and len(items) != size:
         msg = f"{name} must have {size} entries, got {len(items)} ({value!r})"
         raise ValueError(msg)
-    return tuple(_finite(f"{name}[{i}]", v) for i, v in enumerate(items))
+    return tuple(finite_float(v, f"{name}[{i}]") for i, v in enumerate(items))
 
 
 TRANSITION_MODELS = ("paper", "tendon_kink")
@@ -133,7 +123,7 @@ class RobotParams:
                      "body_linear_density", "backbone_linear_density"):
             set_(self, name, _nonnegative(name, getattr(self, name)))
         for name in ("body_poisson_ratio", "backbone_poisson_ratio"):
-            nu = _finite(name, getattr(self, name))
+            nu = finite_float(getattr(self, name), name)
             if not -1.0 < nu <= 0.5:
                 msg = f"{name} must be in (-1, 0.5], got {nu!r}"
                 raise ValueError(msg)
@@ -330,7 +320,7 @@ def _coerce(key: str, value: Any) -> Any:
         except ValueError:
             msg = f"steps must be an integer, got {value!r}"
             raise ValueError(msg) from None
-    return _finite(key, value)
+    return finite_float(value, key)
 
 
 def parse_override(text: str) -> tuple[str, str]:

@@ -13,7 +13,7 @@ from numpy.typing import ArrayLike
 from scipy.optimize import brentq
 
 from .compliance import compliance
-from .solver import TDCTModel
+from .forward_model import TDCTModel
 
 __all__ = ["DepthForCompliance", "DepthProfile", "depth_for_compliance"]
 

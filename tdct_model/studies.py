@@ -30,7 +30,7 @@ from typing import Any
 import numpy as np
 
 from .params import RobotParams
-from .solver import TDCTModel
+from .forward_model import TDCTModel
 
 __all__ = [
     "ANALYSES",
@@ -133,7 +133,7 @@ def check_designs(base: RobotParams, varies: Sequence[Vary], depths: Sequence[fl
 
 # ---------------------------------------------------------------------------- analyses
 def _sweep(model: TDCTModel, spec: dict) -> list[dict]:
-    from .analyses import Sweep
+    from .paper_analyses import Sweep
 
     rows = []
     for r in Sweep(model, spec["tensions"], spec["depths"], spec["tip_masses"],
@@ -147,7 +147,7 @@ def _sweep(model: TDCTModel, spec: dict) -> list[dict]:
 
 
 def _capacity(model: TDCTModel, spec: dict) -> list[dict]:
-    from .analyses import AnalysisError, load_capacity
+    from .paper_analyses import AnalysisError, load_capacity
 
     rows = []
     for t in spec["tensions"]:
@@ -167,7 +167,7 @@ def _capacity(model: TDCTModel, spec: dict) -> list[dict]:
 
 
 def _optimal_depth(model: TDCTModel, spec: dict) -> list[dict]:
-    from .analyses import AnalysisError, optimal_depth
+    from .paper_analyses import AnalysisError, optimal_depth
 
     rows = []
     for m in spec["tip_masses"]:

@@ -36,7 +36,7 @@ NODES = [
     "sim_rig_node",
     "tip_controller_node",
 ]
-TOOLS = {"tdct-bringup": "bringup", "tdct-analyze": "analyze", "tdct-bag": "bag_cli",
+TOOLS = {"tdct-bringup": "bringup", "tdct-analyze": "analyze_cli", "tdct-bag": "bag_cli",
          "tdct-halt": "halt_cli", "tdct-rig": "rig_cli"}
 # tools under a ros2-run name too (`ros2 run tdct_ros rig_check` = `tdct-rig check`)
 ALIASES = {"rig_check": "rig_cli:check_main"}

@@ -22,7 +22,7 @@ import re
 import sys
 from collections.abc import Sequence
 
-from .analyses import cmd_capacity, cmd_optimal_depth, cmd_sweep, cmd_table3
+from .paper_analyses import cmd_capacity, cmd_optimal_depth, cmd_sweep, cmd_table3
 from .studies import add_study_options
 from .forward import cmd_compliance, cmd_solve
 from .parsing import EXIT_BAD_INPUT, EXIT_OK, PROG, Parser, one_line, parse_numbers, parse_vector

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import argparse
 import csv
-import math
 import sys
 from pathlib import Path
 from typing import Any
@@ -18,6 +17,7 @@ import numpy as np
 
 from ..jsonout import dump_json
 from ..load_estimate import estimate_tip_load
+from ..numbers import finite_float
 from .parsing import add_option_unless_given
 
 __all__ = ["add_estimate_load_parser", "read_shape_csv", "run_estimate_load"]
@@ -56,13 +56,9 @@ def read_shape_csv(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _numbers(text: str, name: str) -> list[float]:
-    try:
-        vals = [float(v) for v in text.split(",") if v.strip()]
-    except ValueError:
+    vals = [finite_float(v, name) for v in text.split(",") if v.strip()]
+    if not vals:
         msg = f"{name} must be comma-separated numbers, got {text!r}"
-        raise ValueError(msg) from None
-    if not vals or not all(math.isfinite(v) for v in vals):
-        msg = f"{name} must be finite numbers, got {text!r}"
         raise ValueError(msg)
     return vals
 
@@ -98,7 +94,7 @@ def add_estimate_load_parser(subparsers: Any, parents: tuple | list = ()) -> arg
 
 def run_estimate_load(args: argparse.Namespace, out: Any = None) -> int:
     from ..params import load_params  # noqa: PLC0415
-    from ..solver import TDCTModel  # noqa: PLC0415
+    from ..forward_model import TDCTModel  # noqa: PLC0415
 
     out = sys.stdout if out is None else out
     try:

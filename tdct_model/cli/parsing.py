@@ -18,6 +18,8 @@ from typing import Any, NoReturn
 
 import numpy as np
 
+from ..numbers import finite_float
+
 __all__ = [
     "EXIT_BAD_INPUT",
     "EXIT_NOT_CONVERGED",
@@ -45,15 +47,11 @@ def one_line(text: str) -> str:
 
 
 def number(text: str, what: str) -> float:
+    """A finite number given on the command line (:func:`tdct_model.numbers.finite_float`)."""
     try:
-        x = float(text)
-    except ValueError:
-        msg = f"{what}: {text.strip()!r} is not a number"
-        raise InputError(msg) from None
-    if not math.isfinite(x):
-        msg = f"{what}: {text.strip()!r} is not a finite number"
-        raise InputError(msg)
-    return x
+        return finite_float(text.strip(), what)
+    except ValueError as exc:
+        raise InputError(str(exc)) from None
 
 
 def parse_vector(text: str, what: str, size: int | None = None) -> list[float]:
@@ -114,7 +112,7 @@ class Parser(argparse.ArgumentParser):
 def model_from_args(args: argparse.Namespace):
     """The forward model of ``--params`` / ``--set``."""
     from ..params import load_params
-    from ..solver import TDCTModel
+    from ..forward_model import TDCTModel
 
     params = load_params(args.params, args.set or None)
     return TDCTModel(params)
@@ -141,7 +139,7 @@ def tension_vector(args: argparse.Namespace, model) -> np.ndarray:
 
 
 def on_tendon(model, tension: float, tendon: int) -> np.ndarray:
-    from ..analyses import tendon_tensions
+    from ..paper_analyses import tendon_tensions
 
     check_tendon(model, tendon)
     return tendon_tensions(model, tension, tendon)
@@ -154,7 +152,7 @@ def check_tendon(model, tendon: int) -> None:
 
 
 def tip_wrench(args: argparse.Namespace) -> tuple[np.ndarray, np.ndarray]:
-    from ..analyses import tip_weight
+    from ..paper_analyses import tip_weight
 
     f = np.asarray(parse_vector(args.tip_force, "--tip-force", 3)) if args.tip_force \
         else np.zeros(3)

@@ -156,7 +156,7 @@ def plot_capacity(items, tensions, depths, target: float, path: str) -> None:
 
 def plot_optimal_depth(model, tau, tension: float, curves, path: str) -> None:
     """Fig 13: y_tip vs depth per tip mass, the optimum of each marked."""
-    from ..analyses import delta_y_max  # noqa: PLC0415
+    from ..paper_analyses import delta_y_max  # noqa: PLC0415
 
     plt = pyplot()
     fig, ax = plt.subplots(figsize=(7, 4.5))

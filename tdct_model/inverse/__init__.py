@@ -44,7 +44,7 @@ from __future__ import annotations
 
 from .base import _TABLES, LM_BACKENDS, MODES  # noqa: F401 - _TABLES: the bench clears it
 from .result import MESSAGES, InverseResult
-from .solver import METHODS, InverseSolver, solve_inverse
+from .inverse_solver import METHODS, InverseSolver, solve_inverse
 from .tendon_map import TendonMap
 
 __all__ = [

@@ -18,7 +18,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from ..compliance import ellipsoid
 from ..params import RobotParams
-from ..solver import ForwardResult, TDCTModel
+from ..forward_model import ForwardResult, TDCTModel
 from . import lm
 from .result import FORWARD_FAILED, OUTSIDE_WORKSPACE, SUCCESS, TENSION_LIMIT, InverseResult
 from .tendon_map import TendonMap

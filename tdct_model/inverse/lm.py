@@ -9,7 +9,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import NDArray
 
-from ..solver import ForwardResult
+from ..forward_model import ForwardResult
 
 if TYPE_CHECKING:
     from .base import Eval, InverseBase, Spec, Stats

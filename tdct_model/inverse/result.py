@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from ..solver import ForwardResult
+from ..forward_model import ForwardResult
 
 __all__ = [
     "FORWARD_FAILED",

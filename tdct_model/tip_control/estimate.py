@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ..solver import ForwardResult
+from ..forward_model import ForwardResult
 
 __all__ = ["MeasuredTip", "average", "measure_tip", "standard_errors"]
 

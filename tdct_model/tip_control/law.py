@@ -16,7 +16,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..inverse import InverseSolver, TendonMap
-from ..solver import ForwardResult, TDCTModel
+from ..forward_model import ForwardResult, TDCTModel
 from .estimate import MeasuredTip, measure_tip
 from .goal import ControlLimits, Inputs, TipGoal, Unreachable, angle_between, wrap
 from .orientation import solve_orientation

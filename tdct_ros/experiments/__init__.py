@@ -14,7 +14,7 @@ An experiment module is looked up by name in :data:`EXPERIMENTS` and provides:
 * optionally ``declare(runner)``: declare the experiment's own parameters.
 
 To add one: write ``tdct_ros/experiments/<name>.py`` and add a line to ``EXPERIMENTS`` (and,
-for ``tdct-analyze``, a section in :mod:`tdct_ros.analysis`). ``all`` runs every experiment
+for ``tdct-analyze``, a section in :mod:`tdct_ros.experiment_reports`). ``all`` runs every experiment
 in registry order.
 """
 

@@ -18,7 +18,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from tdct_model.analyses import AnalysisError, optimal_depth
+from tdct_model.paper_analyses import AnalysisError, optimal_depth
 from tdct_model.loads import mass_from_force, weight
 
 if TYPE_CHECKING:

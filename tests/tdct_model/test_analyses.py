@@ -1,4 +1,4 @@
-"""The paper's analyses (tdct_model.analyses), each checked against independent truth:
+"""The paper's analyses (tdct_model.paper_analyses), each checked against independent truth:
 re-solving at the answer, brute-force grids, cold solves, and the trends the paper states."""
 
 from __future__ import annotations
@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from tdct_model import TDCTModel, compliance, load_params
-from tdct_model.analyses import (
+from tdct_model.paper_analyses import (
     FIG9_DEPTHS,
     FIG9_TENSIONS,
     STANDARD_GRAVITY,

@@ -115,7 +115,7 @@ def test_case_file_errors(tmp_path):
         load_cases(p)
     p.write_text("case,tension_1,tension_2,tension_3,tension_4,depth,s,x,y,z\n"
                  "a,1,0,0,0,0.0,0.0,0,zero,0\n")
-    with pytest.raises(ValueError, match=r"c.csv:2: y = 'zero' is not a number"):
+    with pytest.raises(ValueError, match=r"c.csv:2: y must be a number, got 'zero'"):
         load_cases(p)
     j = tmp_path / "c.json"
     j.write_text('{"cases": [{"tensions": [1,0,0,0], "depth": 0, "s": [0, 0.1]}]}')

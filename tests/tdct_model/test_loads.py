@@ -42,3 +42,15 @@ def test_slack_noise_counts_as_zero_only_within_the_floor():
     assert math.isnan(out[1])
     assert out[2] == -0.1
     assert clamp_slack_noise([1.0, -0.4], floor=0.5).tolist() == [1.0, 0.0]
+
+
+def test_finite_float_names_what_is_wrong():
+    from tdct_model.numbers import finite_float
+
+    assert finite_float("0.25", "depth") == 0.25
+    assert finite_float(3, "tension") == 3.0
+    for bad, why in (("abc", "depth must be a number, got 'abc'"), (None, "must be a number"),
+                     (True, "must be a number"), (math.nan, "depth must be finite"),
+                     ("-inf", "depth must be finite")):
+        with pytest.raises(ValueError, match=why):
+            finite_float(bad, "depth")

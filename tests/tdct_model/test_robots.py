@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tdct_model import TDCTModel, analyses, compliance, load_params
+from tdct_model import TDCTModel, compliance, load_params, paper_analyses
 from tdct_model.calibration import calibrate, synthetic_cases
 from tdct_model.inverse import InverseSolver
 from tdct_model.load_estimate import estimate_tip_load
@@ -56,7 +56,7 @@ def test_tdct_table3_bitwise_as_before():
     (values recorded at main d6cc4be with the same calls: Table 3, tip x, y, z, angle)."""
     ref = json.loads((DATA / "main_d6cc4be.json").read_text())
     model = TDCTModel(load_params())
-    rows = analyses.table3(model)
+    rows = paper_analyses.table3(model)
     got = [[r.tip_x.hex(), r.tip_y.hex(), r.tip_z.hex(), r.tip_angle.hex()] for r in rows]
     assert got == ref["table3"]
     assert [r.iterations for r in rows] == ref["table3_iterations"]
@@ -69,8 +69,8 @@ def test_tdct_solve_compliance_analyses_bitwise_as_before():
     res = model.solve([6, 0, 2, 0], 0.05, tip_force=[0.1, -0.2, 0.05])
     assert _hex(res.positions) == ref["solve_positions"]
     assert _hex(compliance(model, result=res).matrix) == ref["compliance"]
-    assert analyses.load_capacity(model, 8.0, 0.08).mass.hex() == ref["capacity_mass"]
-    od = analyses.optimal_depth(model, 8.0, 0.02)
+    assert paper_analyses.load_capacity(model, 8.0, 0.08).mass.hex() == ref["capacity_mass"]
+    od = paper_analyses.optimal_depth(model, 8.0, 0.02)
     assert [od.depth.hex(), od.y_tip.hex()] == ref["optimal_depth"]
     kink = TDCTModel(p.with_overrides(["transition_model=tendon_kink"]))
     r2 = kink.solve([10, 0, 0, 0], 0.08, tip_force=[0, -0.2, 0])
@@ -232,13 +232,13 @@ def test_estimate_load_on_the_wire(wire):
 
 
 def test_analyses_on_a_robot_without_backbone(wire):
-    od = analyses.optimal_depth(wire, [3.0, 0.0, 0.0], 0.005)
+    od = paper_analyses.optimal_depth(wire, [3.0, 0.0, 0.0], 0.005)
     assert od.depth == 0.0
-    assert od.y_tip == pytest.approx(wire.solve([3, 0, 0], 0.0,
-                                                tip_force=analyses.tip_weight(0.005)).tip_position[1])
-    cap = analyses.load_capacity(wire, [3.0, 0.0, 0.0], 0.0, target_y=0.1)
+    weight = paper_analyses.tip_weight(0.005)
+    assert od.y_tip == pytest.approx(wire.solve([3, 0, 0], 0.0, tip_force=weight).tip_position[1])
+    cap = paper_analyses.load_capacity(wire, [3.0, 0.0, 0.0], 0.0, target_y=0.1)
     assert cap.reached
-    y = wire.solve([3, 0, 0], 0.0, tip_force=analyses.tip_weight(cap.mass)).tip_position[1]
+    y = wire.solve([3, 0, 0], 0.0, tip_force=paper_analyses.tip_weight(cap.mass)).tip_position[1]
     assert y == pytest.approx(0.1, abs=1e-9)
 
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from tdct_model.analyses import tip_weight
+from tdct_model.paper_analyses import tip_weight
 from tdct_model.scheduling import Hysteresis, payload_depth, slew
 
 

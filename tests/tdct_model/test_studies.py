@@ -10,7 +10,7 @@ import math
 import numpy as np
 import pytest
 
-from tdct_model import TDCTModel, analyses, load_params
+from tdct_model import TDCTModel, load_params, paper_analyses
 from tdct_model.cli import main
 from tdct_model.studies import (
     count_designs,
@@ -90,7 +90,7 @@ def test_serial_study_rows_are_each_designs_own_sweep(params):
     e = 0.9e6
     d = float(np.linspace(1.3e-3, 1.6e-3, 3)[2])
     model = TDCTModel(params.replace(body_youngs_modulus=e, backbone_outer_diameter=d))
-    ref = analyses.Sweep(model, SPEC["tensions"], SPEC["depths"], SPEC["tip_masses"]).rows()
+    ref = paper_analyses.Sweep(model, SPEC["tensions"], SPEC["depths"], SPEC["tip_masses"]).rows()
     mine = [r for r in rows if r["design"] == 5]
     assert [(r["body_youngs_modulus"], r["backbone_outer_diameter"]) for r in mine] == [(e, d)] * 12
     assert [(r["tip_x"], r["tip_y"], r["tip_z"]) for r in mine] == \

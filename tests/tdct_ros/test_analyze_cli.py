@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from tdct_ros.analyze import CaseWindow, main
+from tdct_ros.analyze_cli import CaseWindow, main
 
 
 @pytest.mark.parametrize("value", ["0", "-3", "two"])

@@ -42,7 +42,7 @@ def test_bringup_runs_cases_records_a_bag_and_exits_cleanly(ros_env, ros_domain_
     import json
     from contextlib import redirect_stdout
 
-    from tdct_ros.analyze import main as analyze
+    from tdct_ros.analyze_cli import main as analyze
 
     buf = io.StringIO()
     with redirect_stdout(buf):
@@ -61,7 +61,7 @@ def test_all_experiments_on_the_simulated_rig(ros_env, ros_domain_id, tmp_path):
     import json
     from contextlib import redirect_stdout
 
-    from tdct_ros.analyze import main as analyze
+    from tdct_ros.analyze_cli import main as analyze
 
     exe = Path(sys.executable).parent / "tdct-bringup"
     out = tmp_path / "run"

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from tdct_ros import analysis, experiments
+from tdct_ros import experiment_reports, experiments
 
 
 def test_all_expands_to_every_registered_experiment_in_order():
@@ -27,10 +27,10 @@ def test_every_experiment_module_has_the_interface_and_an_analysis_section():
         mod = experiments.load(name)
         for attr in ("run", "planned", "format_table"):
             assert callable(getattr(mod, attr)), (name, attr)
-        sec = analysis.load(name)
+        sec = experiment_reports.load(name)
         assert sec is not None, f"no tdct-analyze section for {name}"
         assert callable(sec.section) and callable(sec.print_text)
-    assert analysis.load("no_such_experiment") is None
+    assert experiment_reports.load("no_such_experiment") is None
 
 
 def test_output_files_per_experiment():
@@ -44,7 +44,7 @@ def test_case_windows_split_by_experiment_keep_a_retried_case_once_and_drop_the_
     from rclpy.serialization import serialize_message  # noqa: PLC0415
     from tdct_msgs.msg import ExperimentCase, ShapeError  # noqa: PLC0415
 
-    from tdct_ros.analyze import by_experiment, case_windows  # noqa: PLC0415
+    from tdct_ros.analyze_cli import by_experiment, case_windows  # noqa: PLC0415
     from tdct_ros.bag_io import BagWriter  # noqa: PLC0415
 
     def case(cid, t):

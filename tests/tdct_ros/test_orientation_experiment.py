@@ -17,8 +17,8 @@ import pytest
 from scipy.optimize import brentq
 
 from tdct_model import TDCTModel, load_params
-from tdct_ros.analysis import orientation as section_mod
-from tdct_ros.analyze import CaseWindow
+from tdct_ros.experiment_reports import orientation as section_mod
+from tdct_ros.analyze_cli import CaseWindow
 
 GRID = np.append(np.arange(0.0, 0.16, 0.002), 0.16)
 
@@ -87,7 +87,7 @@ def test_orientation_experiment_on_the_simulated_rig(ros_env, ros_domain_id, tmp
     # t01 (5 N on the straight robot, ~29 deg) is where the model's own error shows
     assert float(rows[1]["open_error_deg"]) > 3 * float(rows[1]["closed_error_deg"])
     buf = io.StringIO()
-    from tdct_ros.analyze import main as analyze  # noqa: PLC0415
+    from tdct_ros.analyze_cli import main as analyze  # noqa: PLC0415
 
     with redirect_stdout(buf):
         assert analyze([str(out / "bag"), "--json", "--plot", str(tmp_path / "plots")]) == 0

@@ -18,7 +18,7 @@ from sensor_msgs.msg import JointState  # noqa: E402
 from std_msgs.msg import Float64  # noqa: E402
 
 from tdct_model import TDCTModel, load_params  # noqa: E402
-from tdct_model.analyses import optimal_depth  # noqa: E402
+from tdct_model.paper_analyses import optimal_depth  # noqa: E402
 from tdct_model.stiffness import depth_for_compliance  # noqa: E402
 from tdct_ros.stiffness_scheduler_node import StiffnessSchedulerNode  # noqa: E402
 

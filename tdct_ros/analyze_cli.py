@@ -5,7 +5,7 @@ Reads the MCAP bag the recorder wrote (no ROS graph needed, only the message typ
 experiment it belongs to (an id without ``/``, from older bags, is table3). The case's settled
 state is the last ``--samples`` messages of its window (the experiment runner moves on right
 after sampling a settled case, so those are the samples it took). Each experiment's windows
-go to its section (:mod:`tdct_ros.analysis`): ``--json`` prints ``{"table3": {"cases": [...]},
+go to its section (:mod:`tdct_ros.experiment_reports`): ``--json`` prints ``{"table3": {"cases": [...]},
 ...}`` (the top-level ``cases`` is kept as an alias of ``table3.cases``), ``--plot DIR`` writes
 ``DIR/<experiment>.png``. ``--calibrate FIELDS`` turns the last measured shape of every case,
 with the actuation measured with it, into calibration cases and fits those RobotParams fields
@@ -26,7 +26,7 @@ from tdct_model import load_params
 from tdct_model.calibration import ShapeCase, calibrate
 from tdct_model.jsonout import dump_json
 
-from . import analysis
+from . import experiment_reports
 from .bag_io import BagReader, UnfinalizedBag
 from .conversions import shape_arrays
 
@@ -71,7 +71,7 @@ def case_windows(bag: str | Path) -> list[CaseWindow]:
     # Order by the messages' own header stamps (source time): receipt order across topics
     # is not their order in time when the recorder was busy.
     records = []
-    extra = [t for t in analysis.topics() if t not in TOPICS]
+    extra = [t for t in experiment_reports.topics() if t not in TOPICS]
     for topic, stamp, msg in BagReader(bag).messages(TOPICS + extra):
         st = msg.header.stamp
         source = st.sec * 1_000_000_000 + st.nanosec
@@ -181,7 +181,7 @@ def main(argv: list[str] | None = None) -> int:
     groups = by_experiment(cases)
     out: dict = {}
     for name, windows in groups.items():
-        mod = analysis.load(name)
+        mod = experiment_reports.load(name)
         if mod is None:
             print(f"tdct-analyze: no analysis section for experiment {name!r} "
                   f"({len(windows)} cases skipped)", file=sys.stderr)
@@ -204,7 +204,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.plot is not None:
         args.plot.mkdir(parents=True, exist_ok=True)
         for name in groups:
-            mod = analysis.load(name)
+            mod = experiment_reports.load(name)
             if name in out and mod is not None and hasattr(mod, "plot"):
                 mod.plot(out[name], args.plot / f"{name}.png")
     if args.json:
@@ -217,7 +217,7 @@ def main(argv: list[str] | None = None) -> int:
             w.writerows(rows)
     else:
         for name in groups:
-            mod = analysis.load(name)
+            mod = experiment_reports.load(name)
             if name in out and mod is not None:
                 if len(groups) > 1:
                     print(f"== {name}")

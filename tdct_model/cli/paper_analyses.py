@@ -63,7 +63,7 @@ def _human_rows(rows, out: io.TextIOBase, tendon: int | None = None) -> None:
 
 
 def cmd_sweep(args: argparse.Namespace, out: io.TextIOBase) -> int:
-    from ..analyses import Sweep
+    from ..paper_analyses import Sweep
 
     model = model_from_args(args)
     check_tendon(model, args.tendon)
@@ -92,7 +92,7 @@ def cmd_sweep(args: argparse.Namespace, out: io.TextIOBase) -> int:
 
 
 def cmd_table3(args: argparse.Namespace, out: io.TextIOBase) -> int:
-    from ..analyses import TABLE3_DEPTHS, TABLE3_TENSIONS, TABLE3_TIP_MASSES, table3
+    from ..paper_analyses import TABLE3_DEPTHS, TABLE3_TENSIONS, TABLE3_TIP_MASSES, table3
 
     model = model_from_args(args)
     check_tendon(model, args.tendon)
@@ -115,7 +115,7 @@ def cmd_table3(args: argparse.Namespace, out: io.TextIOBase) -> int:
 
 
 def cmd_capacity(args: argparse.Namespace, out: io.TextIOBase) -> int:
-    from ..analyses import AnalysisError, load_capacity
+    from ..paper_analyses import AnalysisError, load_capacity
 
     model = model_from_args(args)
     check_tendon(model, args.tendon)
@@ -164,7 +164,7 @@ def cmd_capacity(args: argparse.Namespace, out: io.TextIOBase) -> int:
 
 
 def cmd_optimal_depth(args: argparse.Namespace, out: io.TextIOBase) -> int:
-    from ..analyses import AnalysisError, optimal_depth
+    from ..paper_analyses import AnalysisError, optimal_depth
 
     model = model_from_args(args)
     check_tendon(model, args.tendon)

@@ -1,6 +1,6 @@
 """The sections of ``tdct-analyze BAG``, one module per experiment.
 
-A bag's case windows (:func:`tdct_ros.analyze.case_windows`) are grouped by the experiment
+A bag's case windows (:func:`tdct_ros.analyze_cli.case_windows`) are grouped by the experiment
 that announced them (``experiment/case`` ids are ``<experiment>/<case>``); each group goes to
 the section module registered under that name in :data:`SECTIONS`, which provides:
 
@@ -9,7 +9,7 @@ the section module registered under that name in :data:`SECTIONS`, which provide
 * ``print_text(section) -> None``: the human-readable table.
 * optionally ``plot(section, path) -> None``: one PNG drawn like the paper's figure.
 
-To add one: write ``tdct_ros/analysis/<name>.py`` and add a line to ``SECTIONS``.
+To add one: write ``tdct_ros/experiment_reports/<name>.py`` and add a line to ``SECTIONS``.
 """
 
 from __future__ import annotations
@@ -21,10 +21,10 @@ __all__ = ["SECTIONS", "load", "topics"]
 
 # experiment name -> section module
 SECTIONS: dict[str, str] = {
-    "table3": "tdct_ros.analysis.table3",
-    "pick_place": "tdct_ros.analysis.pick_place",
-    "payload": "tdct_ros.analysis.payload",
-    "orientation": "tdct_ros.analysis.orientation",
+    "table3": "tdct_ros.experiment_reports.table3",
+    "pick_place": "tdct_ros.experiment_reports.pick_place",
+    "payload": "tdct_ros.experiment_reports.payload",
+    "orientation": "tdct_ros.experiment_reports.orientation",
 }
 
 

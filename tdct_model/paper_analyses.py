@@ -22,7 +22,8 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import brentq, minimize_scalar
 
 from .compliance import compliance
-from .solver import ForwardResult, TDCTModel
+from .forward_model import ForwardResult, TDCTModel
+from .numbers import finite_float
 
 __all__ = [
     "FIG9_DEPTHS",
@@ -586,10 +587,7 @@ def load_capacity(model: TDCTModel, tension: float | ArrayLike, depth: float, te
     """
     tau = tendon_tensions(model, tension, tendon)
     model.check_inputs(tau, depth)
-    t = float(target_y)
-    if not math.isfinite(t):
-        msg = f"target_y must be finite, got {target_y!r}"
-        raise ValueError(msg)
+    t = finite_float(target_y, "target_y")
     d = float(depth)
     ws = _WarmSolver(model)
     evals = 0

@@ -7,7 +7,7 @@ import time
 from numpy.typing import ArrayLike
 
 from ..params import RobotParams
-from ..solver import TDCTModel
+from ..forward_model import TDCTModel
 from . import fixed, free, least_tension, stiffest
 from .base import InverseBase, Stats
 from .result import InverseResult
