@@ -12,7 +12,6 @@ from collections.abc import Callable
 
 import rclpy
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
-from rclpy._rclpy_pybind11 import RCLError
 from rclpy.executors import (
     ExternalShutdownException,
     MultiThreadedExecutor,
@@ -137,9 +136,10 @@ def run_node(factory: Callable[[], Node], args: list[str] | None = None, *,
         # the executor built its wait set (ros2/rclpy#1166), or an error from a callback cut
         # short by a signal: the shutdown asked for. (A SystemError or RuntimeError caused by
         # a KeyboardInterrupt can only come from a caller that raises one itself.) Anything
-        # else is a real fault.
+        # else is a real fault. RCLError is caught by its public base, RuntimeError (rclpy
+        # exports it from no public module), and only once the context is down.
         if not (stop.requested or _caused_by_interrupt(exc)
-                or (isinstance(exc, RCLError) and not rclpy.ok())):
+                or (isinstance(exc, RuntimeError) and not rclpy.ok())):
             raise
     finally:
         try:
