@@ -19,6 +19,7 @@ from collections.abc import Sequence
 import numpy as np
 from numpy.typing import ArrayLike
 
+from hw_drivers.backoff import check_backoff, retry_with_backoff
 from hw_drivers.errors import ConfigError, DeviceDisconnected, DriverTimeout, ProtocolError
 from hw_drivers.fbgs_codec import (
     CURVATURE_LABEL,
@@ -130,9 +131,6 @@ class FbgsShapeSensor:
         if not 0 < max_frame_bytes <= 2**31 - 1:
             msg = f"max_frame_bytes must be 1..2^31-1, got {max_frame_bytes}"
             raise ConfigError(msg)
-        if not (0 < reconnect_backoff[0] <= reconnect_backoff[1]):
-            msg = f"reconnect_backoff must be (first, max), 0 < first <= max: {reconnect_backoff}"
-            raise ConfigError(msg)
         self.host, self.port = host, port
         self.sensor_index = sensor_index
         self.channels_per_sensor = channels_per_sensor
@@ -140,7 +138,7 @@ class FbgsShapeSensor:
         self.timeout = float(timeout)
         self.connect_timeout = float(connect_timeout)
         self.max_frame_bytes = max_frame_bytes
-        self._backoff = reconnect_backoff
+        self._backoff = check_backoff(reconnect_backoff)
         self._sock: socket.socket | None = None
         self._reader = FrameReader(max_frame_bytes)
         self._lock = threading.RLock()
@@ -208,19 +206,8 @@ class FbgsShapeSensor:
         with self._lock:
             self._drop()
         self._closing.clear()
-        delay, max_delay = self._backoff
-        last: Exception | None = None
-        for i in range(max(1, attempts)):
-            try:
-                self.connect()
-                return
-            except (DeviceDisconnected, DriverTimeout) as exc:
-                last = exc
-            if i + 1 < attempts and self._closing.wait(delay):
-                break
-            delay = min(2 * delay, max_delay)
-        assert last is not None
-        raise last
+        retry_with_backoff(self.connect, self._backoff, attempts=attempts,
+                           closing=self._closing)
 
     # ------------------------------------------------------------------ reading
     def read_raw(self, timeout: float | None = None) -> FbgsFrame:

@@ -25,6 +25,7 @@ from collections import deque
 from collections.abc import Callable
 from typing import Any
 
+from hw_drivers.backoff import check_backoff, retry_with_backoff
 from hw_drivers.errors import (
     CommandRejected,
     ConfigError,
@@ -124,9 +125,6 @@ class GdxForceSensor:
             if not (isinstance(val, int | float) and math.isfinite(val) and val > 0):
                 msg = f"{name} must be a positive number of seconds, got {val!r}"
                 raise ConfigError(msg)
-        if not (0 < reconnect_backoff[0] <= reconnect_backoff[1]):
-            msg = f"reconnect_backoff must be (first, max), 0 < first <= max: {reconnect_backoff}"
-            raise ConfigError(msg)
         self.vid, self.pid, self.serial, self.path = vid, pid, serial, path
         self.channel = channel
         self.sign = float(sign)
@@ -136,7 +134,7 @@ class GdxForceSensor:
         self.verify_checksum = verify_checksum
         self.expected_unit = expected_unit
         self._factory = device_factory or _default_factory
-        self._backoff = reconnect_backoff
+        self._backoff = check_backoff(reconnect_backoff)
         self._dev: Any = None
         self._asm = PacketAssembler()
         self._counter = 0xFF
@@ -251,26 +249,21 @@ class GdxForceSensor:
             DeviceDisconnected / DriverTimeout: the last attempt's error.
         """
         was_streaming, period = self._want_streaming, self.period
-        delay, max_delay = self._backoff
         with self._lock:
             self._drop_handle()
         self._closing.clear()
-        last: DriverError | None = None
-        for i in range(max(1, attempts)):
-            try:
-                self.connect()
-                if was_streaming:
-                    self.start(period)
-                return
-            except (DeviceDisconnected, DriverTimeout) as exc:
-                last = exc
-                with self._lock:
-                    self._drop_handle()
-            if i + 1 < attempts and self._closing.wait(delay):
-                break
-            delay = min(2 * delay, max_delay)
-        assert last is not None
-        raise last
+
+        def attempt() -> None:
+            self.connect()
+            if was_streaming:
+                self.start(period)
+
+        def drop() -> None:
+            with self._lock:
+                self._drop_handle()
+
+        retry_with_backoff(attempt, self._backoff, attempts=attempts, closing=self._closing,
+                           after_failure=drop)
 
     def _drop_handle(self) -> None:
         dev, self._dev = self._dev, None
