@@ -31,8 +31,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .calibration_cases import ShapeCase, check_cases, load_cases, save_cases
-from .params import RobotParams
 from .forward_model import ForwardResult, TDCTModel
+from .params import RobotParams
 
 __all__ = [
     "DEFAULT_FIT",

@@ -22,6 +22,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from . import kernels
+from .numbers import finite_float
 from .params import RobotParams
 from .stability import conjugate_point
 
@@ -276,14 +277,7 @@ class TDCTModel:
             i = int(np.argmax(neg))
             msg = f"tensions[{i}] must be >= 0 N (tendons only pull), got {float(tau[i])!r}"
             raise ValueError(msg)
-        try:
-            d = float(depth)
-        except (TypeError, ValueError):
-            msg = f"depth must be a number, got {depth!r}"
-            raise ValueError(msg) from None
-        if not math.isfinite(d):
-            msg = f"depth must be finite, got {depth!r}"
-            raise ValueError(msg)
+        d = finite_float(depth, "depth")
         if not 0.0 <= d <= self.max_depth:
             where = "L" if self.max_depth == self.length else "max_depth"
             msg = f"depth must be in [0, {where}] = [0, {self.max_depth!r}] m, got {d!r}"

@@ -37,8 +37,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .loads import mass_from_force
 from .forward_model import ForwardResult, TDCTModel
+from .loads import mass_from_force
 
 __all__ = ["LoadEstimate", "estimate_tip_load", "shape_sensitivity"]
 

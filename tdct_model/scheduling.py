@@ -19,8 +19,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike
 
-from .paper_analyses import AnalysisError, optimal_depth, tip_weight
 from .forward_model import TDCTModel
+from .paper_analyses import AnalysisError, optimal_depth, tip_weight
 from .stiffness import depth_for_compliance
 
 __all__ = ["DepthPlan", "Hysteresis", "payload_depth", "slew"]

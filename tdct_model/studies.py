@@ -29,8 +29,8 @@ from typing import Any
 
 import numpy as np
 
-from .params import RobotParams
 from .forward_model import TDCTModel
+from .params import RobotParams
 
 __all__ = [
     "ANALYSES",

@@ -22,10 +22,10 @@ import re
 import sys
 from collections.abc import Sequence
 
-from .paper_analyses import cmd_capacity, cmd_optimal_depth, cmd_sweep, cmd_table3
-from .studies import add_study_options
 from .forward import cmd_compliance, cmd_solve
+from .paper_analyses import cmd_capacity, cmd_optimal_depth, cmd_sweep, cmd_table3
 from .parsing import EXIT_BAD_INPUT, EXIT_OK, PROG, Parser, one_line, parse_numbers, parse_vector
+from .studies import add_study_options
 
 __all__ = ["build_parser", "main", "parse_numbers", "parse_vector"]
 

@@ -43,8 +43,8 @@ derivative. :class:`InverseSolver` keeps the last solution to warm start from;
 from __future__ import annotations
 
 from .base import _TABLES, LM_BACKENDS, MODES  # noqa: F401 - _TABLES: the bench clears it
-from .result import MESSAGES, InverseResult
 from .inverse_solver import METHODS, InverseSolver, solve_inverse
+from .result import MESSAGES, InverseResult
 from .tendon_map import TendonMap
 
 __all__ = [

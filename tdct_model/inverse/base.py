@@ -17,8 +17,9 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ..compliance import ellipsoid
-from ..params import RobotParams
 from ..forward_model import ForwardResult, TDCTModel
+from ..numbers import finite_float
+from ..params import RobotParams
 from . import lm
 from .result import FORWARD_FAILED, OUTSIDE_WORKSPACE, SUCCESS, TENSION_LIMIT, InverseResult
 from .tendon_map import TendonMap
@@ -174,14 +175,7 @@ class InverseBase:
             if dvec is not None:
                 msg = "give either a target direction or a tip angle, not both"
                 raise ValueError(msg)
-            try:
-                ang = float(tip_angle)
-            except (TypeError, ValueError):
-                msg = f"tip_angle must be a number (rad), got {tip_angle!r}"
-                raise ValueError(msg) from None
-            if not math.isfinite(ang):
-                msg = f"tip_angle must be finite, got {tip_angle!r}"
-                raise ValueError(msg)
+            ang = finite_float(tip_angle, "tip_angle (rad)")
         lo, hi = self.depth_range
         if depth is not None:
             try:

@@ -6,8 +6,8 @@ import time
 
 from numpy.typing import ArrayLike
 
-from ..params import RobotParams
 from ..forward_model import TDCTModel
+from ..params import RobotParams
 from . import fixed, free, least_tension, stiffest
 from .base import InverseBase, Stats
 from .result import InverseResult

@@ -15,8 +15,8 @@ from typing import Literal
 import numpy as np
 from numpy.typing import NDArray
 
-from ..inverse import InverseSolver, TendonMap
 from ..forward_model import ForwardResult, TDCTModel
+from ..inverse import InverseSolver, TendonMap
 from .estimate import MeasuredTip, measure_tip
 from .goal import ControlLimits, Inputs, TipGoal, Unreachable, angle_between, wrap
 from .orientation import solve_orientation

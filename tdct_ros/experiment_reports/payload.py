@@ -9,8 +9,8 @@ import math
 import numpy as np
 
 from tdct_model import TDCTModel, load_params
-from tdct_model.paper_analyses import AnalysisError, delta_y_max, optimal_depth
 from tdct_model.loads import mass_from_force
+from tdct_model.paper_analyses import AnalysisError, delta_y_max, optimal_depth
 
 __all__ = ["TOPICS", "plot", "print_text", "section"]
 

@@ -18,8 +18,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from tdct_model.paper_analyses import AnalysisError, optimal_depth
 from tdct_model.loads import mass_from_force, weight
+from tdct_model.paper_analyses import AnalysisError, optimal_depth
 
 if TYPE_CHECKING:
     from ..experiment_runner import ExperimentRunner

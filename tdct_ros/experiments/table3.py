@@ -14,9 +14,9 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from tdct_model.paper_analyses import TABLE3_DEPTHS, TABLE3_TENSIONS, TABLE3_TIP_MASSES
 from tdct_model.case_guard import suspect_cases
 from tdct_model.loads import weight
+from tdct_model.paper_analyses import TABLE3_DEPTHS, TABLE3_TENSIONS, TABLE3_TIP_MASSES
 
 if TYPE_CHECKING:
     from ..experiment_runner import ExperimentRunner

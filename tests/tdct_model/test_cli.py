@@ -15,9 +15,9 @@ import numpy as np
 import pytest
 
 from tdct_model import TDCTModel, compliance, load_params
-from tdct_model.paper_analyses import load_capacity, optimal_depth
 from tdct_model.cli import main, parse_numbers
 from tdct_model.forward_model import TDCTModel as _SolverModel
+from tdct_model.paper_analyses import load_capacity, optimal_depth
 
 
 @pytest.fixture(scope="module")
