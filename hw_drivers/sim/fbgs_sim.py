@@ -33,7 +33,8 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from hw_drivers.fbgs import CURVATURE_LABEL, POINT_SPACING, FiberMapping, rotation_from_rpy
+from hw_drivers.fbgs_codec import CURVATURE_LABEL
+from hw_drivers.fbgs_geometry import POINT_SPACING, FiberMapping, rotation_from_rpy
 
 # bytes queued for a client beyond which it gets no new frame (it is not reading: ~20 frames)
 MAX_BACKLOG = 256 * 1024

@@ -8,14 +8,17 @@ stderr, exit code 2.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import math
 import os
 import sys
 from collections.abc import Sequence
 from pathlib import Path
-from typing import NoReturn
+from typing import Any, NoReturn
 
 import numpy as np
+
+from ..numbers import finite_float
 
 __all__ = [
     "EXIT_BAD_INPUT",
@@ -44,15 +47,11 @@ def one_line(text: str) -> str:
 
 
 def number(text: str, what: str) -> float:
+    """A finite number given on the command line (:func:`tdct_model.numbers.finite_float`)."""
     try:
-        x = float(text)
-    except ValueError:
-        msg = f"{what}: {text.strip()!r} is not a number"
-        raise InputError(msg) from None
-    if not math.isfinite(x):
-        msg = f"{what}: {text.strip()!r} is not a finite number"
-        raise InputError(msg)
-    return x
+        return finite_float(text.strip(), what)
+    except ValueError as exc:
+        raise InputError(str(exc)) from None
 
 
 def parse_vector(text: str, what: str, size: int | None = None) -> list[float]:
@@ -113,7 +112,7 @@ class Parser(argparse.ArgumentParser):
 def model_from_args(args: argparse.Namespace):
     """The forward model of ``--params`` / ``--set``."""
     from ..params import load_params
-    from ..solver import TDCTModel
+    from ..forward_model import TDCTModel
 
     params = load_params(args.params, args.set or None)
     return TDCTModel(params)
@@ -140,7 +139,7 @@ def tension_vector(args: argparse.Namespace, model) -> np.ndarray:
 
 
 def on_tendon(model, tension: float, tendon: int) -> np.ndarray:
-    from ..analyses import tendon_tensions
+    from ..paper_analyses import tendon_tensions
 
     check_tendon(model, tendon)
     return tendon_tensions(model, tension, tendon)
@@ -153,7 +152,7 @@ def check_tendon(model, tendon: int) -> None:
 
 
 def tip_wrench(args: argparse.Namespace) -> tuple[np.ndarray, np.ndarray]:
-    from ..analyses import tip_weight
+    from ..paper_analyses import tip_weight
 
     f = np.asarray(parse_vector(args.tip_force, "--tip-force", 3)) if args.tip_force \
         else np.zeros(3)
@@ -211,16 +210,23 @@ def optional_number(text: str | None, what: str) -> float | None:
     return None if text is None else number(text, what)
 
 
+def add_option_unless_given(p: argparse.ArgumentParser, *flags: str, **kwargs: Any) -> None:
+    """``p.add_argument(*flags, **kwargs)`` unless a parent parser already gave the option:
+    argparse refuses a second action with the same option string (``ArgumentError``, before
+    it registers anything), so that refusal is the public test of "already there"."""
+    with contextlib.suppress(argparse.ArgumentError):
+        p.add_argument(*flags, **kwargs)
+
+
 def add_model_options(p: argparse.ArgumentParser) -> None:
     """``--params`` / ``--set`` on a subcommand parser, unless a parent parser gave them."""
     # SUPPRESS: do not clobber --params/--set given to a parent parser
-    if "--params" not in p._option_string_actions:
-        p.add_argument("--params", metavar="FILE", default=argparse.SUPPRESS,
-                       help="robot parameter YAML (default: the packaged copy of "
-                            "config/tdct_paper.yaml)")
-    if "--set" not in p._option_string_actions:
-        p.add_argument("--set", metavar="KEY=VALUE", action="append", default=argparse.SUPPRESS,
-                       help="override a parameter (YAML key names); repeatable")
+    add_option_unless_given(p, "--params", metavar="FILE", default=argparse.SUPPRESS,
+                            help="robot parameter YAML (default: the packaged copy of "
+                                 "config/tdct_paper.yaml)")
+    add_option_unless_given(p, "--set", metavar="KEY=VALUE", action="append",
+                            default=argparse.SUPPRESS,
+                            help="override a parameter (YAML key names); repeatable")
 
 
 def load_model_params(args: argparse.Namespace):

@@ -6,8 +6,8 @@ import time
 
 from numpy.typing import ArrayLike
 
+from ..forward_model import TDCTModel
 from ..params import RobotParams
-from ..solver import TDCTModel
 from . import fixed, free, least_tension, stiffest
 from .base import InverseBase, Stats
 from .result import InverseResult
