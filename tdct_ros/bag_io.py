@@ -1,17 +1,28 @@
-"""rosbag2 (MCAP) bags as rosbag2 Jazzy writes them, crash-safe, with the tdct_msgs types.
+"""rosbag2 (MCAP) bags as rosbag2 Jazzy writes them, crash-safe, split, with the tdct_msgs types.
 
 rosbag2 is not on PyPI. Bags are written with the `mcap` package (the MCAP reference
 writer) in the layout of rosbag2 Jazzy's MCAP storage plugin (``rosbag2_storage_mcap``):
 profile ``ros2``, schemas ``ros2msg`` with the full message definition, channels ``cdr``
 whose metadata carry ``offered_qos_profiles`` (the publishers' QoS, serialised as
 ``rosbag2_storage::serialize_rclcpp_qos_vector`` does: a YAML sequence with policy names)
-and ``topic_type_hash`` (``RIHS01_...``), a ``rosbag2`` metadata record, and a
-``metadata.yaml`` of version 9 next to the file.
+and ``topic_type_hash`` (``RIHS01_...``, from rosbags' Typestore), a ``rosbag2`` metadata
+record, and a ``metadata.yaml`` of version 9 next to the files.
 
-Crash safety: messages are grouped in chunks that close by size *and* by age, and each
-chunk is flushed (and fsynced) as it closes, so a killed recorder loses at most the open
-chunk. :func:`reindex` rebuilds a bag whose writer never finished (no summary, footer or
-metadata.yaml) from its complete chunks, in place, like ``ros2 bag reindex``.
+Splitting: like ``ros2 bag record --max-bag-size/--max-bag-duration``, a file is closed
+(summary, footer) once it holds ``max_file_size`` bytes or ``max_file_duration`` of
+messages, checked at each chunk's end, and the next one, ``<bag>_<k>.mcap``, starts with
+every channel; ``metadata.yaml`` lists every file (``relative_file_paths``, ``files`` with
+each one's start, duration and count), and readers read the bag as one.
+
+Crash safety: messages are grouped in chunks that close by size *and* by age; mcap's writer
+writes into memory and each chunk is written and fsynced as it closes, so a killed recorder
+loses at most the open chunk (``tdct_ros.bag_repair.reindex`` rebuilds such a file).
+
+A failed write (disk full) is an event, handled once: the file is cut back to its last
+complete chunk and sealed (footer, no summary: readable by scanning), metadata.yaml says
+where the bag ends (``custom_data``), and from then on messages are counted and dropped,
+nothing is buffered. A small reserve file kept in the bag directory is given up then, so
+the seal and metadata.yaml fit. Once space is back the recording goes on in the next file.
 
 Reading uses `rosbags` (an independent implementation of the format).
 """
@@ -19,33 +30,42 @@ Reading uses `rosbags` (an independent implementation of the format).
 from __future__ import annotations
 
 import contextlib
-import json
+import errno
+import functools
 import os
-import struct
+import re
 import sys
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass, field
+from datetime import UTC, datetime
 from pathlib import Path
 
 import yaml
-from mcap.exceptions import McapError
-from mcap.records import Channel, Chunk, Message, Schema
-from mcap.records import Metadata as McapMetadata
-from mcap.stream_reader import StreamReader, breakup_chunk
+from mcap.data_stream import RecordBuilder
+from mcap.records import DataEnd, Footer
 from mcap.writer import CompressionType
 from mcap.writer import Writer as McapWriter
 from rosbags.rosbag2 import Reader
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
-__all__ = ["BagReader", "BagWriter", "UnfinalizedBag", "is_finalized", "msgtype_name",
-           "qos_dicts", "reindex", "type_hash", "typestore"]
+__all__ = ["BagReader", "BagWriter", "UnfinalizedBag", "free_bytes", "is_finalized",
+           "mcap_files", "msgtype_name", "qos_dicts", "stop_notes", "type_hash", "typestore"]
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 METADATA_VERSION = 9  # rosbag2 Jazzy
 ROS_DISTRO = "jazzy"
+LIBRARY = "tdct_ros.bag_io (mcap)"
 # rmw's RMW_DURATION_INFINITE, as rosbag2 writes it
 _INFINITE_NS = 9223372036854775807
+RESERVE_NAME = ".space_reserve"  # given up when the disk is full, for the seal and metadata
+RESERVE_BYTES = 64 * 1024
+RESUME_CHECK_PERIOD = 1.0  # s between free-space checks while the disk is full
+# custom_data keys (rosbag2 metadata: string -> string) saying where a recording stopped
+STOPPED_KEY = "tdct.write_stopped"  # "<errno name>: <reason>"
+ENDS_AT_KEY = "tdct.ends_at"  # ISO time of the last message on disk when writing stopped
+GAPS_KEY = "tdct.gaps"  # "<ISO> to <ISO>; ..." : writing stopped, then went on
+_SPACE_ERRNOS = (errno.ENOSPC, errno.EDQUOT)
 
 
 class UnfinalizedBag(RuntimeError):
@@ -73,8 +93,9 @@ def _tdct_msg_dir() -> Path:
     raise FileNotFoundError(msg)
 
 
+@functools.cache
 def typestore():
-    """Jazzy's standard types plus every tdct_msgs message."""
+    """Jazzy's standard types plus every tdct_msgs message (built once per process)."""
     store = get_typestore(Stores.ROS2_JAZZY)
     types = {}
     for f in sorted(_tdct_msg_dir().glob("*.msg")):
@@ -84,18 +105,23 @@ def typestore():
 
 
 def type_hash(msgtype: str) -> str:
-    """The type's RIHS01 hash from its installed type description (``share/<pkg>/msg/
-    <Type>.json``, generated by rosidl), '' when none is installed. Publishers report the
+    """The type's RIHS01 hash (rosbags' Typestore; the same as rosidl's generated type
+    description, tested), '' for a type the store does not know. Publishers report the
     same hash over discovery; this is the fallback when none is known yet."""
-    pkg, _, name = msgtype.split("/")
-    for share in _share_dirs():
-        f = share / pkg / "msg" / f"{name}.json"
-        if f.is_file():
-            with contextlib.suppress(OSError, ValueError, KeyError):
-                for h in json.loads(f.read_text())["type_hashes"]:
-                    if h["type_name"] == msgtype:
-                        return str(h["hash_string"])
-    return ""
+    try:
+        return str(typestore().hash_rihs01(msgtype))
+    except (KeyError, ValueError):
+        return ""
+
+
+def free_bytes(path: str | Path) -> int:
+    """Bytes an unprivileged writer can still put on the file system holding ``path``."""
+    st = os.statvfs(path)
+    return st.f_bavail * st.f_frsize
+
+
+def iso_time(ns: int) -> str:
+    return datetime.fromtimestamp(ns / 1e9, UTC).isoformat(timespec="milliseconds")
 
 
 def _duration(ns: int) -> dict[str, int]:
@@ -134,101 +160,304 @@ class _Dumper(yaml.SafeDumper):
         return True
 
 
-def _dump(obj: object) -> str:
+def dump_yaml(obj: object) -> str:
     return yaml.dump(obj, Dumper=_Dumper, sort_keys=False, default_flow_style=False)
 
 
 @dataclass
-class _Topic:
+class Topic:
+    """A recorded topic as rosbag2's metadata describes it."""
+
     name: str
     msgtype: str
     qos: list[dict]
     type_hash: str
-    channel_id: int = 0
-    count: int = 0
 
 
 @dataclass
-class _Stats:
+class Counts:
+    """Messages of a stretch of a bag: time span and count, in all and per topic."""
+
     start: int = 0
     end: int = 0
     count: int = 0
-    topics: dict[str, _Topic] = field(default_factory=dict)
+    topics: dict[str, int] = field(default_factory=dict)
 
-    def add(self, topic: _Topic, t: int) -> None:
-        topic.count += 1
+    def add(self, topic: str, t: int, n: int = 1) -> None:
+        self.topics[topic] = self.topics.get(topic, 0) + n
         self.start = t if not self.count else min(self.start, t)
         self.end = max(self.end, t)
-        self.count += 1
+        self.count += n
+
+    def merge(self, other: Counts) -> None:
+        if not other.count:
+            return
+        self.start = other.start if not self.count else min(self.start, other.start)
+        self.end = max(self.end, other.end)
+        self.count += other.count
+        for name, n in other.topics.items():
+            self.topics[name] = self.topics.get(name, 0) + n
+
+
+def metadata(files: list[tuple[str, Counts]], topics: dict[str, Topic],
+             custom_data: dict[str, str] | None = None) -> dict:
+    """rosbag2_storage's BagMetadata (yaml.hpp, version 9) for the files of one bag."""
+    total = Counts()
+    for _, c in files:
+        total.merge(c)
+
+    def span(c: Counts) -> tuple[dict, dict]:
+        return ({"nanoseconds_since_epoch": c.start},
+                {"nanoseconds": c.end - c.start if c.count else 0})
+
+    start, duration = span(total)
+    return {
+        "version": METADATA_VERSION,
+        "storage_identifier": "mcap",
+        "duration": duration,
+        "starting_time": start,
+        "message_count": total.count,
+        "topics_with_message_count": [
+            {"topic_metadata": {"name": t.name, "type": t.msgtype,
+                                "serialization_format": "cdr",
+                                "offered_qos_profiles": t.qos,
+                                "type_description_hash": t.type_hash},
+             "message_count": total.topics.get(t.name, 0)}
+            for t in topics.values()],
+        "compression_format": "",
+        "compression_mode": "",
+        "relative_file_paths": [name for name, _ in files],
+        "files": [{"path": name, "starting_time": span(c)[0], "duration": span(c)[1],
+                   "message_count": c.count} for name, c in files],
+        "custom_data": dict(custom_data or {}),
+        "ros_distro": ROS_DISTRO,
+    }
+
+
+def write_metadata_yaml(bag: Path, meta: dict, *, fsync: bool = True) -> None:
+    """metadata.yaml replaced whole (a temporary file renamed over it), never half-written."""
+    tmp = bag / "metadata.yaml.tmp"
+    try:
+        with open(tmp, "w") as fh:
+            fh.write(dump_yaml({"rosbag2_bagfile_information": meta}))
+            fh.flush()
+            if fsync:
+                os.fsync(fh.fileno())
+        os.replace(tmp, bag / "metadata.yaml")
+    except BaseException:
+        with contextlib.suppress(OSError):
+            tmp.unlink()
+        raise
+
+
+def read_metadata_yaml(bag: Path) -> dict | None:
+    """The bag's metadata.yaml (rosbag2_bagfile_information), None when absent/unreadable."""
+    try:
+        meta = yaml.safe_load((Path(bag) / "metadata.yaml").read_text())
+        return meta["rosbag2_bagfile_information"]
+    except (OSError, yaml.YAMLError, KeyError, TypeError):
+        return None
+
+
+def _file_index(p: Path) -> tuple[int, str]:
+    m = re.search(r"_(\d+)$", p.stem)
+    return (int(m.group(1)) if m else -1, p.name)
+
+
+def mcap_files(bag: str | Path) -> list[Path]:
+    """The bag's MCAP files in recording order (``<bag>_2`` before ``<bag>_10``)."""
+    return sorted(Path(bag).glob("*.mcap"), key=_file_index)
+
+
+def seal_bytes() -> bytes:
+    """DataEnd + a Footer without summary + the magic: an MCAP file cut after a complete
+    record ends with these and is whole (readers scan it; reindex adds the summary)."""
+    b = RecordBuilder()
+    DataEnd(data_section_crc=0).write(b)
+    Footer(summary_start=0, summary_offset_start=0, summary_crc=0).write(b)
+    return b.end() + MCAP_MAGIC
+
+
+class _File:
+    """One MCAP file being written. mcap's writer writes its records here, into memory
+    (``write``/``tell``: the stream it expects); ``put_on_disk`` moves them to the file."""
+
+    def __init__(self, path: Path, fsync: bool) -> None:
+        self.path = path
+        self.fsync = fsync
+        self.fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644)
+        self.on_disk = 0  # bytes in the file, every one of them complete records
+        self.pending = bytearray()
+        self.channels: dict[str, int] = {}  # topic -> channel id in this file
+        self.schemas: dict[str, int] = {}  # msgtype -> schema id in this file
+        self.counts = Counts()  # messages on disk
+        self.open_counts = Counts()  # messages in the open chunk
+        self.mcap = McapWriter(self, chunk_size=2**62,  # chunks are closed by BagWriter
+                               compression=CompressionType.NONE, enable_crcs=True)
+        try:
+            self.mcap.start(profile="ros2", library=LIBRARY)
+            self.put_on_disk()
+        except BaseException:
+            self.discard()
+            raise
+
+    def write(self, data: bytes) -> int:  # (the stream mcap's writer writes to)
+        self.pending += data
+        return len(data)
+
+    def tell(self) -> int:
+        return self.on_disk + len(self.pending)
+
+    def flush(self) -> None:
+        pass
+
+    def put_on_disk(self) -> None:
+        """Write what mcap's writer produced and fsync; on an OSError nothing counts as
+        written (``on_disk`` stays at the last complete record)."""
+        with memoryview(self.pending) as view:
+            done = 0
+            while done < len(view):
+                done += os.pwrite(self.fd, view[done:], self.on_disk + done)
+        if self.fsync:
+            os.fsync(self.fd)
+        self.on_disk += len(self.pending)
+        self.pending.clear()
+        self.counts.merge(self.open_counts)
+        self.open_counts = Counts()
+
+    def finish(self, topics: dict[str, Topic]) -> None:
+        """rosbag2's metadata record, summary, footer, magic: the file is complete."""
+        counts = Counts()
+        counts.merge(self.counts)
+        counts.merge(self.open_counts)
+        meta = metadata([(self.path.name, counts)], topics)
+        self.mcap.add_metadata("rosbag2", {"serialized_metadata": dump_yaml(meta)})
+        self.mcap.finish()
+        self.put_on_disk()
+        os.close(self.fd)
+        self.fd = -1
+
+    def seal(self) -> None:
+        """After a failed write: cut the file back to its last complete record and end it
+        there (``seal_bytes``); what was not on disk is dropped, not kept in memory."""
+        self.pending = bytearray()
+        self.open_counts = Counts()
+        try:
+            os.ftruncate(self.fd, self.on_disk)
+            os.pwrite(self.fd, seal_bytes(), self.on_disk)
+            os.fsync(self.fd)
+        finally:
+            os.close(self.fd)
+            self.fd = -1
+
+    def discard(self) -> None:
+        """A file that could not even be started: gone (no empty file left behind)."""
+        with contextlib.suppress(OSError):
+            os.close(self.fd)
+        with contextlib.suppress(OSError):
+            self.path.unlink()
+        self.fd = -1
 
 
 class BagWriter:
     """One MCAP bag directory, opened at construction; ``close()`` is safe to call twice.
 
-    ``write`` appends to the open chunk; the chunk is closed and flushed to disk (fsync)
-    when it holds ``chunk_size`` bytes or is ``chunk_duration`` seconds old, checked on
-    every write and by :meth:`maybe_flush` (call it periodically when writes may stop).
-    Not thread-safe: one thread writes.
+    ``write`` appends to the open chunk; the chunk is closed and put on disk (fsync) when it
+    holds ``chunk_size`` bytes or is ``chunk_duration`` seconds old, checked on every write
+    and by :meth:`maybe_flush` (call it periodically when writes may stop). A file is split
+    off at a chunk's end past ``max_file_size`` bytes or ``max_file_duration`` seconds of
+    message time (0 = no limit). A failed write stops writing (``stopped`` says why,
+    ``ends_at`` where the bag ends; messages are dropped and counted) until, for a full
+    disk, ``resume_free`` bytes are free again. Not thread-safe: one thread writes.
     """
 
     def __init__(self, path: str | Path, *, chunk_size: int = 256 * 1024,
-                 chunk_duration: float = 0.1, fsync: bool = True) -> None:
+                 chunk_duration: float = 0.1, fsync: bool = True, max_file_size: int = 0,
+                 max_file_duration: float = 0.0, resume_free: int | None = None) -> None:
         self.path = Path(path)
         if self.path.exists():
             msg = f"bag {self.path} exists already"
             raise FileExistsError(msg)
         self.path.mkdir(parents=True)
-        self.file = self.path / f"{self.path.name}_0.mcap"
         self._store = typestore()
-        self._stream = open(self.file, "wb")  # noqa: SIM115 - closed in close()
-        self._mcap = McapWriter(self._stream, chunk_size=2**62,  # chunks are closed here
-                                compression=CompressionType.NONE, enable_crcs=True)
-        self._mcap.start(profile="ros2", library="tdct_ros.bag_io (mcap)")
-        self._stream.flush()
-        self._schemas: dict[str, int] = {}
-        self._stats = _Stats()
         self._chunk_size = chunk_size
         self._chunk_duration = chunk_duration
         self._fsync = fsync
+        self._max_size = int(max_file_size)
+        self._max_duration = int(max_file_duration * 1e9)
+        self.resume_free = (2 * chunk_size + 2 * RESERVE_BYTES if resume_free is None
+                            else int(resume_free))
+        self._topics: dict[str, Topic] = {}
+        self._schema_text: dict[str, bytes] = {}
+        self._done: list[tuple[str, Counts]] = []  # closed files
+        self._file: _File | None = None
         self._chunk_bytes = 0
         self._chunk_opened: float | None = None
         self.chunks_flushed = 0
         self.messages_flushed = 0
-        self._pending_messages = 0
+        self.stopped = ""  # why writing stopped ('' = writing)
+        self._stopped_errno = 0
+        self.ends_at = 0  # ns, the last message on disk when writing stopped
+        self.gaps: list[tuple[int, int]] = []  # (ends at, went on at) ns
+        self.dropped = 0  # messages not written since writing stopped
+        self.dropped_bytes = 0
+        self._next_check = 0.0
         self.closed = False
+        self._file = self._open_file()
+
+    # -- what the node reads
+    @property
+    def file(self) -> Path:
+        """The file being written (the last one once stopped or closed)."""
+        if self._file is not None:
+            return self._file.path
+        return self.path / (self._done[-1][0] if self._done else f"{self.path.name}_0.mcap")
+
+    @property
+    def files(self) -> list[str]:
+        return [name for name, _ in self._done] + ([self._file.path.name] if self._file
+                                                  else [])
 
     def has_topic(self, topic: str) -> bool:
-        return topic in self._stats.topics
+        return topic in self._topics
 
     def add_topic(self, topic: str, cls: type | str, offered_qos: list[dict] | None = None,
                   topic_type_hash: str | None = None) -> None:
         """Register a channel (before its first message). ``offered_qos``: the publishers'
-        QoS as :func:`qos_dicts` gives them; ``topic_type_hash``: '' = from the type's
-        installed description."""
+        QoS as :func:`qos_dicts` gives them; ``topic_type_hash``: '' = the type's own."""
         msgtype = cls if isinstance(cls, str) else msgtype_name(cls)
-        if msgtype not in self._schemas:
+        if msgtype not in self._schema_text:
             text, _ = self._store.generate_msgdef(msgtype, ros_version=2)
-            self._schemas[msgtype] = self._mcap.register_schema(msgtype, "ros2msg",
-                                                                text.encode())
-        info = _Topic(topic, msgtype, list(offered_qos or []),
-                      topic_type_hash or type_hash(msgtype))
-        self._add_channel(info)
+            self._schema_text[msgtype] = text.encode()
+        info = Topic(topic, msgtype, list(offered_qos or []),
+                     topic_type_hash or type_hash(msgtype))
+        self._topics[topic] = info
+        if self._file is not None:
+            self._register(self._file, info)
 
-    def _add_channel(self, info: _Topic) -> None:
-        info.channel_id = self._mcap.register_channel(
-            topic=info.name, message_encoding="cdr", schema_id=self._schemas[info.msgtype],
-            metadata={"offered_qos_profiles": _dump(info.qos),
+    def _register(self, f: _File, info: Topic) -> None:
+        if info.msgtype not in f.schemas:
+            f.schemas[info.msgtype] = f.mcap.register_schema(
+                info.msgtype, "ros2msg", self._schema_text[info.msgtype])
+        f.channels[info.name] = f.mcap.register_channel(
+            topic=info.name, message_encoding="cdr", schema_id=f.schemas[info.msgtype],
+            metadata={"offered_qos_profiles": dump_yaml(info.qos),
                       "topic_type_hash": info.type_hash})
-        self._stats.topics[info.name] = info
 
     def write(self, topic: str, timestamp_ns: int, data: bytes, *,
               publish_time: int | None = None, sequence: int = 0) -> None:
-        info = self._stats.topics[topic]
-        self._mcap.add_message(info.channel_id, log_time=timestamp_ns, data=data,
-                               publish_time=timestamp_ns if publish_time is None
-                               else publish_time, sequence=sequence)
-        self._stats.add(info, timestamp_ns)
-        self._pending_messages += 1
+        if topic not in self._topics:
+            raise KeyError(topic)
+        f = self._file
+        if f is None:  # writing stopped: count, drop, look for space now and then
+            self.dropped += 1
+            self.dropped_bytes += len(data)
+            self._maybe_resume()
+            return
+        f.mcap.add_message(f.channels[topic], log_time=timestamp_ns, data=data,
+                           publish_time=timestamp_ns if publish_time is None
+                           else publish_time, sequence=sequence)
+        f.open_counts.add(topic, timestamp_ns)
         self._chunk_bytes += len(data) + 31
         if self._chunk_opened is None:
             self._chunk_opened = time.monotonic()
@@ -244,35 +473,145 @@ class BagWriter:
         return max(0.0, self._chunk_opened + self._chunk_duration - time.monotonic())
 
     def maybe_flush(self) -> None:
-        """Close and flush the open chunk if it is ``chunk_duration`` old."""
-        if self.seconds_to_flush() == 0.0:
+        """Close and flush the open chunk if it is ``chunk_duration`` old (and, while
+        writing is stopped, look whether space is back)."""
+        if self._file is None and not self.closed:
+            self._maybe_resume()
+        elif self.seconds_to_flush() == 0.0:
             self.flush()
 
     def flush(self) -> None:
         """Close the open chunk and put it on disk (what a SIGKILL can no longer take)."""
-        if self.closed or self._chunk_opened is None:
-            return
-        self._mcap.flush()
-        if self._fsync:
-            os.fsync(self._stream.fileno())
+        f = self._file
         self._chunk_opened, self._chunk_bytes = None, 0
+        if self.closed or f is None or not f.open_counts.count:
+            return
+        n = f.open_counts.count
+        f.mcap.flush()  # the chunk and its message index -> f.pending
+        try:
+            f.put_on_disk()
+        except OSError as exc:
+            self._stop(exc)
+            return
         self.chunks_flushed += 1
-        self.messages_flushed += self._pending_messages
-        self._pending_messages = 0
+        self.messages_flushed += n
+        if (self._max_size and f.on_disk >= self._max_size) or (
+                self._max_duration and f.counts.end - f.counts.start >= self._max_duration):
+            self._split()
+
+    def _split(self) -> None:
+        f = self._file
+        try:
+            f.finish(self._topics)
+        except OSError as exc:
+            self._stop(exc)
+            return
+        self._done.append((f.path.name, f.counts))
+        self._file = None
+        self._write_metadata()
+        try:
+            self._file = self._open_file()
+        except OSError as exc:
+            self._stop(exc)
+
+    def _open_file(self) -> _File:
+        """The next file, with every channel known; the space reserve taken again."""
+        f = _File(self.path / f"{self.path.name}_{len(self._done)}.mcap", self._fsync)
+        try:
+            for info in self._topics.values():
+                self._register(f, info)
+        except BaseException:
+            f.discard()
+            raise
+        self._take_reserve()
+        return f
+
+    def _take_reserve(self) -> None:
+        reserve = self.path / RESERVE_NAME
+        if reserve.exists():
+            return
+        try:
+            with open(reserve, "wb") as fh:
+                fh.write(b"\0" * RESERVE_BYTES)
+                fh.flush()
+                os.fsync(fh.fileno())
+        except OSError:
+            with contextlib.suppress(OSError):
+                reserve.unlink()
+
+    def _give_up_reserve(self) -> None:
+        with contextlib.suppress(OSError):
+            (self.path / RESERVE_NAME).unlink()
+
+    def _stop(self, exc: OSError) -> None:
+        """Writing failed: the file is sealed at its last complete chunk, the bag's metadata
+        says where it ends, and from now on messages are dropped (counted)."""
+        f = self._file
+        self._file = None
+        self._chunk_opened, self._chunk_bytes = None, 0
+        self._stopped_errno = exc.errno or 0
+        name = errno.errorcode.get(exc.errno or 0, "error")
+        self.stopped = f"{name}: {exc.strerror or exc}"
+        self._give_up_reserve()
+        if f is not None:
+            self.dropped += f.open_counts.count
+            with contextlib.suppress(OSError):  # a torn tail is left to reindex
+                f.seal()
+            self._done.append((f.path.name, f.counts))
+        self.ends_at = max((c.end for _, c in self._done), default=0)
+        self._next_check = time.monotonic() + RESUME_CHECK_PERIOD
+        with contextlib.suppress(OSError):
+            self._write_metadata()
+
+    def _maybe_resume(self) -> None:
+        now = time.monotonic()
+        if now < self._next_check or self._stopped_errno not in _SPACE_ERRNOS:
+            return  # (another failure, an I/O error, stays until the node is restarted)
+        self._next_check = now + RESUME_CHECK_PERIOD
+        try:
+            if free_bytes(self.path) < self.resume_free:
+                return
+            self._file = self._open_file()
+        except OSError:
+            return
+        self.gaps.append((self.ends_at, time.time_ns()))
+        self.stopped, self._stopped_errno = "", 0
+        with contextlib.suppress(OSError):
+            self._write_metadata()
+
+    def custom_data(self) -> dict[str, str]:
+        out = {}
+        if self.stopped:
+            out[STOPPED_KEY] = self.stopped
+            out[ENDS_AT_KEY] = iso_time(self.ends_at)
+        if self.gaps:
+            out[GAPS_KEY] = "; ".join(f"{iso_time(a)} to {iso_time(b)}" for a, b in self.gaps)
+        return out
+
+    def _write_metadata(self) -> None:
+        meta = metadata(self._done, self._topics, self.custom_data())
+        write_metadata_yaml(self.path, meta, fsync=self._fsync)
 
     def close(self) -> None:
+        """Finish the open file (summary, footer), write metadata.yaml listing every file."""
         if self.closed:
             return
-        meta = _metadata(self.file, self._stats)
-        self._mcap.add_metadata("rosbag2", {"serialized_metadata": _dump(meta)})
-        self._mcap.finish()
-        self._stream.flush()
-        if self._fsync:
-            os.fsync(self._stream.fileno())
-        self._stream.close()
+        f = self._file
+        if f is not None:
+            n = f.open_counts.count
+            try:
+                f.finish(self._topics)
+            except OSError as exc:
+                self._stop(exc)
+            else:
+                self.messages_flushed += n
+                self._done.append((f.path.name, f.counts))
+                self._file = None
         self.closed = True
-        self.messages_flushed += self._pending_messages
-        _write_metadata_yaml(self.path, meta)
+        try:
+            self._write_metadata()
+        finally:
+            self._give_up_reserve()
 
     def __enter__(self) -> BagWriter:
         return self
@@ -281,48 +620,14 @@ class BagWriter:
         self.close()
 
 
-def _metadata(file: Path, stats: _Stats) -> dict:
-    """rosbag2_storage's BagMetadata (yaml.hpp, version 9) for one MCAP file."""
-    duration = {"nanoseconds": stats.end - stats.start if stats.count else 0}
-    start = {"nanoseconds_since_epoch": stats.start}
-    return {
-        "version": METADATA_VERSION,
-        "storage_identifier": "mcap",
-        "duration": duration,
-        "starting_time": start,
-        "message_count": stats.count,
-        "topics_with_message_count": [
-            {"topic_metadata": {"name": t.name, "type": t.msgtype,
-                                "serialization_format": "cdr",
-                                "offered_qos_profiles": t.qos,
-                                "type_description_hash": t.type_hash},
-             "message_count": t.count}
-            for t in stats.topics.values()],
-        "compression_format": "",
-        "compression_mode": "",
-        "relative_file_paths": [file.name],
-        "files": [{"path": file.name, "starting_time": start, "duration": duration,
-                   "message_count": stats.count}],
-        "custom_data": {},
-        "ros_distro": ROS_DISTRO,
-    }
-
-
-def _write_metadata_yaml(bag: Path, meta: dict) -> None:
-    tmp = bag / "metadata.yaml.tmp"
-    tmp.write_text(_dump({"rosbag2_bagfile_information": meta}))
-    os.replace(tmp, bag / "metadata.yaml")
-
-
-def _mcap_files(bag: Path) -> list[Path]:
-    return sorted(p for p in Path(bag).glob("*.mcap"))
-
-
 def is_finalized(bag: str | Path) -> bool:
-    """The bag has metadata.yaml and every MCAP file ends with its footer's magic."""
+    """The bag has metadata.yaml listing every MCAP file, and each ends with the magic."""
     bag = Path(bag)
-    files = _mcap_files(bag)
-    if not files or not (bag / "metadata.yaml").is_file():
+    files = mcap_files(bag)
+    meta = read_metadata_yaml(bag)
+    if not files or meta is None:
+        return False
+    if set(meta.get("relative_file_paths") or []) != {f.name for f in files}:
         return False
     for f in files:
         with open(f, "rb") as fh:
@@ -334,98 +639,32 @@ def is_finalized(bag: str | Path) -> bool:
     return True
 
 
-@dataclass
-class ReindexReport:
-    messages: int
-    chunks: int
-    topics: int
-
-
-_DAMAGED = (McapError, EOFError, ValueError, KeyError, OSError, struct.error)
-
-
-def _complete_records(path: Path) -> Iterator[object]:
-    """The records of an MCAP file up to its first incomplete or damaged one; a chunk is
-    yielded (as itself, then its records) only when it is whole and its CRC matches."""
-    with open(path, "rb") as fh:
-        reader = StreamReader(fh, skip_magic=False, emit_chunks=True, validate_crcs=True)
-        it = iter(reader.records)
-        while True:
-            try:
-                rec = next(it)
-                inner = breakup_chunk(rec, validate_crc=True) if isinstance(rec, Chunk) else []
-            except StopIteration:
-                return
-            except _DAMAGED:
-                return  # a truncated tail: the chunk being written when the writer died
-            yield rec
-            yield from inner
-
-
-def reindex(bag: str | Path) -> ReindexReport:
-    """Rebuild a bag in place from its complete chunks: a new MCAP file with summary,
-    indexes and footer (same schemas, channels with their metadata, messages with their
-    times), then metadata.yaml. Works on a finished bag too (it is rewritten unchanged)."""
+def stop_notes(bag: str | Path) -> list[str]:
+    """What a user must hear about how a recording ended: a full disk (where the bag ends,
+    the gaps), a write failure, a bag left unfinalized. [] for a bag that is whole."""
     bag = Path(bag)
-    files = _mcap_files(bag)
-    if not files:
-        msg = f"{bag}: no .mcap file"
-        raise FileNotFoundError(msg)
-    if len(files) > 1:
-        msg = f"{bag}: {len(files)} .mcap files; only single-file bags are handled"
-        raise ValueError(msg)
-    src = files[0]
-    tmp = src.with_name(src.name + ".reindex")
-    stats = _Stats()
-    schemas: dict[int, int] = {}
-    channels: dict[int, _Topic] = {}
-    chunks = 0
-    with open(tmp, "wb") as out:
-        w = McapWriter(out, chunk_size=1024 * 1024, compression=CompressionType.NONE)
-        w.start(profile="ros2", library="tdct_ros.bag_io reindex (mcap)")
-        schema_names: dict[int, str] = {}
-        for rec in _complete_records(src):
-            if isinstance(rec, Schema):
-                schemas[rec.id] = w.register_schema(rec.name, rec.encoding, rec.data)
-                schema_names[rec.id] = rec.name
-            elif isinstance(rec, Channel) and rec.id not in channels:
-                if rec.schema_id not in schemas:
-                    continue
-                qos_text = rec.metadata.get("offered_qos_profiles", "")
-                info = _Topic(rec.topic, schema_names[rec.schema_id],
-                              yaml.safe_load(qos_text) or [] if qos_text else [],
-                              rec.metadata.get("topic_type_hash", ""))
-                info.channel_id = w.register_channel(rec.topic, rec.message_encoding,
-                                                     schemas[rec.schema_id], dict(rec.metadata))
-                channels[rec.id] = info
-                stats.topics[info.name] = info
-            elif isinstance(rec, Message) and rec.channel_id in channels:
-                info = channels[rec.channel_id]
-                w.add_message(info.channel_id, rec.log_time, rec.data, rec.publish_time,
-                              rec.sequence)
-                stats.add(info, rec.log_time)
-            elif isinstance(rec, Chunk):
-                chunks += 1
-            elif isinstance(rec, McapMetadata) and rec.name != "rosbag2":
-                w.add_metadata(rec.name, dict(rec.metadata))
-        meta = _metadata(src, stats)
-        w.add_metadata("rosbag2", {"serialized_metadata": _dump(meta)})
-        w.finish()
-        out.flush()
-        os.fsync(out.fileno())
-    os.replace(tmp, src)
-    _write_metadata_yaml(bag, meta)
-    return ReindexReport(messages=stats.count, chunks=chunks, topics=len(stats.topics))
+    meta = read_metadata_yaml(bag)
+    out = []
+    if meta is not None:
+        custom = meta.get("custom_data") or {}
+        what = custom.get(STOPPED_KEY, "")
+        if what:
+            head = "disk full" if what.startswith(("ENOSPC", "EDQUOT")) else f"write failed ({what})"
+            out.append(f"{head}: bag {bag} ends at {custom.get(ENDS_AT_KEY, '?')}")
+        for gap in filter(None, custom.get(GAPS_KEY, "").split("; ")):
+            out.append(f"disk full: bag {bag} has no messages from {gap}")
+    if mcap_files(bag) and not is_finalized(bag):
+        out.append(f"bag {bag} was not finalized: run `tdct-bag reindex {bag}`")
+    return out
 
 
 class BagReader:
-    """Iterate a bag's messages deserialized with the same type store (via `rosbags`).
-
-    Raises UnfinalizedBag for a bag whose writer did not finish it."""
+    """Iterate a bag's messages (every file, in time order) deserialized with the same type
+    store (via `rosbags`). Raises UnfinalizedBag for a bag whose writer did not finish it."""
 
     def __init__(self, path: str | Path) -> None:
         self.path = Path(path)
-        if _mcap_files(self.path) and not is_finalized(self.path):
+        if mcap_files(self.path) and not is_finalized(self.path):
             msg = (f"{self.path} was not finalized (still recording, or the recorder was "
                    f"killed): run `tdct-bag reindex {self.path}` to rebuild its index")
             raise UnfinalizedBag(msg)
@@ -439,4 +678,7 @@ class BagReader:
 
     def topics(self) -> dict[str, int]:
         with Reader(self.path) as reader:
-            return {c.topic: c.msgcount for c in reader.connections}
+            out: dict[str, int] = {}
+            for c in reader.connections:  # (one connection per topic and file)
+                out[c.topic] = out.get(c.topic, 0) + c.msgcount
+            return out

@@ -20,6 +20,7 @@ closed on every clean exit path (Ctrl-C, SIGTERM, ``~/close``).
 from __future__ import annotations
 
 import collections
+import os
 import threading
 import time
 from datetime import UTC, datetime
@@ -39,7 +40,7 @@ from tdct_msgs.msg import Actuation, ExperimentCase, RobotShape, ShapeError, Ten
 from tdct_model.shape_error import shape_error
 
 from . import cdr
-from .bag_io import BagWriter, qos_dicts
+from .bag_io import BagWriter, free_bytes, iso_time, qos_dicts
 from .diagnostics import ERROR, OK, WARN, DiagnosticsUpdater
 from .node_support import descriptor, run_node
 from .record_qos import adapted_qos
@@ -73,6 +74,26 @@ DEFAULT_TOPICS: dict[str, type] = {
 COMPARE_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.BEST_EFFORT)
 PREDICTIONS_KEPT = 64  # ~1 s of predictions at the FBGS rate
 DISCOVERY_PERIOD = 0.1  # s, how often topics not yet published are looked for (as rosbag2)
+DEFAULT_MAX_BAG_SIZE = 2**30  # B, one file per GiB (~30 min of the idle suite)
+DEFAULT_MIN_FREE_SPACE = 2**30  # B
+SPACE_CHECK_PERIOD = 5.0  # s between free-space checks while recording
+
+
+def default_output_dir() -> Path:
+    """Where bags go unless told: ``$ROS_HOME/tdct_bags`` (ROS_HOME defaults to ~/.ros,
+    where ROS 2 keeps its logs too), never the directory the user happens to be in."""
+    home = os.environ.get("ROS_HOME") or str(Path.home() / ".ros")
+    return Path(home).expanduser() / "tdct_bags"
+
+
+def unique_name(out: Path, name: str) -> str:
+    """``name``, or ``name_2``, ``name_3``, ... when a bag of that name exists (two
+    recorders started in the same second)."""
+    k, candidate = 1, name
+    while (out / candidate).exists():
+        k += 1
+        candidate = f"{name}_{k}"
+    return candidate
 
 
 class RecorderNode(Node):
@@ -81,8 +102,9 @@ class RecorderNode(Node):
     def __init__(self, **kwargs) -> None:
         kwargs.setdefault("namespace", "/tdct")
         super().__init__("recorder", **kwargs)
-        self.declare_parameter("output_dir", "bags", ParameterDescriptor(
-            description="Directory that receives one bag directory per recording",
+        self.declare_parameter("output_dir", "", ParameterDescriptor(
+            description="Directory that receives one bag directory per recording ('' = "
+                        "$ROS_HOME/tdct_bags, ROS_HOME defaulting to ~/.ros)",
             read_only=True))
         self.declare_parameter("bag_name", "", ParameterDescriptor(
             description="Bag directory name ('' = tdct_<UTC time>)", read_only=True))
@@ -100,9 +122,20 @@ class RecorderNode(Node):
         self.declare_parameter("fsync", True, descriptor(
             "fsync each flushed chunk (survives a power cut, not only a killed process)",
             read_only=True))
-        out = Path(self.get_parameter("output_dir").value)
-        name = self.get_parameter("bag_name").value or (
-            "tdct_" + datetime.now(UTC).strftime("%Y%m%dT%H%M%S"))
+        self.declare_parameter("max_bag_size", DEFAULT_MAX_BAG_SIZE, descriptor(
+            "Split: a bag file is closed and the next one started once it holds this many "
+            "bytes (as ros2 bag record --max-bag-size; 0 = no limit) [B]", imin=0,
+            imax=2**50, read_only=True))
+        self.declare_parameter("max_bag_duration", 0.0, descriptor(
+            "Split: ... or once it spans this much message time (as ros2 bag record "
+            "--max-bag-duration; 0 = no limit) [s]", fmin=0.0, fmax=1e7, read_only=True))
+        self.declare_parameter("min_free_space", DEFAULT_MIN_FREE_SPACE, descriptor(
+            "WARN on /diagnostics while the bag's disk has less free space than this "
+            "(checked at start and every few seconds; 0 = never) [B]", imin=0, imax=2**50,
+            read_only=True))
+        out = Path(self.get_parameter("output_dir").value or default_output_dir())
+        name = self.get_parameter("bag_name").value or unique_name(
+            out, "tdct_" + datetime.now(UTC).strftime("%Y%m%dT%H%M%S"))
         topics = list(self.get_parameter("topics").value)
         unknown = [t for t in topics if t not in DEFAULT_TOPICS]
         if unknown:
@@ -111,10 +144,19 @@ class RecorderNode(Node):
         out.mkdir(parents=True, exist_ok=True)
         self.bag_path = out / name
         self._lock = threading.Lock()
-        self._writer = BagWriter(self.bag_path,
-                                 chunk_size=int(self.get_parameter("chunk_size").value),
-                                 chunk_duration=float(self.get_parameter("chunk_duration").value),
-                                 fsync=bool(self.get_parameter("fsync").value))
+        self._min_free = int(self.get_parameter("min_free_space").value)
+        self._writer = BagWriter(
+            self.bag_path, chunk_size=int(self.get_parameter("chunk_size").value),
+            chunk_duration=float(self.get_parameter("chunk_duration").value),
+            fsync=bool(self.get_parameter("fsync").value),
+            max_file_size=int(self.get_parameter("max_bag_size").value),
+            max_file_duration=float(self.get_parameter("max_bag_duration").value))
+        self._stopped_logged = ""  # the write failure already logged (once per event)
+        self._low_space = ""  # the free-space WARN, '' = enough space
+        self._next_space_check = 0.0
+        self._status = (OK, "recording")
+        self._qos_problems: dict[str, str] = {}
+        self._lost: dict[str, int] = {}
         self._types: dict[str, type] = {}
         self._group = ThreadServedGroup(self.context)  # served by the writer thread
         self._taken: list[tuple[str, int, bytes]] = []  # (writer thread only)
@@ -126,9 +168,6 @@ class RecorderNode(Node):
         self._unpaired = 0
         self._pub_error = self.create_publisher(ShapeError, "shape/error", 10)
         self._diag = DiagnosticsUpdater(self, "tdct/recorder", str(self.bag_path))
-        self._status = (OK, "recording")
-        self._lost: dict[str, int] = {}
-        self._qos_problems: dict[str, str] = {}
         self._waiting: list[str] = []  # topics subscribed once a publisher shows up
         for topic in topics:
             full = self.resolve_topic_name(topic)
@@ -136,6 +175,7 @@ class RecorderNode(Node):
             self._waiting.append(full)
         self._discovery = self.create_timer(DISCOVERY_PERIOD, self._discover)
         self._discover()  # the publishers already known: subscribed now
+        self._check_space()  # at start: a disk about to fill is said before it does
         self._thread = threading.Thread(target=self._write_loop, name="recorder-writer",
                                         daemon=True)
         self._thread.start()
@@ -222,22 +262,78 @@ class RecorderNode(Node):
                 if not batch and not writer.closed:
                     self._guarded(writer.maybe_flush)
                     self._set_status(None, None)
+                self._watch_writer()
             if closing:
                 return
 
+    def _watch_writer(self) -> None:
+        """Say once when writing stops (disk full) and once when it goes on; look at the
+        free space now and then (WARN below ``min_free_space``)."""
+        w = self._writer
+        log = self.get_logger()
+        if w.stopped and w.stopped != self._stopped_logged:
+            self._stopped_logged = w.stopped
+            log.error(f"bag write stopped ({w.stopped}): bag {self.bag_path} ends at "
+                      f"{iso_time(w.ends_at)} ({w.file.name} sealed there); new messages are "
+                      "dropped, not buffered, until space is back")
+            self._set_status(None, None)
+            self._diag.publish_soon()
+        elif not w.stopped and self._stopped_logged:
+            self._stopped_logged = ""
+            a, b = w.gaps[-1]
+            log.warning(f"space is back: recording again into {w.file.name} (no messages "
+                        f"from {iso_time(a)} to {iso_time(b)}; {w.dropped} dropped)")
+            self._set_status(None, None)
+            self._diag.publish_soon()
+        if time.monotonic() >= self._next_space_check and not w.closed:
+            self._check_space()
+
+    def _check_space(self) -> None:
+        """WARN (and log once) while the bag's disk has less than ``min_free_space``."""
+        if not self._min_free:
+            return
+        log = self.get_logger()
+        self._next_space_check = time.monotonic() + SPACE_CHECK_PERIOD
+        try:
+            free = free_bytes(self.bag_path)
+        except OSError:
+            return
+        low = (f"only {free / 2**20:.0f} MiB free on the bag's disk (min_free_space "
+               f"{self._min_free / 2**20:.0f} MiB)") if free < self._min_free else ""
+        if low and not self._low_space:
+            log.warning(f"{low}: {self.bag_path}")
+        self._low_space = low
+        self._set_status(None, None, free_space=free)
+
     def _set_status(self, level: bytes | None, message: str | None, **values: object) -> None:
-        """Update /diagnostics; level None keeps the level and message (figures only)."""
-        if level == OK and (self._qos_problems or self._lost):  # a loss is not forgotten
-            level, message = WARN, "; ".join([*self._qos_problems.values(), *(
-                f"{t}: {n} messages lost" for t, n in self._lost.items())])
+        """Update /diagnostics; level None keeps the level and message (figures only).
+        A stopped bag is ERROR until writing goes on; a loss, a gap or low space keeps an OK
+        a WARN (a loss is not forgotten)."""
         if level is not None:
             self._status = (level, message)
+        shown = self._status
+        w = self._writer
+        if w.stopped:
+            shown = (ERROR, f"bag write stopped ({w.stopped}): bag ends at "
+                            f"{iso_time(w.ends_at)}; messages dropped until space is back")
+        elif shown[0] == OK:
+            problems = [*self._qos_problems.values(),
+                        *(f"{t}: {n} messages lost" for t, n in self._lost.items()),
+                        *(f"disk was full: no messages from {iso_time(a)} to {iso_time(b)}"
+                          for a, b in w.gaps)]
+            if self._low_space:
+                problems.append(self._low_space)
+            if problems:
+                shown = (WARN, "; ".join(problems))
         values.update(messages=sum(self._counts.values()),
                       messages_lost=sum(self._lost.values()),
                       topics_waiting=len(self._waiting),
-                      messages_on_disk=self._writer.messages_flushed,
-                      chunks_on_disk=self._writer.chunks_flushed)
-        self._diag.update(*self._status, **values)
+                      messages_on_disk=w.messages_flushed,
+                      chunks_on_disk=w.chunks_flushed,
+                      messages_dropped=w.dropped,
+                      bytes_dropped=w.dropped_bytes,
+                      bag_files=len(w.files))
+        self._diag.update(*shown, **values)
 
     def _add_channel(self, topic: str) -> None:
         """The topic's channel, with the QoS and type hash of the publishers seen now."""
