@@ -448,12 +448,13 @@ class BagWriter:
               publish_time: int | None = None, sequence: int = 0) -> None:
         if topic not in self._topics:
             raise KeyError(topic)
-        f = self._file
-        if f is None:  # writing stopped: count, drop, look for space now and then
-            self.dropped += 1
-            self.dropped_bytes += len(data)
+        if self._file is None:  # writing stopped: look for space now and then, else drop
             self._maybe_resume()
-            return
+            if self._file is None:
+                self.dropped += 1
+                self.dropped_bytes += len(data)
+                return
+        f = self._file
         f.mcap.add_message(f.channels[topic], log_time=timestamp_ns, data=data,
                            publish_time=timestamp_ns if publish_time is None
                            else publish_time, sequence=sequence)

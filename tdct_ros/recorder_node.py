@@ -259,9 +259,9 @@ class RecorderNode(Node):
                         self._counts[topic] = self._counts.get(topic, 0) + 1
                     if writer.chunks_flushed != chunks:
                         self._set_status(None, None)
-                if not batch and not writer.closed:
+                if (not batch or writer.stopped) and not writer.closed:
                     self._guarded(writer.maybe_flush)
-                    self._set_status(None, None)
+                    self._set_status(None, None)  # (the figures: dropped while stopped)
                 self._watch_writer()
             if closing:
                 return
