@@ -650,7 +650,8 @@ def stop_notes(bag: str | Path) -> list[str]:
         custom = meta.get("custom_data") or {}
         what = custom.get(STOPPED_KEY, "")
         if what:
-            head = "disk full" if what.startswith(("ENOSPC", "EDQUOT")) else f"write failed ({what})"
+            full = what.startswith(("ENOSPC", "EDQUOT"))
+            head = "disk full" if full else f"write failed ({what})"
             out.append(f"{head}: bag {bag} ends at {custom.get(ENDS_AT_KEY, '?')}")
         for gap in filter(None, custom.get(GAPS_KEY, "").split("; ")):
             out.append(f"disk full: bag {bag} has no messages from {gap}")

@@ -29,8 +29,17 @@ from mcap.stream_reader import StreamReader, breakup_chunk
 from mcap.writer import CompressionType
 from mcap.writer import Writer as McapWriter
 
-from .bag_io import (MCAP_MAGIC, RESERVE_NAME, Counts, Topic, dump_yaml, mcap_files, metadata,
-                     read_metadata_yaml, write_metadata_yaml)
+from .bag_io import (
+    MCAP_MAGIC,
+    RESERVE_NAME,
+    Counts,
+    Topic,
+    dump_yaml,
+    mcap_files,
+    metadata,
+    read_metadata_yaml,
+    write_metadata_yaml,
+)
 
 __all__ = ["ReindexReport", "has_summary", "reindex"]
 
@@ -175,20 +184,9 @@ def reindex(bag: str | Path, out: str | Path | None = None) -> ReindexReport:
         made.append(dest)
     try:
         for src in files:
-            target = dest / src.name
-            if has_summary(src):
-                counts, n = _summarized(src, topics)
-                if out is not None:
-                    shutil.copyfile(src, target)
-            else:
-                tmp = target if out is not None else src.with_name(src.name + ".reindex")
-                made.append(tmp)
-                counts, n = _rebuild(src, tmp, topics)
-                if out is None:
-                    os.replace(tmp, src)
-                made.remove(tmp)
-                rebuilt += 1
+            counts, n, was_rebuilt = _repair_file(src, dest, topics, made)
             chunks += n
+            rebuilt += was_rebuilt
             listed.append((src.name, counts))
         meta = metadata(listed, topics, old.get("custom_data") or {})
         write_metadata_yaml(dest, meta)
@@ -206,6 +204,25 @@ def reindex(bag: str | Path, out: str | Path | None = None) -> ReindexReport:
         total.merge(c)
     return ReindexReport(messages=total.count, chunks=chunks, topics=len(topics),
                          files=len(listed), rebuilt=rebuilt, bag=dest)
+
+
+def _repair_file(src: Path, dest: Path, topics: dict[str, Topic],
+                 made: list[Path]) -> tuple[Counts, int, bool]:
+    """One file to ``dest`` (its own directory: in place): a finished one kept (copied),
+    another rebuilt. (counts, chunks, rebuilt)"""
+    in_place = dest == src.parent
+    if has_summary(src):
+        counts, n = _summarized(src, topics)
+        if not in_place:
+            shutil.copyfile(src, dest / src.name)
+        return counts, n, False
+    tmp = src.with_name(src.name + ".reindex") if in_place else dest / src.name
+    made.append(tmp)
+    counts, n = _rebuild(src, tmp, topics)
+    if in_place:
+        os.replace(tmp, src)
+    made.remove(tmp)
+    return counts, n, True
 
 
 def _take_away(paths: list[Path]) -> None:

@@ -222,6 +222,10 @@ def main(argv: list[str] | None = None) -> int:
     bag = out / "bag"
     if bag.exists():
         print(f"tdct-bringup: bag {bag}")
+        from .bag_io import stop_notes  # noqa: PLC0415 - (rosbags: only needed here)
+
+        for note in stop_notes(bag):  # "disk full: bag <path> ends at <time>", ...
+            print(f"tdct-bringup: {note}", file=sys.stderr, flush=True)
     if twins:
         print(f"tdct-bringup: refused: another suite on the domain ({', '.join(twins)})",
               file=sys.stderr, flush=True)

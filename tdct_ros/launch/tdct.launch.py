@@ -4,7 +4,8 @@ Arguments:
   simulate     true = every driver runs against its simulator, parameters from
                share/tdct_ros/config/sim.yaml; false (default) = the rig, config/rig.yaml
   params_file  node parameters (default: sim.yaml or rig.yaml as above)
-  record       true (default) = start the recorder (MCAP bags in ./bags)
+  record       true (default) = start the recorder (MCAP bags in $ROS_HOME/tdct_bags,
+               ~/.ros/tdct_bags by default; split into 1 GiB files)
   rviz         true = start RViz2 with share/tdct_ros/rviz/tdct.rviz (predicted and measured
                shape, body and compliance ellipsoid markers, tip target; frame tdct_base)
 
@@ -45,7 +46,7 @@ NODES = (
 # (name, default, description); every one is "true" or "false" except params_file
 SWITCHES = (
     ("simulate", "false", "run every driver against its simulator (config/sim.yaml)"),
-    ("record", "true", "start the recorder (MCAP bags in ./bags)"),
+    ("record", "true", "start the recorder (MCAP bags in $ROS_HOME/tdct_bags, ~/.ros/tdct_bags)"),
     ("rviz", "false", "start RViz2 with share/tdct_ros/rviz/tdct.rviz"),
 )
 

@@ -32,16 +32,22 @@ import pytest
 rclpy = pytest.importorskip("rclpy")
 
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
+from geometry_msgs.msg import Pose  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
 from rclpy.serialization import serialize_message  # noqa: E402
-from geometry_msgs.msg import Pose  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 from tdct_msgs.msg import RobotShape  # noqa: E402
 
 from tdct_ros import bag_cli, bag_io  # noqa: E402
-from tdct_ros.bag_io import (BagReader, BagWriter, iso_time, mcap_files,  # noqa: E402
-                             read_metadata_yaml, stop_notes)
+from tdct_ros.bag_io import (  # noqa: E402
+    BagReader,
+    BagWriter,
+    iso_time,
+    mcap_files,
+    read_metadata_yaml,
+    stop_notes,
+)
 from tdct_ros.bag_repair import has_summary  # noqa: E402
 
 from .ros_helpers import Collector, Spinner  # noqa: E402

@@ -192,3 +192,37 @@ def test_subscribes_with_the_qos_its_publishers_offer(ros_context, tmp_path):
     topics = BagReader(tmp_path / "qos").topics()
     assert topics["/tdct/insertion/setpoint"] >= 5 and topics["/tdct/force/tendon_1"] >= 5
     assert topics["/tdct/model/tip_wrench"] == 1
+
+
+def test_default_output_is_ros_home_tdct_bags_never_the_cwd(ros_context, tmp_path,
+                                                             monkeypatch):
+    """Unless told (output_dir), bags go to $ROS_HOME/tdct_bags/tdct_<UTC time>, ROS_HOME
+    defaulting to ~/.ros; two recorders started in the same second get two bags."""
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setenv("ROS_HOME", str(tmp_path / "ros_home"))
+    nodes = [RecorderNode(context=ros_context, parameter_overrides=[
+        Parameter("topics", value=["insertion/setpoint"])]) for _ in range(2)]
+    monkeypatch.delenv("ROS_HOME")
+    monkeypatch.setenv("HOME", str(tmp_path / "home"))
+    nodes.append(RecorderNode(context=ros_context, parameter_overrides=[
+        Parameter("topics", value=["insertion/setpoint"])]))
+    for n in nodes:
+        n.destroy_node()
+    a, b, c = (n.bag_path for n in nodes)
+    assert a.parent == b.parent == tmp_path / "ros_home" / "tdct_bags"
+    assert c.parent == tmp_path / "home" / ".ros" / "tdct_bags"
+    assert a != b and a.name.startswith("tdct_") and b.name.startswith(a.name)
+    assert all((p / "metadata.yaml").is_file() for p in (a, b, c))
+    assert not (tmp_path / "bags").exists()
+
+
+@pytest.mark.parametrize(("name", "value"), [("max_bag_size", -1),
+                                              ("max_bag_duration", -5.0),
+                                              ("min_free_space", -1)])
+def test_split_and_space_parameters_refuse_values_out_of_range(ros_context, tmp_path, name,
+                                                               value):
+    from rclpy.exceptions import InvalidParameterValueException  # noqa: PLC0415
+
+    with pytest.raises(InvalidParameterValueException):
+        RecorderNode(context=ros_context, parameter_overrides=[
+            Parameter("output_dir", value=str(tmp_path)), Parameter(name, value=value)])
