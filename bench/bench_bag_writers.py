@@ -3,9 +3,10 @@
 Each round starts a child process that writes synthetic messages at a given rate through
 one writer (``rosbags.rosbag2.Writer``, storage mcap, its public API: open / add_connection /
 write / close; or ``tdct_ros.bag_io.BagWriter`` with the recorder's defaults: 0.1 s / 256 KiB
-chunks, fsync), SIGKILLs it at a random moment 3-6 s in, recovers the file from its complete
+chunks, fsync, the open chunk flushed when due as the recorder's writer thread does), SIGKILLs it at a random moment 3-6 s in, recovers the file from its complete
 chunks (``tdct_ros.bag_repair.reindex`` into another directory) and reports the span of
-messages lost: kill time - stamp of the last message recovered. No ROS graph needed.
+messages lost: kill time - stamp of the last message recovered (for the slow topic this
+includes up to one message period, 0.1 s, in which nothing was sent). No ROS graph needed.
 
 Rates: ``suite`` = the idle suite's recording (issue 21: 534 k messages and 381 MB in 12 min,
 ~740 msg/s of ~710 B), ``slow`` = a 10 Hz topic of 500 B (e.g. /diagnostics alone).
@@ -40,19 +41,25 @@ if kind == "rosbags":
     conn = w.add_connection("/tdct/shape/measured", "tdct_msgs/msg/RobotShape",
                             typestore=typestore())
     put = lambda t: w.write(conn, t, payload)
+    due = lambda: None  # (its API has no flush: chunks close at 1 MiB)
 else:
     from tdct_ros.bag_io import BagWriter
     w = BagWriter(bag)
     w.add_topic("/tdct/shape/measured", "tdct_msgs/msg/RobotShape")
     put = lambda t: w.write("/tdct/shape/measured", t, payload)
+    due = w.seconds_to_flush  # the recorder's writer thread wakes for it
 print("ready", flush=True)
 period, nxt = 1.0 / rate, time.monotonic()
 while True:
     put(time.time_ns())
     nxt += period
-    delay = nxt - time.monotonic()
-    if delay > 0:
-        time.sleep(delay)
+    while (delay := nxt - time.monotonic()) > 0:
+        flush_in = due()
+        if flush_in is not None and flush_in < delay:
+            time.sleep(flush_in)
+            w.maybe_flush()
+        else:
+            time.sleep(delay)
 """
 
 
