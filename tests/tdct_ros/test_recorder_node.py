@@ -226,3 +226,50 @@ def test_split_and_space_parameters_refuse_values_out_of_range(ros_context, tmp_
     with pytest.raises(InvalidParameterValueException):
         RecorderNode(context=ros_context, parameter_overrides=[
             Parameter("output_dir", value=str(tmp_path)), Parameter(name, value=value)])
+
+
+def test_the_recorder_splits_at_max_bag_size_into_one_bag(ros_context, tmp_path):
+    """max_bag_size (as ros2 bag record --max-bag-size): 8 KiB files of ~1.2 kB joint
+    states; every file listed in metadata.yaml, the bag read as one holds every message."""
+    from diagnostic_msgs.msg import DiagnosticArray  # noqa: PLC0415
+    from sensor_msgs.msg import JointState  # noqa: PLC0415
+
+    from tdct_ros.bag_io import mcap_files, read_metadata_yaml  # noqa: PLC0415
+
+    node = RecorderNode(context=ros_context, parameter_overrides=[
+        Parameter("output_dir", value=str(tmp_path)), Parameter("bag_name", value="split"),
+        Parameter("topics", value=["tendons/joint_states"]),
+        Parameter("chunk_size", value=4096), Parameter("max_bag_size", value=8192)])
+    feeder = Node("split_feeder", context=ros_context)
+    pub = feeder.create_publisher(JointState, "/tdct/tendons/joint_states", 50)
+    diags = Collector()
+    feeder.create_subscription(DiagnosticArray, "/diagnostics", diags, 50)
+    msg = JointState(name=["t1"] * 50, position=[0.0] * 50, velocity=[0.0] * 50,
+                     effort=[1.0] * 50)
+    stop = threading.Event()
+    with Spinner(ros_context, node, feeder):
+        def feed():
+            while not stop.is_set():
+                pub.publish(msg)
+                stop.wait(0.005)
+
+        t = threading.Thread(target=feed, daemon=True)
+        t.start()
+        try:
+            assert diags.wait_for(
+                lambda _m: node.counts.get("/tdct/tendons/joint_states", 0) >= 200)
+        finally:
+            stop.set()
+            t.join()
+    node.destroy_node()
+    feeder.destroy_node()
+    bag = tmp_path / "split"
+    files = mcap_files(bag)
+    meta = read_metadata_yaml(bag)
+    assert len(files) >= 5
+    assert meta["relative_file_paths"] == [f.name for f in files] == [
+        f"split_{k}.mcap" for k in range(len(files))]
+    recorded = node.counts["/tdct/tendons/joint_states"]
+    assert [e["message_count"] for e in meta["files"]].count(0) <= 1  # (the last may be)
+    assert meta["message_count"] == sum(e["message_count"] for e in meta["files"]) == recorded
+    assert BagReader(bag).topics()["/tdct/tendons/joint_states"] == recorded
