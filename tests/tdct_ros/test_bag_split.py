@@ -170,3 +170,51 @@ def test_split_by_message_time(run, tmp_path):
         assert 600.0 <= d < 620.0  # closed at the first chunk's end past 10 min (~12 s)
     assert sum(e["message_count"] for e in meta["files"]) == len(run)
     assert sum(BagReader(bag).topics().values()) == len(run)
+
+
+KILLED_SPLIT_WRITER = r"""
+import sys, time
+from pathlib import Path
+from rclpy.serialization import serialize_message
+from std_msgs.msg import Float64
+from tdct_ros.bag_io import BagWriter
+w = BagWriter(Path(sys.argv[1]), chunk_size=4096, max_file_size=16384)
+w.add_topic("/tdct/insertion/setpoint", Float64)
+for i in range(3000):
+    w.write("/tdct/insertion/setpoint", 10**18 + i * 10**6,
+            serialize_message(Float64(data=float(i))))
+print(w.messages_flushed, len(w.files), flush=True)
+time.sleep(60)
+"""
+
+
+def test_a_killed_split_recording_is_reindexed_whole(tmp_path):
+    """SIGKILL while the 4th+ file is open: metadata.yaml (written at each split) lists the
+    closed files only; reindex keeps those byte for byte, rebuilds the open one from its
+    complete chunks and lists them all; every flushed message is read back once, in order."""
+    import os  # noqa: PLC0415
+    import subprocess  # noqa: PLC0415
+    import sys  # noqa: PLC0415
+
+    from tdct_ros.bag_io import UnfinalizedBag  # noqa: PLC0415
+
+    bag = tmp_path / "killed"
+    proc = subprocess.Popen([sys.executable, "-c", KILLED_SPLIT_WRITER, str(bag)],
+                            stdout=subprocess.PIPE, text=True)
+    try:
+        flushed, nfiles = map(int, proc.stdout.readline().split())
+    finally:
+        proc.kill()
+        proc.wait()
+    files = mcap_files(bag)
+    assert len(files) == nfiles >= 4
+    assert read_metadata_yaml(bag)["relative_file_paths"] == [f.name for f in files[:-1]]
+    with pytest.raises(UnfinalizedBag):
+        BagReader(bag)
+    closed = {f.name: f.read_bytes() for f in files[:-1]}
+    assert bag_cli.main(["reindex", str(bag)]) == 0
+    assert {f.name: f.read_bytes() for f in files[:-1]} == closed
+    assert read_metadata_yaml(bag)["relative_file_paths"] == [f.name for f in files]
+    got = [int(m.data) for _, _, m in BagReader(bag).messages()]
+    assert got == list(range(len(got))) and len(got) >= flushed
+    assert sorted(os.listdir(bag)) == sorted([f.name for f in files] + ["metadata.yaml"])
