@@ -49,8 +49,10 @@ from mcap.writer import Writer as McapWriter
 from rosbags.rosbag2 import Reader
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
-__all__ = ["BagReader", "BagWriter", "UnfinalizedBag", "free_bytes", "is_finalized",
-           "mcap_files", "msgtype_name", "qos_dicts", "stop_notes", "type_hash", "typestore"]
+__all__ = ["BagReader", "BagWriter", "Counts", "Topic", "UnfinalizedBag", "dump_yaml",
+           "free_bytes", "is_finalized", "iso_time", "mcap_files", "metadata", "msgtype_name",
+           "qos_dicts", "read_metadata_yaml", "stop_notes", "type_hash", "typestore",
+           "write_metadata_yaml"]
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 METADATA_VERSION = 9  # rosbag2 Jazzy

@@ -9,7 +9,12 @@ created at its first message, with the QoS its publishers offer and its type has
 ``ros2 bag record`` does, so ``ros2 bag play`` offers the same QoS again. Chunks close every
 ``chunk_duration`` (0.1 s) or ``chunk_size`` bytes and are flushed to disk as they close: a
 SIGKILL or power cut loses at most the open chunk, and ``tdct-bag reindex BAG`` rebuilds
-the index of such a bag. Each topic is subscribed once it has publishers, with the QoS they
+the index of such a bag. Bags go to ``$ROS_HOME/tdct_bags`` (``~/.ros/tdct_bags``) unless
+``output_dir`` says otherwise, and split into files of ``max_bag_size`` (1 GiB) or
+``max_bag_duration`` like ``ros2 bag record``. A full disk is one ERROR on /diagnostics until
+space is back: the bag ends at its last complete chunk, readable, and messages are dropped
+and counted, never buffered (:class:`~tdct_ros.bag_io.BagWriter`); below ``min_free_space``
+it WARNs. Each topic is subscribed once it has publishers, with the QoS they
 all offer (reliable if all are, as ``ros2 bag record``: :mod:`tdct_ros.record_qos`); a
 message the middleware reports lost is counted on /diagnostics (``messages_lost``, a WARN
 from then on). Each measured shape is compared with the latest prediction (Eq. 39) and the
