@@ -192,3 +192,84 @@ def test_subscribes_with_the_qos_its_publishers_offer(ros_context, tmp_path):
     topics = BagReader(tmp_path / "qos").topics()
     assert topics["/tdct/insertion/setpoint"] >= 5 and topics["/tdct/force/tendon_1"] >= 5
     assert topics["/tdct/model/tip_wrench"] == 1
+
+
+def test_default_output_is_ros_home_tdct_bags_never_the_cwd(ros_context, tmp_path,
+                                                             monkeypatch):
+    """Unless told (output_dir), bags go to $ROS_HOME/tdct_bags/tdct_<UTC time>, ROS_HOME
+    defaulting to ~/.ros; two recorders started in the same second get two bags."""
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setenv("ROS_HOME", str(tmp_path / "ros_home"))
+    nodes = [RecorderNode(context=ros_context, parameter_overrides=[
+        Parameter("topics", value=["insertion/setpoint"])]) for _ in range(2)]
+    monkeypatch.delenv("ROS_HOME")
+    monkeypatch.setenv("HOME", str(tmp_path / "home"))
+    nodes.append(RecorderNode(context=ros_context, parameter_overrides=[
+        Parameter("topics", value=["insertion/setpoint"])]))
+    for n in nodes:
+        n.destroy_node()
+    a, b, c = (n.bag_path for n in nodes)
+    assert a.parent == b.parent == tmp_path / "ros_home" / "tdct_bags"
+    assert c.parent == tmp_path / "home" / ".ros" / "tdct_bags"
+    assert a != b and a.name.startswith("tdct_") and b.name.startswith(a.name)
+    assert all((p / "metadata.yaml").is_file() for p in (a, b, c))
+    assert not (tmp_path / "bags").exists()
+
+
+@pytest.mark.parametrize(("name", "value"), [("max_bag_size", -1),
+                                              ("max_bag_duration", -5.0),
+                                              ("min_free_space", -1)])
+def test_split_and_space_parameters_refuse_values_out_of_range(ros_context, tmp_path, name,
+                                                               value):
+    from rclpy.exceptions import InvalidParameterValueException  # noqa: PLC0415
+
+    with pytest.raises(InvalidParameterValueException):
+        RecorderNode(context=ros_context, parameter_overrides=[
+            Parameter("output_dir", value=str(tmp_path)), Parameter(name, value=value)])
+
+
+def test_the_recorder_splits_at_max_bag_size_into_one_bag(ros_context, tmp_path):
+    """max_bag_size (as ros2 bag record --max-bag-size): 8 KiB files of ~1.2 kB joint
+    states; every file listed in metadata.yaml, the bag read as one holds every message."""
+    from diagnostic_msgs.msg import DiagnosticArray  # noqa: PLC0415
+    from sensor_msgs.msg import JointState  # noqa: PLC0415
+
+    from tdct_ros.bag_io import mcap_files, read_metadata_yaml  # noqa: PLC0415
+
+    node = RecorderNode(context=ros_context, parameter_overrides=[
+        Parameter("output_dir", value=str(tmp_path)), Parameter("bag_name", value="split"),
+        Parameter("topics", value=["tendons/joint_states"]),
+        Parameter("chunk_size", value=4096), Parameter("max_bag_size", value=8192)])
+    feeder = Node("split_feeder", context=ros_context)
+    pub = feeder.create_publisher(JointState, "/tdct/tendons/joint_states", 50)
+    diags = Collector()
+    feeder.create_subscription(DiagnosticArray, "/diagnostics", diags, 50)
+    msg = JointState(name=["t1"] * 50, position=[0.0] * 50, velocity=[0.0] * 50,
+                     effort=[1.0] * 50)
+    stop = threading.Event()
+    with Spinner(ros_context, node, feeder):
+        def feed():
+            while not stop.is_set():
+                pub.publish(msg)
+                stop.wait(0.005)
+
+        t = threading.Thread(target=feed, daemon=True)
+        t.start()
+        try:
+            assert diags.wait_for(
+                lambda _m: node.counts.get("/tdct/tendons/joint_states", 0) >= 200)
+        finally:
+            stop.set()
+            t.join()
+    node.destroy_node()
+    feeder.destroy_node()
+    bag = tmp_path / "split"
+    files = mcap_files(bag)
+    meta = read_metadata_yaml(bag)
+    assert len(files) >= 5
+    assert meta["relative_file_paths"] == [f.name for f in files] == [
+        f"split_{k}.mcap" for k in range(len(files))]
+    recorded = node.counts["/tdct/tendons/joint_states"]
+    assert [e["message_count"] for e in meta["files"]].count(0) <= 1  # (the last may be)
+    assert meta["message_count"] == sum(e["message_count"] for e in meta["files"]) == recorded
+    assert BagReader(bag).topics()["/tdct/tendons/joint_states"] == recorded
