@@ -8,26 +8,38 @@ is frozen while the velocity saturates or the target sits on a travel limit. A r
 ``max_tension`` stops the axis and raises :class:`TensionCutoff`; the controller stays
 tripped until :meth:`TensionController.reset`.
 
+:class:`TensionLoop` is the arm/trip state of one tendon around its controller, as a driver
+runs it from a streaming setpoint: a new setpoint arms the loop, a stale force (watchdog), the
+cut-off or a failure of the axis disarms it, and only the next setpoint re-arms it.
+
 Depends only on the :class:`~hw_drivers.interfaces.LinearAxis` protocol and anything with a
 ``read(timeout) -> ForceSample`` method.
 """
 
 from __future__ import annotations
 
+import enum
 import math
+import threading
 import time
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Protocol
 
-from hw_drivers.errors import ConfigError, DeviceFault, LimitError
+from hw_drivers.errors import ConfigError, DeviceFault, DriverTimeout, LimitError
 from hw_drivers.interfaces import ForceSample, LinearAxis
 
-__all__ = ["PIGains", "TensionController", "TensionCutoff", "pi_step"]
+__all__ = ["ForceStale", "LoopOutcome", "LoopStep", "PIGains", "TensionController",
+           "TensionCutoff", "TensionLoop", "pi_step"]
 
 
 class TensionCutoff(DeviceFault):
     """The measured tension exceeded ``max_tension``; the axis was stopped."""
+
+
+class ForceStale(DriverTimeout):
+    """No force sample newer than the watchdog time (the reader's ``max_age``)."""
 
 
 class ForceReader(Protocol):
@@ -207,3 +219,102 @@ class TensionController:
                     return mean
         msg = f"tension did not settle at {tension} N within {timeout} s (last {self.last_force})"
         raise DriverTimeout(msg)
+
+
+class LoopOutcome(enum.Enum):
+    """What one :meth:`TensionLoop.step` did."""
+
+    IDLE = "idle"            # disarmed, nothing new to say
+    RUNNING = "running"      # one control step; ``force`` is the tension it read
+    REFUSED = "refused"      # the setpoint no longer fits the cut-off (lowered since)
+    STALE = "stale"          # the force watchdog stopped the axis
+    CUTOFF = "cutoff"        # the tension cut-off stopped the axis
+    RECOVERED = "recovered"  # samples are back after a watchdog stop; still disarmed
+
+
+@dataclass(frozen=True)
+class LoopStep:
+    outcome: LoopOutcome
+    message: str = ""
+    force: float = math.nan
+
+
+class TensionLoop:
+    """One tendon's tension loop as a streaming driver runs it: armed by setpoints.
+
+    ``command(tension)`` (any thread) hands over a new setpoint; ``step()`` (the axis' own
+    thread, once per cycle) applies it and runs one :meth:`TensionController.step`. A new
+    setpoint arms a disarmed loop (controller reset); a stale force sample (``ForceStale``
+    from the reader: the axis is stopped), the cut-off, ``disarm()`` (a failed axis) or
+    ``drop()`` (halt, deactivate: the pending setpoint is forgotten too) disarm it, and it stays
+    disarmed until the next ``command``. After a watchdog stop, the first step that sees a
+    fresh sample again (``latest()`` finite) reports RECOVERED once: the cause is gone but the
+    axis waits for a commander.
+
+    Args:
+        controller: the tendon's controller (its axis and force reader).
+        latest: the newest tension, NaN when there is none fresh (the reader's watchdog).
+    """
+
+    def __init__(self, controller: TensionController, latest: Callable[[], float]) -> None:
+        self.controller = controller
+        self._latest = latest
+        self._lock = threading.Lock()
+        self._pending: float | None = None  # a setpoint not applied yet
+        self._armed = False
+        self._tripped = False  # the watchdog stopped the axis; its report is still due
+        self.commands = 0  # setpoints handed over so far
+
+    @property
+    def armed(self) -> bool:
+        return self._armed
+
+    def command(self, tension: float) -> None:
+        """A new setpoint (the caller validated it); the next step applies it."""
+        with self._lock:
+            self._pending = float(tension)
+            self.commands += 1
+
+    def drop(self) -> None:
+        """Forget the pending setpoint and disarm (the caller stops the axis)."""
+        with self._lock:
+            self._pending = None
+        self._armed = False
+
+    def disarm(self) -> None:
+        """The axis failed (fault, lost link, halt): the next setpoint re-arms."""
+        self._armed = False
+
+    def step(self) -> LoopStep:
+        """One cycle. Raises: DriverError from the axis (the caller handles the link)."""
+        ctl = self.controller
+        with self._lock:
+            pending, self._pending = self._pending, None
+        if pending is not None:
+            if not self._armed:
+                ctl.reset()
+                self._armed = True
+                self._tripped = False  # re-armed: a later stop has its own reason
+            try:
+                ctl.set_setpoint(pending)
+            except LimitError as exc:  # max_tension lowered since the setpoint was accepted
+                self._armed = False
+                return LoopStep(LoopOutcome.REFUSED, str(exc))
+        if not self._armed:
+            if self._tripped and math.isfinite(self._latest()):
+                self._tripped = False
+                return LoopStep(LoopOutcome.RECOVERED,
+                                "force samples are back after the force watchdog stopped the "
+                                "axis; the next tension setpoint re-arms it")
+            return LoopStep(LoopOutcome.IDLE)
+        try:
+            force = ctl.step()
+        except ForceStale as exc:
+            self._armed = False
+            self._tripped = True
+            ctl.axis.stop()
+            return LoopStep(LoopOutcome.STALE, f"force watchdog: {exc}; axis stopped")
+        except TensionCutoff as exc:
+            self._armed = False
+            return LoopStep(LoopOutcome.CUTOFF, str(exc))
+        return LoopStep(LoopOutcome.RUNNING, force=force)

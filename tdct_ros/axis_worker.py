@@ -3,12 +3,15 @@
 Each axis gets one thread that alone talks to its driver: it reconnects with backoff, reads
 the state, latches drive faults (stopping motion), runs the state watchdog and executes
 queued commands, so a slow or unplugged drive never blocks ROS callbacks or the other axes.
+The lifecycle transitions of a driver node (configure, activate, deactivate, cleanup) are
+requests to this thread too: the node waits on their futures.
 """
 
 from __future__ import annotations
 
 import contextlib
 import math
+import queue
 import threading
 import time
 from collections.abc import Callable
@@ -29,7 +32,29 @@ from .halt import HALTED_MESSAGE
 from .node_support import Backoff
 from .retry_notice import RetryNotice
 
-__all__ = ["AxisWorker"]
+__all__ = ["ACTIVE", "INACTIVE", "UNCONFIGURED", "AxisWorker", "axis_identity"]
+
+# what the worker may do with its axis (the node's lifecycle state)
+UNCONFIGURED = "unconfigured"  # no device open; the thread only reports
+INACTIVE = "inactive"  # device open, state read, power stage off, no control
+ACTIVE = "active"  # enabled, control runs
+INACTIVE_MESSAGE = ("inactive: axis stopped, power stage off, setpoints refused; "
+                    "activate the node (ros2 lifecycle set <node> activate) to run")
+UNCONFIGURED_MESSAGE = ("unconfigured: device closed; configure the node (ros2 lifecycle set "
+                        "<node> configure)")
+
+
+def axis_identity(axis: Any) -> str:
+    """What the device says it is, read over its own protocol (CiA 301 identity object,
+    TMCL firmware version); '' for a driver without such a read (its connect already checked
+    that the device answers). Raises: DriverError."""
+    if callable(getattr(axis, "identity", None)):
+        ident = axis.identity()
+        return (f"vendor 0x{ident['vendor_id']:08X} product 0x{ident['product_code']:08X} "
+                f"revision 0x{ident['revision']:08X} serial {ident['serial_number']}")
+    if callable(getattr(axis, "firmware_version", None)):
+        return f"firmware {axis.firmware_version()}"
+    return ""
 
 
 class AxisWorker:
@@ -43,13 +68,19 @@ class AxisWorker:
     worst level wins. While ``halt`` says halted the worker stops the axis at once (woken by
     the latch, not the next period), then only reads it: no ``control``, no connect, no
     enable, and ``on_failure("halted")`` every cycle (a move handed over meanwhile ends too).
+
+    ``initial`` is the lifecycle state the worker starts in: ACTIVE (the default) connects
+    and enables on its own; UNCONFIGURED waits for ``configure()`` (one attempt to open the
+    device and read its identity), then ``activate()`` (enable), ``deactivate()`` (stop,
+    power stage off; the state is still read), ``cleanup()`` (close). A link lost while
+    inactive or active is reopened with backoff (and re-enabled only while active).
     """
 
     def __init__(self, *, axis: Any, name: str, diag: DiagnosticsUpdater, logger: Any,
                  period: float, state_timeout: float, backoff: Backoff,
                  control: Callable[[Any, AxisState], None] | None = None,
                  on_failure: Callable[[str], None] | None = None,
-                 halt: HaltLatch | None = None) -> None:
+                 halt: HaltLatch | None = None, initial: str = ACTIVE) -> None:
         self.axis = axis
         self.name = name
         self.period = period
@@ -69,6 +100,12 @@ class AxisWorker:
         self._fault: str | None = None
         self._failed = False
         self._enable_request: Future[tuple[bool, str]] | None = None
+        self._requests: queue.SimpleQueue[tuple[str, Future[tuple[bool, str]]]] = \
+            queue.SimpleQueue()
+        self.mode = initial
+        self.identity = ""
+        if initial == UNCONFIGURED:
+            self._hw = (WARN, UNCONFIGURED_MESSAGE)
         self._stop = threading.Event()
         self._wake = threading.Event()  # a stop or a halt: do not wait out the period
         self._halt = halt
@@ -123,9 +160,21 @@ class AxisWorker:
         with self._lock:
             self._values.update(values)
 
+    def request(self, transition: str) -> Future[tuple[bool, str]]:
+        """Ask the worker thread for a lifecycle transition: ``configure``, ``activate``,
+        ``deactivate`` or ``cleanup``; the future gives (ok, reason)."""
+        future: Future[tuple[bool, str]] = Future()
+        self._requests.put((transition, future))
+        self._wake.set()
+        return future
+
     def request_enable(self) -> Future[tuple[bool, str]]:
         """Ask the worker to clear a fault and re-enable; the future gives (ok, message)."""
         future: Future[tuple[bool, str]] = Future()
+        if self.mode != ACTIVE:
+            future.set_result((False, f"{self.name}: the node is {self.mode}; activate it "
+                                      "first"))
+            return future
         if not getattr(self.axis, "connected", True):
             future.set_result((False, f"{self.name}: not connected (reconnecting)"))
             return future
@@ -175,9 +224,16 @@ class AxisWorker:
         next_time = time.monotonic()
         try:
             while not self._stop.is_set():
+                self._serve_requests()
                 halted = self._hold()
+                if self.mode == UNCONFIGURED:
+                    self._publish_status()
+                    self._wake.wait()  # nothing to poll: a request, a halt or a stop wakes
+                    self._wake.clear()
+                    next_time = time.monotonic()
+                    continue
                 if getattr(self.axis, "connected", True):
-                    self._cycle(control=not halted)
+                    self._cycle(control=not halted and self.mode == ACTIVE)
                 elif self._backoff.ready() and not halted:
                     self._connect()
                 self._publish_status()
@@ -189,6 +245,119 @@ class AxisWorker:
             self._fail("driver shutting down")
             with contextlib.suppress(DriverError):
                 self.axis.close()  # stops motion first (best effort)
+            while True:
+                try:
+                    _, future = self._requests.get_nowait()
+                except queue.Empty:
+                    break
+                future.set_result((False, f"{self.name}: driver shutting down"))
+
+    # -- lifecycle transitions (worker thread) ----------------------------------------------
+    def _serve_requests(self) -> None:
+        while True:
+            try:
+                transition, future = self._requests.get_nowait()
+            except queue.Empty:
+                return
+            handler = {"configure": self._configure, "activate": self._activate,
+                       "deactivate": self._deactivate, "cleanup": self._cleanup}[transition]
+            try:
+                future.set_result(handler())
+            except Exception as exc:  # a transition must answer, whatever happened
+                future.set_result((False, f"{self.name}: {transition} failed: {exc!r}"))
+            self._publish_status(urgent=True)
+
+    def _configure(self) -> tuple[bool, str]:
+        """One attempt to open the device and read its identity (no enable)."""
+        if self.mode != UNCONFIGURED:
+            return True, f"{self.name}: already configured"
+        try:
+            self.axis.connect()
+            self.identity = axis_identity(self.axis)
+        except DriverError as exc:
+            with contextlib.suppress(DriverError):
+                self.axis.close()
+            self._backoff.failed()
+            config = getattr(self.axis, "config", None)
+            cause = axis_cause(config, exc) if config is not None else str(exc)
+            self._set_hw(ERROR, f"unconfigured: cannot open the device: {cause}")
+            if line := self._notice.failed(cause, self._backoff.maximum):
+                self.log.warning(line)
+            return False, f"{self.name}: {cause}"
+        if line := self._notice.succeeded():
+            self.log.info(line)
+        self._backoff.succeeded()
+        self._fault = None
+        self._failed = False
+        self._last_ok = time.monotonic()
+        self.mode = INACTIVE
+        self.set_values(identity=self.identity or "(none read)")
+        self._set_hw(OK, "connected")
+        self.set_condition("lifecycle", WARN, INACTIVE_MESSAGE)
+        self.log.info(f"configured: {self.identity or 'device answers'}")
+        return True, f"{self.name}: {self.identity or 'connected'}"
+
+    def _activate(self) -> tuple[bool, str]:
+        if self.mode == UNCONFIGURED:
+            return False, f"{self.name}: not configured"
+        if self._halt is not None and self._halt.halted:
+            return False, f"{self.name}: {REASON}"
+        if getattr(self.axis, "connected", True):
+            try:
+                self.axis.enable()
+            except DriverError as exc:
+                return False, f"{self.name}: enable failed: {exc}"
+            self._fault = None
+            self._set_hw(OK, "enabled")
+        # (disconnected: the reconnect enables it, now that the mode is active)
+        self.mode = ACTIVE
+        self.clear_condition("lifecycle")
+        return True, f"{self.name}: enabled"
+
+    def _deactivate(self) -> tuple[bool, str]:
+        if self.mode != ACTIVE:
+            return True, f"{self.name}: not active"
+        self.mode = INACTIVE
+        self._fail("deactivated")
+        message = f"{self.name}: stopped, power stage off"
+        if getattr(self.axis, "connected", True):
+            try:
+                self.axis.stop()
+                self._wait_at_rest()
+                disable = getattr(self.axis, "disable", None)
+                if callable(disable):
+                    disable()
+            except DriverError as exc:
+                message = f"{self.name}: stop/disable failed: {exc}"
+                self.log.error(message)
+        self.set_condition("lifecycle", WARN, INACTIVE_MESSAGE)
+        return True, message
+
+    def _wait_at_rest(self) -> None:
+        """Read the state until the axis stands (the stop decelerates), at most the time a
+        stop from full speed takes, twice, plus one request timeout."""
+        config = getattr(self.axis, "config", None)
+        limit = (2.0 * config.max_velocity / config.acceleration + config.timeout
+                 if config is not None else 1.0)
+        deadline = time.monotonic() + limit
+        while time.monotonic() < deadline:
+            state = self.axis.read_state()
+            self._state = state
+            if not state.moving:
+                return
+            self._stop.wait(min(self.period, 0.02))
+
+    def _cleanup(self) -> tuple[bool, str]:
+        if self.mode == ACTIVE:
+            self._deactivate()
+        self.mode = UNCONFIGURED
+        self._fail("cleaned up")
+        with contextlib.suppress(DriverError):
+            self.axis.close()  # stops motion and switches the power stage off first
+        self._state = None
+        self.clear_condition("lifecycle")
+        self._set_hw(WARN, UNCONFIGURED_MESSAGE)
+        return True, f"{self.name}: closed"
 
     def _hold(self) -> bool:
         """Obey the halt latch: stop the axis once per halt (again if that failed)."""
@@ -215,7 +384,8 @@ class AxisWorker:
     def _connect(self) -> None:
         try:
             self.axis.connect()
-            self.axis.enable()
+            if self.mode == ACTIVE:
+                self.axis.enable()
         except DriverError as exc:
             with contextlib.suppress(DriverError):
                 self.axis.close()
@@ -233,7 +403,7 @@ class AxisWorker:
         self._failed = False
         self._last_ok = time.monotonic()
         self._set_hw(OK, "connected")
-        self.log.info("connected and enabled")
+        self.log.info("connected and enabled" if self.mode == ACTIVE else "connected")
 
     def _latch_fault(self, reason: str) -> None:
         self._fault = reason

@@ -1,20 +1,25 @@
 """Tendon driver node: one lead-screw axis per tendon, tension closed-loop from the force topics.
 
-Node ``tendon_driver`` (namespace /tdct). Each axis runs in an :class:`AxisWorker` thread of its
-own (connect + enable with :class:`~tdct_ros.node_support.Backoff`, state polling, fault latch,
-reconnect), so a slow or unplugged drive never blocks the executor or the other tendons.
+Node ``tendon_driver`` (namespace /tdct), a lifecycle node (:mod:`tdct_ros.managed_driver`):
+``configure`` opens every drive and reads its identity, ``activate`` enables the power stages,
+``deactivate`` stops every axis, switches its stage off and refuses setpoints (the self-locking
+lead screws hold the tendons where they are: docs/hardware.md), ``cleanup`` closes the drives;
+``autostart`` (default true) goes to active on its own. Each axis runs in an
+:class:`AxisWorker` thread of its own (transitions, state polling, fault latch, reconnect with
+:class:`~tdct_ros.node_support.Backoff`), so a slow or unplugged drive never blocks the
+executor or the other tendons.
 
 * publishes ``tendons/joint_states`` (sensor_msgs/JointState; names ``tendon_1``...; position m
   and velocity m/s of the axis, NaN while it has no fresh state; effort = latest tension N read
   on ``force/tendon_<i>``, NaN when none is newer than ``force_timeout``) and one /diagnostics
   status per axis (``tdct/tendon_driver/tendon_<i>``);
 * subscribes ``tendons/tension_setpoint`` (tdct_msgs/TensionSetpoint, N, streaming): each tendon
-  is driven to its tension by a :class:`hw_drivers.tension_control.TensionController` reading
+  is driven to its tension by a :class:`hw_drivers.tension_control.TensionLoop` reading
   ``force/tendon_<i>`` (geometry_msgs/WrenchStamped, tension = ``wrench.force.z``) through a
-  :class:`TopicForceReader`. A setpoint outside [0, max_tension), NaN, or of the wrong length
-  is refused whole (log + WARN). A stale force (watchdog), the tension cut-off, a drive fault
-  or a lost link stops that axis, shows ERROR and drops its setpoint; the next setpoint message
-  re-arms it;
+  :class:`TopicForceReader`. A setpoint outside [0, max_tension), NaN, of the wrong length or
+  sent while the node is not active is refused whole (log + WARN). A stale force (watchdog),
+  the tension cut-off, a drive fault or a lost link stops that axis, shows ERROR and drops its
+  setpoint; the next setpoint message re-arms it;
 * subscribes ``halt`` (std_msgs/Bool, latched; :mod:`tdct_ros.halt`): true stops every axis at
   once, drops the setpoint and refuses new ones (reason ``halted``); false re-arms;
 * service ``~/enable`` (std_srvs/Trigger): clear latched drive faults and re-enable the axes.
@@ -36,24 +41,26 @@ from geometry_msgs.msg import WrenchStamped
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.exceptions import ParameterException
-from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 from tdct_msgs.msg import TensionSetpoint
 
-from hw_drivers.errors import (
-    ConfigError,
-    DriverTimeout,
-    LimitError,
-)
+from hw_drivers.errors import ConfigError
 from hw_drivers.interfaces import AxisState, ForceSample, LinearAxis
 from hw_drivers.registry import SimulatorHandle, create, start_simulator
-from hw_drivers.tension_control import PIGains, TensionController, TensionCutoff
+from hw_drivers.tension_control import (
+    ForceStale,
+    LoopOutcome,
+    PIGains,
+    TensionController,
+    TensionLoop,
+)
 
-from .axis_worker import AxisWorker
+from .axis_worker import UNCONFIGURED, AxisWorker
 from .diagnostics import ERROR, WARN, DiagnosticsUpdater
 from .halt import REASON, subscribe_halt
+from .managed_driver import ManagedDriver
 from .node_support import Backoff, descriptor, run_node
 from .thread_served import InputThread
 
@@ -67,10 +74,6 @@ __all__ = [
 
 BACKENDS = ("canopen402", "tmcl")
 GAIN_PARAMS = ("kp", "ki", "max_speed", "integral_band")
-
-
-class ForceStale(DriverTimeout):
-    """No force sample newer than the watchdog time (``force_timeout``)."""
 
 
 class TopicForceReader:
@@ -116,7 +119,7 @@ class TopicForceReader:
             return sample
 
 
-class TendonDriverNode(Node):
+class TendonDriverNode(ManagedDriver):
     """Node ``tendon_driver``: tendon axes, tension loops, joint states, diagnostics."""
 
     def __init__(self, **kwargs: Any) -> None:
@@ -124,6 +127,7 @@ class TendonDriverNode(Node):
         super().__init__("tendon_driver", **kwargs)
         try:
             p = {q.name: q.value for q in self._declare_parameters()}
+            self._declare_autostart()
         except ParameterException as exc:
             raise ValueError(str(exc)) from exc
         self.backend: str = p["backend"]
@@ -154,7 +158,9 @@ class TendonDriverNode(Node):
             raise
         self.get_logger().info(
             f"{self.count} tendon axes, backend {self.backend}"
-            + (" (simulated)" if p["simulate"] else ""))
+            + (" (simulated)" if p["simulate"] else "")
+            + ("" if self.autostart else "; autostart off: waiting for configure"))
+        self._start_lifecycle(Backoff(p["reconnect_delay"], p["reconnect_max_delay"]))
 
     def _setup(self, p: dict[str, Any], gains: PIGains, period: float) -> None:
         """Controllers, workers and ROS entities; starts the workers."""
@@ -164,13 +170,8 @@ class TendonDriverNode(Node):
                               read_timeout=period)
             for axis, reader in zip(self.axes, self.readers, strict=True)
         ]
-        self._lock = threading.Lock()
-        self._desired: list[float] | None = None
-        self._generation = 0
-        self._applied = [0] * self.count
-        self._active = [False] * self.count
-        # the force watchdog stopped the axis and its ERROR stands until the samples are back
-        self._tripped = [False] * self.count
+        self.loops = [TensionLoop(ctl, reader.latest)
+                      for ctl, reader in zip(self.controllers, self.readers, strict=True)]
         self.halt = subscribe_halt(self, self._on_halt)
 
         for i, (name, axis) in enumerate(zip(self.names, self.axes, strict=True)):
@@ -182,8 +183,8 @@ class TendonDriverNode(Node):
                 period=period, state_timeout=p["state_timeout"],
                 backoff=Backoff(p["reconnect_delay"], p["reconnect_max_delay"]),
                 control=lambda ax, st, i=i: self._control(i, ax, st),
-                on_failure=lambda reason, i=i: self._on_axis_failure(i, reason),
-                halt=self.halt))
+                on_failure=lambda reason, i=i: self.loops[i].disarm(),
+                halt=self.halt, initial=UNCONFIGURED))
 
         self._pub = self.create_publisher(JointState, "tendons/joint_states", 10)
         # setpoints and the force stream on a thread of their own (InputThread: through
@@ -381,6 +382,9 @@ class TendonDriverNode(Node):
         reason = None
         if self.halt.halted:
             reason = REASON
+        elif not self.active:
+            reason = (f"the node is {self.lifecycle_state} (lifecycle); setpoints are taken "
+                      "only while active")
         elif len(tensions) != self.count:
             reason = f"expected {self.count} tensions, got {len(tensions)}"
         else:
@@ -394,10 +398,8 @@ class TendonDriverNode(Node):
             for worker in self.workers:
                 worker.set_condition("setpoint", WARN, f"refused tension setpoint: {reason}")
             return
-        with self._lock:
-            self._desired = tensions
-            self._generation += 1
-        for worker, t in zip(self.workers, tensions, strict=True):
+        for loop, worker, t in zip(self.loops, self.workers, tensions, strict=True):
+            loop.command(t)
             worker.clear_condition("setpoint")
             worker.set_values(setpoint=t)
 
@@ -405,11 +407,23 @@ class TendonDriverNode(Node):
         """Halted: forget the setpoint (the workers stop the axes); a release waits for a new
         one."""
         if halted:
-            with self._lock:
-                self._desired = None
+            for loop in self.loops:
+                loop.drop()
+
+    def _device_workers(self) -> list[AxisWorker]:
+        return self.workers
+
+    def _on_transition(self, transition: str) -> None:
+        """Every transition forgets the setpoint: an activated node waits for a new one."""
+        for loop in self.loops:
+            loop.drop()
 
     def _on_enable(self, _request: Trigger.Request, response: Trigger.Response
                    ) -> Trigger.Response:
+        if not self.active:
+            response.success = False
+            response.message = f"the node is {self.lifecycle_state}; activate it first"
+            return response
         futures = [w.request_enable() for w in self.workers]
         results = []
         for future in futures:
@@ -434,51 +448,23 @@ class TendonDriverNode(Node):
 
     # -- worker threads --------------------------------------------------------------------
     def _control(self, i: int, axis: LinearAxis, state: AxisState) -> None:
-        """One tension-loop step for tendon ``i`` (in its worker thread)."""
-        ctl, worker = self.controllers[i], self.workers[i]
-        with self._lock:
-            generation, desired = self._generation, self._desired
-        if generation != self._applied[i] and desired is not None:
-            self._applied[i] = generation
-            if not self._active[i]:
-                ctl.reset()
-                self._active[i] = True
-                self._tripped[i] = False  # re-armed: a later stop has its own reason
-            try:
-                ctl.set_setpoint(desired[i])
-            except LimitError as exc:  # max_tension lowered since the setpoint was accepted
-                self._active[i] = False
-                worker.set_condition("setpoint", WARN, f"refused tension setpoint: {exc}")
-        if not self._active[i]:
-            if self._tripped[i] and math.isfinite(self.readers[i].latest()):
-                # the cause is gone; the axis stays stopped until someone commands it (a
-                # latched ERROR would make a commander that refuses faulted drivers, like
-                # the tip controller, wait forever for a setpoint it will not send)
-                self._tripped[i] = False
-                worker.set_condition("tension", WARN, "force samples are back after the "
-                                     "force watchdog stopped the axis; the next tension "
-                                     "setpoint re-arms it")
-            return
-        try:
-            force = ctl.step()
-        except ForceStale as exc:
-            self._active[i] = False
-            self._tripped[i] = True
-            axis.stop()
-            worker.set_condition("tension", ERROR, f"force watchdog: {exc}; axis stopped")
-            worker.log.error(f"force watchdog: {exc}; axis stopped",
-                              throttle_duration_sec=2.0)
-            return
-        except TensionCutoff as exc:
-            self._active[i] = False
-            worker.set_condition("tension", ERROR, str(exc))
-            worker.log.error(str(exc), throttle_duration_sec=2.0)
-            return
-        worker.clear_condition("tension")
-        worker.set_values(tension=force)
-
-    def _on_axis_failure(self, i: int, _reason: str) -> None:
-        self._active[i] = False  # the next setpoint message re-arms the loop
+        """One tension-loop step for tendon ``i`` (in its worker thread): the loop decides,
+        this says it on the axis' diagnostics."""
+        worker = self.workers[i]
+        step = self.loops[i].step()
+        if step.outcome is LoopOutcome.RUNNING:
+            worker.clear_condition("tension")
+            worker.set_values(tension=step.force)
+        elif step.outcome is LoopOutcome.REFUSED:
+            worker.set_condition("setpoint", WARN, f"refused tension setpoint: {step.message}")
+        elif step.outcome is LoopOutcome.RECOVERED:
+            # the cause is gone; the axis stays stopped until someone commands it (a latched
+            # ERROR would make a commander that refuses faulted drivers, like the tip
+            # controller, wait forever for a setpoint it will not send)
+            worker.set_condition("tension", WARN, step.message)
+        elif step.outcome in (LoopOutcome.STALE, LoopOutcome.CUTOFF):
+            worker.set_condition("tension", ERROR, step.message)
+            worker.log.error(step.message, throttle_duration_sec=2.0)
 
     # -- shutdown --------------------------------------------------------------------------
     def _close_simulators(self) -> None:

@@ -403,6 +403,14 @@ class AxisBase:
         with self._lock:
             self._guard(self._stop)
 
+    def disable(self) -> None:
+        """Switch the power stage off (the link stays open; motion needs ``enable()``).
+
+        Drives without a separate power state only stop. Stop first and wait for rest: a
+        stage switched off mid-move lets the motor coast."""
+        with self._lock:
+            self._guard(self._disable)
+
     def read_state(self) -> AxisState:
         """Read position (m), velocity (m/s), moving and fault flags."""
         with self._lock:
@@ -447,6 +455,9 @@ class AxisBase:
 
     def _stop(self) -> None:
         raise NotImplementedError
+
+    def _disable(self) -> None:
+        self._stop()
 
     def _read_counts(self) -> tuple[float, float, bool, bool]:
         raise NotImplementedError

@@ -525,6 +525,9 @@ class Canopen402Axis(AxisBase):
             msg = f"{self.config.name}: drive faulted on new set-point{self._emcy_text()}"
             raise DeviceFault(msg)
 
+    def _disable(self) -> None:
+        self._power_off()  # CiA 402 "shutdown": READY TO SWITCH ON, power stage off
+
     def _stop(self) -> None:
         if state_name(self.statusword()) == "OPERATION ENABLED":
             self._controlword(CW_ENABLE_OPERATION | CW_HALT)

@@ -9,9 +9,7 @@ talking to the simulated drives).
 from __future__ import annotations
 
 import math
-import threading
 import time
-import types
 from collections.abc import Callable
 from typing import Any
 
@@ -28,7 +26,6 @@ from std_srvs.srv import Trigger  # noqa: E402
 from tdct_msgs.msg import TensionSetpoint  # noqa: E402
 
 from hw_drivers.errors import DriverTimeout  # noqa: E402
-from hw_drivers.tension_control import TensionCutoff  # noqa: E402
 from tdct_ros.tendon_driver_node import ForceStale, TendonDriverNode, TopicForceReader  # noqa: E402
 
 STIFFNESS = 2000.0  # N/m, the force sensor node's documented default spring
@@ -202,11 +199,11 @@ def test_stale_force_stops_the_axis(graph: Graph) -> None:
     graph.setpoint = None
     # let the setpoints in flight land first (one landing after the samples are back would
     # re-arm the loop straight to OK): no new one over 10 states (0.2 s; they came at 20 Hz)
-    last = [node._generation, len(graph.states)]
+    last = [node.loops[0].commands, len(graph.states)]
 
     def quiet() -> bool:
-        if node._generation != last[0]:
-            last[:] = [node._generation, len(graph.states)]
+        if node.loops[0].commands != last[0]:
+            last[:] = [node.loops[0].commands, len(graph.states)]
         return len(graph.states) > last[1] + 10
 
     assert graph.spin_until(quiet)
@@ -251,19 +248,19 @@ def test_bad_parameters_raise_value_error(ros_context: Any) -> None:
             TendonDriverNode(context=ros_context, parameter_overrides=overrides)
 
 
-def test_gains_and_cut_off_change_at_run_time(ros_context: Any) -> None:
-    overrides = [Parameter(k, value=v) for k, v in FAST.items()]
-    node = TendonDriverNode(context=ros_context, parameter_overrides=overrides)
-    try:
-        assert node.set_parameters([Parameter("kp", value=0.01),
-                                    Parameter("max_tension", value=5.0)])[0].successful
-        assert all(c.gains.kp == 0.01 and c.max_tension == 5.0 for c in node.controllers)
-        assert not node.set_parameters([Parameter("max_speed", value=0.0)])[0].successful
-        assert not node.set_parameters([Parameter("backend", value="tmcl")])[0].successful
-        node._on_setpoint(TensionSetpoint(tensions=[6.0, 0.0, 0.0, 0.0]))
-        assert node._desired is None  # above the new cut-off: refused
-    finally:
-        node.destroy_node()
+def test_gains_and_cut_off_change_at_run_time(graph: Graph) -> None:
+    node = graph.start()
+    graph.spring = True
+    assert node.set_parameters([Parameter("kp", value=0.01),
+                                Parameter("max_tension", value=5.0)])[0].successful
+    assert all(c.gains.kp == 0.01 and c.max_tension == 5.0 for c in node.controllers)
+    assert not node.set_parameters([Parameter("max_speed", value=0.0)])[0].successful
+    assert not node.set_parameters([Parameter("backend", value="tmcl")])[0].successful
+    graph.setpoint = [6.0, 0.0, 0.0, 0.0]  # above the new cut-off: refused
+    assert graph.spin_until(lambda: graph.level(1) == DiagnosticStatus.WARN
+                            and "outside [0, 5.0) N" in graph.message(1)), graph.message(1)
+    assert node.loops[0].commands == 0
+    assert sim_position(node, 1) == pytest.approx(0.0, abs=1e-6)
 
 
 def test_force_reader_watchdog() -> None:
@@ -280,72 +277,3 @@ def test_force_reader_watchdog() -> None:
     with pytest.raises(DriverTimeout, match="force_timeout"):
         reader.read(0.0)
     assert math.isnan(reader.latest())
-
-
-def test_a_rearmed_loop_forgets_the_force_watchdog() -> None:
-    """The watchdog's recovery WARN belongs to the stop it made: once a setpoint re-armed the
-    loop (samples back while setpoints kept streaming, straight to OK), a later stop for
-    another reason (a cut-off) keeps its own ERROR (a review found the WARN replacing it).
-    ``_control`` run on stand-ins for its controller, worker, reader and axis."""
-    class Reader:
-        value = math.nan
-
-        def latest(self) -> float:
-            return self.value
-
-    class Controller:
-        mode = "stale"
-
-        def reset(self) -> None:
-            pass
-
-        def set_setpoint(self, _t: float) -> None:
-            pass
-
-        def step(self) -> float:
-            if self.mode == "stale":
-                raise ForceStale("last force sample 0.6 s old")
-            if self.mode == "cutoff":
-                raise TensionCutoff("tension 11 N above cut-off 10 N; axis stopped")
-            return 5.0
-
-    class Worker:
-        def __init__(self) -> None:
-            self.conditions: dict = {}
-            self.log = types.SimpleNamespace(error=lambda *_a, **_k: None)
-
-        def set_condition(self, key, level, message) -> None:
-            self.conditions[key] = (level, message)
-
-        def clear_condition(self, key) -> None:
-            self.conditions.pop(key, None)
-
-        def set_values(self, **_kw) -> None:
-            pass
-
-    ctl, worker, reader = Controller(), Worker(), Reader()
-    node = types.SimpleNamespace(controllers=[ctl], workers=[worker], readers=[reader],
-                                 _lock=threading.Lock(), _generation=0, _desired=None,
-                                 _applied=[0], _active=[False], _tripped=[False])
-    axis = types.SimpleNamespace(stop=lambda: None)
-
-    def setpoint() -> None:
-        node._generation += 1
-        node._desired = [5.0]
-
-    def step() -> None:
-        TendonDriverNode._control(node, 0, axis, None)
-
-    setpoint()
-    step()  # the samples stopped: the watchdog trips
-    assert worker.conditions["tension"][0] == DiagnosticStatus.ERROR
-    setpoint()
-    reader.value, ctl.mode = 5.0, "ok"
-    step()  # samples back, a setpoint re-arms: OK
-    assert "tension" not in worker.conditions
-    setpoint()
-    ctl.mode = "cutoff"
-    step()
-    step()  # the loop is stopped; the cut-off stays the reason
-    level, message = worker.conditions["tension"]
-    assert level == DiagnosticStatus.ERROR and "cut-off" in message, message
