@@ -348,6 +348,8 @@ class AxisWorker:
             self._stop.wait(min(self.period, 0.02))
 
     def _cleanup(self) -> tuple[bool, str]:
+        if self.mode == UNCONFIGURED:  # (keeps the reason a failed configure left)
+            return True, f"{self.name}: not configured"
         if self.mode == ACTIVE:
             self._deactivate()
         self.mode = UNCONFIGURED
