@@ -1,6 +1,10 @@
 """FBGS node: the fiber shape sensor's measured backbone shape -> tdct_msgs/RobotShape + Path.
 
-A thin adapter over :class:`hw_drivers.fbgs.FbgsShapeSensor` (backend ``fbgs_tcp``). A worker
+A lifecycle node (:mod:`tdct_ros.managed_driver`): ``configure`` connects to the interrogator's
+server (simulated: once the rig announced it; host unset: fails with the reason),
+``activate`` starts reading and publishing frames, ``deactivate`` stops publishing (the
+connection stays), ``cleanup`` closes it; ``autostart`` (default true) goes to active on its
+own. A thin adapter over :class:`hw_drivers.fbgs.FbgsShapeSensor` (backend ``fbgs_tcp``). A worker
 thread owns the TCP client: it connects (exponential backoff), reads the newest frame, maps it
 to ``tdct_base`` and resamples it every ``grid_step`` m over the robot length 0..L, and
 publishes ``shape/measured`` and ``shape/measured_path``. ``/diagnostics`` says ERROR
@@ -23,16 +27,17 @@ the actuation; this node connects its driver there. It holds no model and no sim
 from __future__ import annotations
 
 import math
+import queue
 import threading
 import time
 from collections.abc import Callable
+from concurrent.futures import Future
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from nav_msgs.msg import Path as PathMsg
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
-from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Header, String
 from tdct_msgs.msg import RobotShape
@@ -52,6 +57,7 @@ from tdct_model import DEFAULT_PARAMS_FILE, load_params
 from . import cdr
 from . import conversions as conv
 from .diagnostics import ERROR, OK, WARN, DiagnosticsUpdater
+from .managed_driver import ManagedDriver
 from .node_support import LATCHED_QOS, Backoff, descriptor, run_node
 from .retry_notice import RetryNotice
 
@@ -59,6 +65,10 @@ __all__ = ["FbgsNode", "main", "tangent_frames", "uniform_grid"]
 
 OUTPUT_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 STALE_RECONNECT = 3  # consecutive read timeouts before the connection is reopened
+INACTIVE_MESSAGE = ("inactive: connected, frames not published; activate the node (ros2 "
+                    "lifecycle set <node> activate)")
+UNCONFIGURED_MESSAGE = ("unconfigured: not connected; configure the node (ros2 lifecycle set "
+                        "<node> configure)")
 NOT_CONFIGURED = ("not configured: parameter host is unset; set it to the interrogator PC's "
                   "address (FBGS Shape Sensing, port 5001) in the parameter file")
 
@@ -99,7 +109,7 @@ def tangent_frames(positions: np.ndarray, half_window: int = 1) -> np.ndarray:
     return rot
 
 
-class FbgsNode(Node):
+class FbgsNode(ManagedDriver):
     """Node ``fbgs`` (namespace /tdct): measured shape, its Path, diagnostics.
 
     Args:
@@ -112,6 +122,7 @@ class FbgsNode(Node):
         kwargs.setdefault("namespace", "/tdct")
         super().__init__("fbgs", **kwargs)
         self._declare_parameters()
+        self._declare_autostart()
         p = self._param
         backend = str(p("backend"))
         simulate = bool(p("simulate"))
@@ -158,6 +169,9 @@ class FbgsNode(Node):
 
         self.stopping = threading.Event()
         self.wake = threading.Event()
+        self.mode = "unconfigured"  # the lifecycle state the reader thread follows
+        self._transitions: queue.SimpleQueue[tuple[str, Future]] = queue.SimpleQueue()
+        self._live = False
         self.backoff = Backoff(backoff[0], backoff[1])
         self._notice = RetryNotice()  # one clear line when the server is missing, then rarely
         self.frames = 0
@@ -177,7 +191,9 @@ class FbgsNode(Node):
         where = "the simulated rig" if simulate else "nowhere (host unset)"
         self.get_logger().info(
             f"FBGS shape sensor at {self._endpoint() if driver else where}, "
-            f"{len(self.grid)} points every {float(p('grid_step')):g} m")
+            f"{len(self.grid)} points every {float(p('grid_step')):g} m"
+            + ("" if self.autostart else "; autostart off: waiting for configure"))
+        self._start_lifecycle(Backoff(backoff[0], backoff[1]))
 
     def _declare_parameters(self) -> None:
         ro = {"read_only": True}
@@ -243,6 +259,7 @@ class FbgsNode(Node):
         self.get_logger().info(f"simulated rig's FBGS server at {host}:{port}")
         self._endpoint_known.set()
         self.wake.set()
+        self._autostart_now()
 
     # ------------------------------------------------------------------ reader thread
     def _status(self, level: bytes, message: str, **values: object) -> None:
@@ -254,35 +271,29 @@ class FbgsNode(Node):
             self._guarded(self._diag.publish)
 
     def _run(self) -> None:
-        while not self._endpoint_known.is_set():
-            if self._unset:
-                self._status(ERROR, NOT_CONFIGURED)
-            else:
-                self._status(WARN, "waiting for the simulated rig's FBGS endpoint "
-                                   "(sim/fbgs_endpoint)")
-            self.wake.wait(0.5)
-            self.wake.clear()
-            if self.stopping.is_set():
-                return
-        drv = self.driver
+        self._status(WARN, UNCONFIGURED_MESSAGE)
         timeouts = 0
-        live = False
-        self._status(WARN, "connecting")
         while not self.stopping.is_set():
-            if not live:
-                live = self._connect()
+            self._serve_transitions()
+            if self.mode != "active":  # nothing to read: wait for a transition or a stop
+                self.wake.wait()
+                self.wake.clear()
+                continue
+            drv = self.driver
+            if not self._live:
+                self._live = self._connect()
                 continue
             try:
                 frame = drv.read_latest(timeout=self.stale_timeout)
             except DeviceDisconnected as exc:
-                live = False
+                self._live = False
                 self._status(ERROR, f"disconnected: {exc}")
                 continue
             except DriverTimeout:
                 timeouts += 1
                 self._status(ERROR, f"stale: no frame for {self.stale_timeout:g} s")
                 if timeouts >= STALE_RECONNECT:  # a silent server: reopen the connection
-                    timeouts, live = 0, False
+                    timeouts, self._live = 0, False
                 continue
             except ProtocolError as exc:
                 self._status(WARN, f"garbled frame skipped: {exc}")
@@ -291,7 +302,7 @@ class FbgsNode(Node):
                 self._status(ERROR, f"fiber does not cover the robot: {exc}")
                 continue
             except DriverError as exc:
-                live = False
+                self._live = False
                 self._status(ERROR, f"driver error: {exc}")
                 continue
             timeouts = 0
@@ -299,10 +310,97 @@ class FbgsNode(Node):
             self._publish(frame)
             self._status(OK, "measuring", sample=frame.sample,
                          tip_z=float(frame.positions[-1, 2]))
+        while True:
+            try:
+                _, fut = self._transitions.get_nowait()
+            except queue.Empty:
+                break
+            fut.set_result((False, "fbgs: node shutting down"))
+        if self.driver is not None:
+            try:
+                self.driver.close()
+            except DriverError as exc:
+                self.get_logger().warn(f"close failed: {exc}")
+
+    # ------------------------------------------------------------------ lifecycle
+    def request(self, transition: str) -> Future:
+        """A lifecycle transition for the reader thread; the future gives (ok, reason)."""
+        fut: Future = Future()
+        self._transitions.put((transition, fut))
+        self.wake.set()
+        return fut
+
+    def _device_workers(self) -> list[FbgsNode]:
+        return [self]
+
+    def _serve_transitions(self) -> None:
+        while True:
+            try:
+                transition, fut = self._transitions.get_nowait()
+            except queue.Empty:
+                return
+            handler = {"configure": self._configure, "activate": self._activate,
+                       "deactivate": self._deactivate, "cleanup": self._cleanup}[transition]
+            try:
+                fut.set_result(handler())
+            except Exception as exc:  # a transition must answer, whatever happened
+                fut.set_result((False, f"fbgs: {transition} failed: {exc!r}"))
+
+    def _configure(self) -> tuple[bool, str]:
+        if self.mode != "unconfigured":
+            return True, "fbgs: already configured"
+        if self._unset:
+            self._status(ERROR, NOT_CONFIGURED)
+            return False, NOT_CONFIGURED
+        if not self._endpoint_known.is_set():
+            why = "waiting for the simulated rig's FBGS endpoint (sim/fbgs_endpoint)"
+            self._status(WARN, why)
+            return False, why
+        drv = self.driver
         try:
-            drv.close()
+            drv.reconnect(attempts=1)
         except DriverError as exc:
-            self.get_logger().warn(f"close failed: {exc}")
+            self.backoff.failed()
+            cause = (str(exc) if self.simulate else
+                     fbgs_cause(getattr(drv, "host", "?"), getattr(drv, "port", 0), exc))
+            self._status(ERROR, f"unconfigured: cannot connect: {cause}")
+            if line := self._notice.failed(cause, self.backoff.maximum):
+                self.get_logger().warning(line)
+            return False, f"fbgs: {cause}"
+        if line := self._notice.succeeded():
+            self.get_logger().info(line)
+        self.backoff.succeeded()
+        self.connections += 1
+        self.mode = "inactive"
+        self._live = True
+        self._status(WARN, INACTIVE_MESSAGE, endpoint=self._endpoint())
+        return True, f"fbgs: connected to {self._endpoint()}"
+
+    def _activate(self) -> tuple[bool, str]:
+        if self.mode == "unconfigured":
+            return False, "fbgs: not configured"
+        self.mode = "active"
+        self._status(WARN, "active, waiting for frames")
+        return True, "fbgs: reading frames"
+
+    def _deactivate(self) -> tuple[bool, str]:
+        if self.mode == "active":
+            self.mode = "inactive"
+            self._status(WARN, INACTIVE_MESSAGE)
+        return True, "fbgs: frames not published"
+
+    def _cleanup(self) -> tuple[bool, str]:
+        if self.mode == "unconfigured":  # (keeps the reason a failed configure left)
+            return True, "fbgs: not configured"
+        self.mode = "unconfigured"
+        self._live = False
+        if self.driver is not None:
+            try:
+                self.driver.close()
+            except DriverError as exc:
+                self.get_logger().warn(f"close failed: {exc}")
+        self._status(WARN, UNCONFIGURED_MESSAGE)
+        return True, "fbgs: closed"
 
     def _connect(self) -> bool:
         if not self.backoff.ready():

@@ -1,6 +1,10 @@
 """Force sensor node: one Go Direct GDX-FOR per tendon -> geometry_msgs/WrenchStamped.
 
-A thin adapter over :mod:`hw_drivers` (backend ``hid`` or ``godirect``). Each sensor has a
+A lifecycle node (:mod:`tdct_ros.managed_driver`): ``configure`` opens every sensor and reads
+its device information (order code, serial, firmware), ``activate`` starts the streams,
+``deactivate`` stops them (the tension topics go quiet: the tendon driver's force watchdog
+then stops any loop still running), ``cleanup`` closes the sensors; ``autostart`` (default
+true) goes to active on its own. A thin adapter over :mod:`hw_drivers` (backend ``hid`` or ``godirect``). Each sensor has a
 worker thread that owns its driver: it connects (exponential backoff), streams, publishes
 ``force/tendon_<i>`` (tension in N on ``wrench.force.z``, positive = pulling, frame
 ``tendon_<i>``) and keeps that sensor's status on ``/diagnostics`` (ERROR when disconnected,
@@ -18,6 +22,7 @@ simulator of tendon ``i + 1`` (fault injection in tests).
 
 from __future__ import annotations
 
+import contextlib
 import queue
 import threading
 import time
@@ -29,7 +34,6 @@ from geometry_msgs.msg import WrenchStamped
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.duration import Duration
-from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
@@ -46,6 +50,7 @@ from hw_drivers.preflight import force_cause
 
 from .diagnostics import ERROR, OK, WARN, DiagnosticsUpdater
 from .joint_states import joint_values
+from .managed_driver import ManagedDriver
 from .node_support import Backoff, descriptor, run_node
 from .retry_notice import RetryNotice
 
@@ -55,6 +60,10 @@ BACKENDS = ("hid", "godirect")
 # Latest-value-wins input (compatible with reliable and best-effort publishers).
 INPUT_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
 STALE_RECONNECT = 3  # consecutive read timeouts before the driver is reopened
+INACTIVE_MESSAGE = ("inactive: sensor open, not streaming; activate the node (ros2 lifecycle "
+                    "set <node> activate) to publish tensions")
+UNCONFIGURED_MESSAGE = ("unconfigured: sensor closed; configure the node (ros2 lifecycle set "
+                        "<node> configure)")
 
 
 class _SensorWorker:
@@ -74,6 +83,8 @@ class _SensorWorker:
         self.serial = serial
         self.notice = RetryNotice()  # one clear line per missing sensor, then rarely
         self.requests: queue.SimpleQueue[Future] = queue.SimpleQueue()
+        self.transitions: queue.SimpleQueue[tuple[str, Future]] = queue.SimpleQueue()
+        self.mode = "unconfigured"  # the node's lifecycle state, as this worker follows it
         self.wake = threading.Event()
         self.live = False  # connected and streaming, as far as this worker knows
         self.samples = 0
@@ -98,9 +109,14 @@ class _SensorWorker:
         stop = self.node.stopping
         read = (self.driver.read_latest if isinstance(self.driver, StreamingForceSensor)
                 else self.driver.read)
-        self._status(WARN, "connecting")
+        self._status(WARN, UNCONFIGURED_MESSAGE)
         while not stop.is_set():
+            self._serve_transitions()
             self._serve_requests()
+            if self.mode != "active":  # nothing streams: wait for a transition or a stop
+                self.wake.wait()
+                self.wake.clear()
+                continue
             if not self.live:
                 self._connect()
                 continue
@@ -133,6 +149,12 @@ class _SensorWorker:
             self.node.guarded(self.pub.publish, self.node.wrench(self.name, sample))
             self._status(OK, "streaming", force=sample.force)
         self._fail_requests("node shutting down")
+        while True:
+            try:
+                _, fut = self.transitions.get_nowait()
+            except queue.Empty:
+                break
+            fut.set_result((False, f"{self.name}: node shutting down"))
         try:
             self.driver.close()
         except DriverError as exc:
@@ -169,6 +191,98 @@ class _SensorWorker:
         self.timeouts = self.bad_streak = 0
         self._status(WARN, "connected, waiting for samples")
 
+    # ------------------------------------------------------------------ lifecycle
+    def request(self, transition: str) -> Future:
+        """A lifecycle transition for this sensor's thread; the future gives (ok, reason)."""
+        fut: Future = Future()
+        self.transitions.put((transition, fut))
+        self.wake.set()
+        return fut
+
+    def _serve_transitions(self) -> None:
+        while True:
+            try:
+                transition, fut = self.transitions.get_nowait()
+            except queue.Empty:
+                return
+            handler = {"configure": self._configure, "activate": self._activate,
+                       "deactivate": self._deactivate, "cleanup": self._cleanup}[transition]
+            try:
+                fut.set_result(handler())
+            except Exception as exc:  # a transition must answer, whatever happened
+                fut.set_result((False, f"{self.name}: {transition} failed: {exc!r}"))
+
+    def _configure(self) -> tuple[bool, str]:
+        """Open the sensor and read its device information (no streaming yet)."""
+        if self.mode != "unconfigured":
+            return True, f"{self.name}: already configured"
+        drv = self.driver
+        try:
+            if isinstance(drv, StreamingForceSensor):
+                drv.reconnect(attempts=1)
+            else:
+                drv.close()
+                drv.connect()
+        except DriverError as exc:
+            with contextlib.suppress(DriverError):
+                drv.close()
+            self.backoff.failed()
+            cause = str(exc) if self.node.simulators else force_cause(self.serial or None, exc)
+            self._status(ERROR, f"unconfigured: cannot open the sensor: {cause}")
+            if line := self.notice.failed(cause, self.backoff.maximum):
+                self.node.get_logger().warning(f"{self.name}: {line}")
+            return False, f"{self.name}: {cause}"
+        if line := self.notice.succeeded():
+            self.node.get_logger().info(f"{self.name}: {line}")
+        self.backoff.succeeded()
+        info = getattr(drv, "device_info", None)
+        identity = (f"{info.name} {info.order_code} serial {info.serial_number} firmware "
+                    f"{info.firmware}" if info is not None else "")
+        self.mode = "inactive"
+        self.live = False
+        self._status(WARN, INACTIVE_MESSAGE, identity=identity or "(none read)")
+        return True, f"{self.name}: {identity or 'connected'}"
+
+    def _activate(self) -> tuple[bool, str]:
+        if self.mode == "unconfigured":
+            return False, f"{self.name}: not configured"
+        try:
+            if not getattr(self.driver, "streaming", False):
+                self.driver.start(self.node.period)
+        except DriverError as exc:
+            self._status(ERROR, f"cannot start streaming: {exc}")
+            return False, f"{self.name}: cannot start streaming: {exc}"
+        self.mode = "active"
+        self.connections += 1
+        self.live = True
+        self.timeouts = self.bad_streak = 0
+        self._status(WARN, "streaming started, waiting for samples")
+        return True, f"{self.name}: streaming"
+
+    def _deactivate(self) -> tuple[bool, str]:
+        if self.mode != "active":
+            return True, f"{self.name}: not active"
+        self.mode = "inactive"
+        self.live = False
+        message = f"{self.name}: streaming stopped"
+        try:
+            self.driver.stop()
+        except DriverError as exc:
+            message = f"{self.name}: stop failed: {exc}"
+            self.node.get_logger().error(message)
+        self._status(WARN, INACTIVE_MESSAGE)
+        return True, message
+
+    def _cleanup(self) -> tuple[bool, str]:
+        if self.mode == "unconfigured":  # (keeps the reason a failed configure left)
+            return True, f"{self.name}: not configured"
+        self.mode = "unconfigured"
+        self.live = False
+        with contextlib.suppress(DriverError):
+            self.driver.close()
+        self._status(WARN, UNCONFIGURED_MESSAGE)
+        return True, f"{self.name}: closed"
+
     # ------------------------------------------------------------------ tare
     def request_tare(self) -> Future:
         fut: Future = Future()
@@ -200,7 +314,7 @@ class _SensorWorker:
                 fut.set_exception(DeviceDisconnected(why))
 
 
-class ForceSensorNode(Node):
+class ForceSensorNode(ManagedDriver):
     """Node ``force_sensor`` (namespace /tdct): tendon tensions, tare service, diagnostics.
 
     Args:
@@ -215,6 +329,7 @@ class ForceSensorNode(Node):
         kwargs.setdefault("namespace", "/tdct")
         super().__init__("force_sensor", **kwargs)
         self._declare_parameters()
+        self._declare_autostart()
         p = self._param
         backend = str(p("backend"))
         simulate = bool(p("simulate"))
@@ -266,7 +381,12 @@ class ForceSensorNode(Node):
             w.thread.start()
         self.get_logger().info(
             f"force sensors: {n} x {backend}{' (simulated)' if simulate else ''}, "
-            f"period {self.period:g} s")
+            f"period {self.period:g} s"
+            + ("" if self.autostart else "; autostart off: waiting for configure"))
+        self._start_lifecycle(Backoff(*self.reconnect_backoff))
+
+    def _device_workers(self) -> list[_SensorWorker]:
+        return self.workers
 
     def _declare_parameters(self) -> None:
         ro = {"read_only": True}
@@ -377,6 +497,11 @@ class ForceSensorNode(Node):
 
     # ------------------------------------------------------------------ tare
     def _srv_tare(self, _req: Trigger.Request, resp: Trigger.Response) -> Trigger.Response:
+        if not self.active:
+            resp.success = False
+            resp.message = f"the node is {self.lifecycle_state}; activate it first (a tare " \
+                           "averages streamed samples)"
+            return resp
         futures = [w.request_tare() for w in self.workers]
         wait = self.tare_samples * self.period + 2 * self.stale_timeout + 1.0
         offsets, failures = [], []

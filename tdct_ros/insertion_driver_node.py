@@ -1,8 +1,11 @@
 """Insertion driver node: the linear axis that slides the Nitinol backbone (depth d).
 
-Node ``insertion_driver`` (namespace /tdct). The axis runs in an
-:class:`~tdct_ros.tendon_driver_node.AxisWorker` thread (connect + enable with backoff, state
-polling, fault latch, state watchdog, reconnect); ROS callbacks only hand it moves.
+Node ``insertion_driver`` (namespace /tdct), a lifecycle node (:mod:`tdct_ros.managed_driver`):
+``configure`` opens the drive and reads its identity, ``activate`` enables it, ``deactivate``
+ends the running move, stops the axis and switches its power stage off (setpoints and goals
+refused while inactive), ``cleanup`` closes it; ``autostart`` (default true) goes to active on
+its own. The axis runs in an :class:`~tdct_ros.axis_worker.AxisWorker` thread (transitions,
+state polling, fault latch, state watchdog, reconnect); ROS callbacks only hand it moves.
 
 * publishes ``insertion/joint_states`` (sensor_msgs/JointState, name ``insertion``, position =
   depth d [m], velocity [m/s]; NaN while there is no fresh state) and one /diagnostics status
@@ -33,7 +36,6 @@ from typing import Any
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.exceptions import ParameterException
-from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
@@ -45,9 +47,10 @@ from hw_drivers.interfaces import AxisState
 from hw_drivers.registry import SimulatorHandle, create, start_simulator
 from tdct_model import load_params
 
-from .axis_worker import AxisWorker
+from .axis_worker import UNCONFIGURED, AxisWorker
 from .diagnostics import ERROR, WARN, DiagnosticsUpdater
 from .halt import REASON, subscribe_halt
+from .managed_driver import ManagedDriver
 from .node_support import Backoff, descriptor, run_node
 
 __all__ = ["BACKENDS", "InsertionDriverNode", "main"]
@@ -76,7 +79,7 @@ class _Move:
     seen_moving: bool = False  # the axis moved since the final target was sent
 
 
-class InsertionDriverNode(Node):
+class InsertionDriverNode(ManagedDriver):
     """Node ``insertion_driver``: insertion axis, joint state, setpoints, move action."""
 
     def __init__(self, **kwargs: Any) -> None:
@@ -84,6 +87,7 @@ class InsertionDriverNode(Node):
         super().__init__("insertion_driver", **kwargs)
         try:
             p = self._declare_parameters()
+            self._declare_autostart()
         except ParameterException as exc:
             raise ValueError(str(exc)) from exc
         if p["backend"] not in BACKENDS:
@@ -113,7 +117,9 @@ class InsertionDriverNode(Node):
         self.get_logger().info(
             f"insertion axis, backend {self.backend}"
             + (" (simulated)" if p["simulate"] else "")
-            + f", limits [{self.min_position:.4g}, {self.max_position:.4g}] m")
+            + f", limits [{self.min_position:.4g}, {self.max_position:.4g}] m"
+            + ("" if self.autostart else "; autostart off: waiting for configure"))
+        self._start_lifecycle(Backoff(p["reconnect_delay"], p["reconnect_max_delay"]))
 
     def _setup(self, p: dict[str, Any]) -> None:
         """Worker, ROS entities; starts the worker."""
@@ -131,7 +137,8 @@ class InsertionDriverNode(Node):
             logger=self.get_logger().get_child("insertion"), period=period,
             state_timeout=p["state_timeout"],
             backoff=Backoff(p["reconnect_delay"], p["reconnect_max_delay"]),
-            control=self._control, on_failure=self._on_axis_failure, halt=self.halt)
+            control=self._control, on_failure=self._on_axis_failure, halt=self.halt,
+            initial=UNCONFIGURED)
         worker.set_values(min_position=self.min_position, max_position=self.max_position)
 
         self._pub = self.create_publisher(JointState, "insertion/joint_states", 10)
@@ -271,6 +278,10 @@ class InsertionDriverNode(Node):
         """
         if self.halt.halted:
             raise RuntimeError(REASON)
+        if not self.active:
+            msg = (f"the node is {self.lifecycle_state} (lifecycle); moves are taken only "
+                   "while active")
+            raise RuntimeError(msg)
         self._check_target(target)
         if not self.worker.healthy:
             msg = "axis not ready (disconnected, faulted or no state); see /diagnostics"
@@ -310,7 +321,7 @@ class InsertionDriverNode(Node):
             self.worker.clear_condition("move")
             return
         if move.canceled or move.message.startswith(("preempted", "driver shutting down",
-                                                      REASON)):
+                                                      "deactivated", "cleaned up", REASON)):
             return
         text = (f"{move.source} move to {move.target:.6g} m failed: {move.message} "
                 f"(at {move.final_position:.6g} m)")
@@ -385,6 +396,8 @@ class InsertionDriverNode(Node):
     def _goal_error(self, goal: MoveAxis.Goal) -> str:
         """Why a goal is invalid ('' = valid): checked at goal time, so a bad goal is
         rejected, not accepted and aborted."""
+        if not self.active:
+            return f"the node is {self.lifecycle_state} (lifecycle); activate it first"
         speed = goal.max_velocity
         if not (math.isfinite(speed) and speed >= 0.0):
             return f"max_velocity must be >= 0 (0 = configured), got {speed!r}"
@@ -436,6 +449,9 @@ class InsertionDriverNode(Node):
         else:
             goal_handle.abort()
         return result
+
+    def _device_workers(self) -> list[AxisWorker]:
+        return [self.worker]
 
     def _on_enable(self, _request: Trigger.Request, response: Trigger.Response
                    ) -> Trigger.Response:

@@ -57,7 +57,8 @@ class ManagedDriver(LifecycleNode):
             "until the devices open); false: wait for `ros2 lifecycle set`",
             read_only=True)).value)
         self._autostart_timer: Any = None
-        self.last_transition_error = ""
+        self.last_transition_error = ""  # why the last transition failed ('' = it did not)
+        self._logged_failure = ""
 
     def _device_workers(self) -> Sequence[DeviceWorker]:
         raise NotImplementedError
@@ -109,9 +110,28 @@ class ManagedDriver(LifecycleNode):
         return failures
 
     def _failed(self, transition: str, failures: list[str]) -> TransitionCallbackReturn:
+        """The reasons go to ``last_transition_error`` and each device's /diagnostics status;
+        the log gets one line per device cause from its worker (then rarely, however often
+        autostart retries) and this summary once until the transition succeeds."""
         self.last_transition_error = f"{transition} failed: {'; '.join(failures)}"
-        self.get_logger().error(self.last_transition_error, throttle_duration_sec=5.0)
+        summary = (f"{transition} failed: {len(failures)} of {len(self._device_workers())} "
+                   "devices (the cause of each is logged once and on /diagnostics)"
+                   + ("; autostart retries with backoff" if self.autostart else ""))
+        if summary != self._logged_failure:
+            self._logged_failure = summary
+            self.get_logger().error(summary)
         return FAILURE
+
+    def _succeeded(self) -> None:
+        self.last_transition_error = ""
+        self._logged_failure = ""
+
+    def _autostart_now(self) -> None:
+        """A device became reachable (e.g. an endpoint announced): retry without waiting
+        out the backoff."""
+        if self._autostart_timer is not None:
+            self.destroy_timer(self._autostart_timer)
+            self._autostart_timer = self.create_timer(0.0, self._autostart_step)
 
     def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
         self._on_transition("configure")
@@ -119,7 +139,7 @@ class ManagedDriver(LifecycleNode):
             self._fan_out("cleanup")  # the devices that did open are closed again
             return self._failed("configure", failures)
         self.lifecycle_state = "inactive"
-        self.last_transition_error = ""
+        self._succeeded()
         return SUCCESS
 
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
@@ -128,7 +148,7 @@ class ManagedDriver(LifecycleNode):
             self._fan_out("deactivate")
             return self._failed("activate", failures)
         self.lifecycle_state = "active"
-        self.last_transition_error = ""
+        self._succeeded()
         self.get_logger().info("active")
         return SUCCESS
 

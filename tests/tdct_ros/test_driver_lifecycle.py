@@ -74,7 +74,8 @@ def test_every_driver_offers_the_lifecycle_services(graph: Graph) -> None:
     off = [Parameter("autostart", value=False)]
     nodes = [TendonDriverNode(context=graph.context, parameter_overrides=off),
              InsertionDriverNode(context=graph.context, parameter_overrides=off),
-             ForceSensorNode(context=graph.context, parameter_overrides=off),
+             ForceSensorNode(context=graph.context, parameter_overrides=off + [
+                 Parameter("serials", value=["A-1", "A-2", "A-3", "A-4"])]),
              FbgsNode(context=graph.context, parameter_overrides=off)]
     for node in nodes:
         graph.nodes.append(node)
