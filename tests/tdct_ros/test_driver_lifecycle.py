@@ -207,3 +207,42 @@ def test_configure_without_its_device_stays_unconfigured_with_the_reason(
 
     assert graph.spin_until(told), {k: v.message for k, v in statuses(graph, prefix).items()}
     assert state_of(graph, name) == "unconfigured"  # autostart off: no retry behind its back
+
+
+def test_insertion_deactivate_ends_the_move_stops_and_disables(ros_context: Any) -> None:
+    from .test_insertion_driver_node import DIAG  # noqa: PLC0415
+    from .test_insertion_driver_node import Graph as InsertionGraph  # noqa: PLC0415
+    from .test_insertion_driver_node import send_goal, wait_result  # noqa: PLC0415
+    from .test_insertion_driver_node import sim_position as depth  # noqa: PLC0415
+
+    g = InsertionGraph(ros_context)
+    try:
+        node = g.start(max_velocity=0.005)
+        drive = node.simulator.device
+        handle = send_goal(g, 0.04)  # 8 s at 5 mm/s
+        assert g.spin_until(lambda: depth(node) > 0.002)
+        assert change(g, "insertion_driver", Transition.TRANSITION_DEACTIVATE)
+        result = wait_result(g, handle).result
+        assert not result.success and "deactivated" in result.message, result.message
+        assert g.spin_until(lambda: not drive.moving)
+        assert drive.state == "READY TO SWITCH ON"  # the power stage is off
+        held = depth(node)
+        assert held < 0.01
+        g.setpoint = 0.03
+        assert g.spin_until(lambda: g.level() == DiagnosticStatus.WARN
+                            and "refused setpoint: the node is inactive"
+                            in g.diagnostics[DIAG].message), \
+            g.diagnostics[DIAG].message
+        send_goal(g, 0.02, accepted=False)  # a goal is rejected while inactive
+        seen = len(g.states)
+        assert g.spin_until(lambda: len(g.states) > seen + 50)
+        assert depth(node) == held  # not one count moved
+
+        assert change(g, "insertion_driver", Transition.TRANSITION_ACTIVATE)
+        assert drive.state == "OPERATION ENABLED"
+        g.setpoint = None
+        handle = send_goal(g, 0.012)
+        assert wait_result(g, handle, timeout=20.0).result.success
+        assert depth(node) == pytest.approx(0.012, abs=1e-4)
+    finally:
+        g.close()
