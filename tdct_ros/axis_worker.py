@@ -74,13 +74,18 @@ class AxisWorker:
     device and read its identity), then ``activate()`` (enable), ``deactivate()`` (stop,
     power stage off; the state is still read), ``cleanup()`` (close). A link lost while
     inactive or active is reopened with backoff (and re-enabled only while active).
+
+    ``after_cycle()`` runs in this thread at the end of every cycle (and once before an
+    unconfigured worker goes to sleep): the node publishes its state there, at the polling
+    rate, instead of waking its executor with a timer of the same rate.
     """
 
     def __init__(self, *, axis: Any, name: str, diag: DiagnosticsUpdater, logger: Any,
                  period: float, state_timeout: float, backoff: Backoff,
                  control: Callable[[Any, AxisState], None] | None = None,
                  on_failure: Callable[[str], None] | None = None,
-                 halt: HaltLatch | None = None, initial: str = ACTIVE) -> None:
+                 halt: HaltLatch | None = None, initial: str = ACTIVE,
+                 after_cycle: Callable[[], None] | None = None) -> None:
         self.axis = axis
         self.name = name
         self.period = period
@@ -90,6 +95,7 @@ class AxisWorker:
         self._backoff = backoff
         self._control = control
         self._on_failure = on_failure
+        self._after_cycle = after_cycle
         self._lock = threading.Lock()
         self._hw: tuple[bytes, str] = (ERROR, "connecting")
         self._reported: bytes | None = None  # the level last published
@@ -228,6 +234,7 @@ class AxisWorker:
                 halted = self._hold()
                 if self.mode == UNCONFIGURED:
                     self._publish_status()
+                    self._after()
                     self._wake.wait()  # nothing to poll: a request, a halt or a stop wakes
                     self._wake.clear()
                     next_time = time.monotonic()
@@ -237,6 +244,7 @@ class AxisWorker:
                 elif self._backoff.ready() and not halted:
                     self._connect()
                 self._publish_status()
+                self._after()
                 now = time.monotonic()
                 next_time = max(next_time + self.period, now)
                 self._wake.wait(next_time - now)
@@ -251,6 +259,14 @@ class AxisWorker:
                 except queue.Empty:
                     break
                 future.set_result((False, f"{self.name}: driver shutting down"))
+
+    def _after(self) -> None:
+        if self._after_cycle is None:
+            return
+        try:
+            self._after_cycle()
+        except Exception as exc:  # e.g. the context went away at shutdown: never kill the loop
+            self.log.warning(f"after-cycle callback failed: {exc!r}", throttle_duration_sec=5.0)
 
     # -- lifecycle transitions (worker thread) ----------------------------------------------
     def _serve_requests(self) -> None:

@@ -138,7 +138,7 @@ class InsertionDriverNode(ManagedDriver):
             state_timeout=p["state_timeout"],
             backoff=Backoff(p["reconnect_delay"], p["reconnect_max_delay"]),
             control=self._control, on_failure=self._on_axis_failure, halt=self.halt,
-            initial=UNCONFIGURED)
+            initial=UNCONFIGURED, after_cycle=self._publish_state)  # (no executor timer)
         worker.set_values(min_position=self.min_position, max_position=self.max_position)
 
         self._pub = self.create_publisher(JointState, "insertion/joint_states", 10)
@@ -150,7 +150,6 @@ class InsertionDriverNode(ManagedDriver):
                                     callback_group=group)
         self.create_service(Trigger, "~/enable", self._on_enable, callback_group=group)
         worker.start()
-        self._timer = self.create_timer(period, self._publish_state)
 
     # -- parameters ------------------------------------------------------------------------
     def _declare_parameters(self) -> dict[str, Any]:
@@ -462,6 +461,9 @@ class InsertionDriverNode(ManagedDriver):
         return response
 
     def _publish_state(self) -> None:
+        """(Worker thread, after each cycle.)"""
+        if self._closed:
+            return
         state = self.worker.snapshot()
         msg = JointState()
         msg.header.stamp = self.get_clock().now().to_msg()

@@ -184,7 +184,10 @@ class TendonDriverNode(ManagedDriver):
                 backoff=Backoff(p["reconnect_delay"], p["reconnect_max_delay"]),
                 control=lambda ax, st, i=i: self._control(i, ax, st),
                 on_failure=lambda reason, i=i: self.loops[i].disarm(),
-                halt=self.halt, initial=UNCONFIGURED))
+                halt=self.halt, initial=UNCONFIGURED,
+                # the first axis' thread publishes the joint states after each of its cycles
+                # (a 50 Hz executor timer cost more: bench figures in the commit)
+                after_cycle=self._publish_state if i == 0 else None))
 
         self._pub = self.create_publisher(JointState, "tendons/joint_states", 10)
         # setpoints and the force stream on a thread of their own (InputThread: through
@@ -206,7 +209,6 @@ class TendonDriverNode(ManagedDriver):
         self.add_post_set_parameters_callback(self._apply_parameters)
         for worker in self.workers:
             worker.start()
-        self._timer = self.create_timer(period, self._publish_state)
 
     # -- parameters ------------------------------------------------------------------------
     def _declare_parameters(self) -> list[Any]:
@@ -436,6 +438,9 @@ class TendonDriverNode(ManagedDriver):
         return response
 
     def _publish_state(self) -> None:
+        """(Worker thread of the first axis.)"""
+        if self._closed:
+            return
         msg = JointState()
         msg.header.stamp = self.get_clock().now().to_msg()
         msg.name = list(self.names)

@@ -237,10 +237,12 @@ def test_insertion_deactivate_ends_the_move_stops_and_disables(ros_context: Any)
         seen = len(g.states)
         assert g.spin_until(lambda: len(g.states) > seen + 50)
         assert depth(node) == held  # not one count moved
+        g.setpoint = None  # (the setpoints in flight land while still inactive: refused)
+        seen = len(g.states)
+        assert g.spin_until(lambda: len(g.states) > seen + 10)
 
         assert change(g, "insertion_driver", Transition.TRANSITION_ACTIVATE)
         assert drive.state == "OPERATION ENABLED"
-        g.setpoint = None
         handle = send_goal(g, 0.012)
         assert wait_result(g, handle, timeout=20.0).result.success
         assert depth(node) == pytest.approx(0.012, abs=1e-4)
