@@ -271,7 +271,9 @@ class FbgsNode(ManagedDriver):
             self._guarded(self._diag.publish)
 
     def _run(self) -> None:
-        self._status(WARN, UNCONFIGURED_MESSAGE)
+        self._status(WARN, UNCONFIGURED_MESSAGE if self._endpoint_known.is_set() or self._unset
+                     else "unconfigured: waiting for the simulated rig's FBGS endpoint "
+                          "(sim/fbgs_endpoint)")
         timeouts = 0
         while not self.stopping.is_set():
             self._serve_transitions()
@@ -332,6 +334,9 @@ class FbgsNode(ManagedDriver):
 
     def _device_workers(self) -> list[FbgsNode]:
         return [self]
+
+    def _autostart_may_configure(self) -> bool:
+        return self._endpoint_known.is_set() or self._unset
 
     def _serve_transitions(self) -> None:
         while True:

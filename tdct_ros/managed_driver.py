@@ -66,6 +66,11 @@ class ManagedDriver(LifecycleNode):
     def _on_transition(self, transition: str) -> None:
         """The node's own part of ``transition``, before the workers'."""
 
+    def _autostart_may_configure(self) -> bool:
+        """False while a configure could only fail for a reason that is no fault (the FBGS
+        node waiting for the simulated rig's endpoint): autostart then waits quietly."""
+        return True
+
     @property
     def active(self) -> bool:
         return self.lifecycle_state == "active"
@@ -82,7 +87,7 @@ class ManagedDriver(LifecycleNode):
             self.destroy_timer(timer)
         state = self.lifecycle_state
         if state == "unconfigured":
-            ok = self.trigger_configure() == SUCCESS
+            ok = self._autostart_may_configure() and self.trigger_configure() == SUCCESS
         elif state == "inactive":
             ok = self.trigger_activate() == SUCCESS
         else:  # active, or shut down meanwhile

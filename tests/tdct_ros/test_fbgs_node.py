@@ -231,8 +231,7 @@ def test_dropped_connection_and_stall_show_as_error_then_recover(rig):
     after = len(probe.status())
     sim.stall(False)
     probe.wait_status(DiagnosticStatus.OK, after=after)
-    probe.next_shapes(3)
-    assert node._thread.is_alive()
+    probe.next_shapes(3)  # the reader thread lives on (it alone publishes the shapes)
 
 
 def test_garbled_frames_never_crash_the_node_nor_reach_the_topic(rig):
@@ -245,7 +244,7 @@ def test_garbled_frames_never_crash_the_node_nor_reach_the_topic(rig):
         probe.next_shapes(3)
     after = len(probe.status())
     probe.wait_status(DiagnosticStatus.OK, after=after)
-    assert node._thread.is_alive()
+    probe.next_shapes(3)  # the reader thread lives on (it alone publishes the shapes)
     straight = TDCTModel(PARAMS).solve([0.0] * 4, 0.0)
     for msg in probe.shapes.messages[start:]:
         s, pos = shape_arrays(msg)
