@@ -23,6 +23,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus  # noqa: E402
 from geometry_msgs.msg import WrenchStamped  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
+from rclpy.time import Time  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
 
@@ -235,3 +236,36 @@ def test_config_sections_are_valid_parameters_and_the_sim_section_runs(ros_conte
             sim.destroy_node()
     finally:
         probe.node.destroy_node()
+
+
+def test_deactivate_stops_the_streams_and_activate_restarts_them(rig):
+    """Lifecycle over DDS: deactivate stops every sensor's stream (the simulated devices say
+    so and no reading is published), a tare is refused with the reason; activate streams
+    again."""
+    from lifecycle_msgs.msg import Transition  # noqa: PLC0415
+    from lifecycle_msgs.srv import ChangeState  # noqa: PLC0415
+
+    node, probe = rig
+    drive(node, probe, [0.001] * N)
+    client = probe.node.create_client(ChangeState, "/tdct/force_sensor/change_state")
+
+    def change(transition: int) -> bool:
+        return call(client, ChangeState.Request(transition=Transition(id=transition))).success
+
+    assert change(Transition.TRANSITION_DEACTIVATE)
+    stopped = probe.node.get_clock().now().nanoseconds
+    assert not any(sim.streaming for sim in node.simulators)
+    probe.wait_status(1, DiagnosticStatus.WARN, "inactive", after=probe.n_status(1))
+    after = probe.n_status(1)
+    probe.diag.wait_for(lambda _m: probe.n_status(1) >= after + 10)  # 1 s of statuses
+    # (readings queued before the deactivate may still be delivered: none was sampled after)
+    last = [max(Time.from_msg(m.header.stamp).nanoseconds for m in c.messages)
+            for c in probe.forces]
+    assert max(last) < stopped
+    reply = call(probe.tare, Trigger.Request())
+    assert not reply.success and "inactive" in reply.message, reply.message
+
+    assert change(Transition.TRANSITION_ACTIVATE)
+    for values in fresh_all(probe, 5):
+        assert np.mean(values) == pytest.approx(K * 0.001, abs=6 * NOISE)
+    probe.wait_status(1, DiagnosticStatus.OK, "streaming", after=probe.n_status(1))
