@@ -28,7 +28,7 @@ from rosbags.rosbag2 import Reader  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 from tdct_msgs.msg import ExperimentCase, RobotShape, ShapeError  # noqa: E402
 
-from tdct_ros import analyze, bag_cli  # noqa: E402
+from tdct_ros import analyze_cli, bag_cli  # noqa: E402
 from tdct_ros.bag_io import BagReader, BagWriter, mcap_files, read_metadata_yaml  # noqa: E402
 
 CASES = 60
@@ -96,7 +96,7 @@ def _record(bag: Path, run, chunk_size: int = 64 * 1024, **limits) -> BagWriter:
 def _analyze(bag: Path) -> dict:
     buf = io.StringIO()
     with redirect_stdout(buf):
-        assert analyze.main([str(bag), "--json"]) == 0
+        assert analyze_cli.main([str(bag), "--json"]) == 0
     return json.loads(buf.getvalue())
 
 
