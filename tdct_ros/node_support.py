@@ -5,7 +5,9 @@ Kept here so each node file stays a thin adapter (parameters in, messages out).
 
 from __future__ import annotations
 
+import contextlib
 import gc
+import os
 import sys
 import time
 from collections.abc import Callable
@@ -97,6 +99,7 @@ def run_node(factory: Callable[[], Node], args: list[str] | None = None, *,
     so nodes keep callbacks short and do slow work on their own threads; only a node whose
     callbacks must block (an action execute loop) asks for more threads."""
     stop = stop_signals.install()
+    stop.imports_done()  # from here on a signal is recorded and the node stopped in order
     thread_names.install()  # per-thread CPU in /proc (bench/bench_suite.py)
     node = None
     spinning = False
@@ -110,7 +113,7 @@ def run_node(factory: Callable[[], Node], args: list[str] | None = None, *,
     executor = None
     try:
         if not stop.requested:
-            node = factory()
+            node = _build(factory, stop, name)
         if not stop.requested:
             # Move everything alive after start-up (numba, numpy, rclpy modules and the
             # node) out of the collector's reach: a full collection over it held the GIL
@@ -156,6 +159,48 @@ def run_node(factory: Callable[[], Node], args: list[str] | None = None, *,
                     stop.ignore_from_now()
     if code:
         raise SystemExit(code)
+
+
+# s a node may go on building after a stop signal before the build is abandoned: the
+# builds measured here take 0.1-0.7 s (bench/bench_startup.py --phases), the node must be
+# gone within 2 s of the signal
+BUILD_GRACE = 1.0
+
+
+def _build(factory: Callable[[], Node], stop: stop_signals.StopRequest, name: str) -> Node:
+    """``factory()``; a stop signal during it lets it finish within BUILD_GRACE (then the
+    node is destroyed in full, as after spinning), else the build is abandoned: what the
+    half-built node holds is destroyed as far as it goes (its ``destroy_node``, else the
+    rclpy entities), the context shut down, and the process ends at once (exit 0), since a
+    half-built node's threads are unknown and need not be daemons."""
+    partial: list[Node] = []
+    init = Node.__init__
+
+    def capture(self, *a, **kw) -> None:  # the node being built, for the cleanup below
+        if not partial:
+            partial.append(self)
+        init(self, *a, **kw)
+
+    Node.__init__ = capture  # (this process builds one node; restored right after)
+    try:
+        with stop.abandon_build_after(BUILD_GRACE):
+            return factory()
+    except stop_signals.BuildAbandoned:
+        pass
+    finally:
+        Node.__init__ = init
+    stop.ignore_from_now()
+    for n in partial:
+        try:
+            n.destroy_node()
+        except Exception:  # noqa: BLE001 - half-built: its own teardown may trip on it
+            with contextlib.suppress(Exception):
+                Node.destroy_node(n)
+    with contextlib.suppress(Exception):
+        rclpy.try_shutdown()
+    _say_stopped(name, stop, "while building (abandoned)")
+    sys.stdout.flush()
+    os._exit(0)
 
 
 def _say_stopped(name: str, stop: stop_signals.StopRequest, when: str) -> None:

@@ -17,13 +17,21 @@ so every publish of a node still running (axis workers, timers) fails until its
 down, so a ``spin()`` that re-enters its wait in between sleeps on.
 
 Light on purpose (no imports beyond the standard library): ``tdct_ros/__init__.py`` installs
-it before a node executable imports rclpy, numpy or numba, so a signal during those seconds
-of imports is recorded too. What comes before the first line of tdct_ros (the interpreter's
-own start, a few tens of ms) keeps Python's default.
+it before a node executable imports rclpy, numpy or numba. A signal while those imports run
+(nothing started yet, nothing to stop) ends the process at once: one line, exit 0
+(``os._exit`` from the handler), instead of finishing seconds of imports first.
+
+Before tdct_ros' first line: in the dev venv a ``.pth`` (``scripts/bootstrap``,
+``BLOCK_PTH``) blocks SIGINT/SIGTERM while the interpreter reads its site-packages, for the
+node executables only; a signal then stays pending (through ros-wheels-bootstrapper's
+re-exec: the mask and pending signals survive ``execve``) until :meth:`StopRequest.install`
+unblocks it into the handler. Only the interpreter's own first milliseconds, before it reads
+its site-packages, keep the default (the process ends by the signal).
 """
 
 from __future__ import annotations
 
+import _thread
 import contextlib
 import os
 import signal
@@ -32,9 +40,22 @@ import threading
 from collections.abc import Callable
 from pathlib import Path
 
-__all__ = ["STOP_SIGNALS", "StopRequest", "install", "install_for_node_executable", "stop"]
+__all__ = ["BLOCK_PTH", "STOP_SIGNALS", "BuildAbandoned", "StopRequest", "install",
+           "install_for_node_executable", "stop"]
 
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+# One line of a site-packages .pth (scripts/bootstrap writes it, ``{names}`` = the node
+# executables): block the stop signals from the interpreter's site import on, so one landing
+# before tdct_ros' handler is pending, not a KeyboardInterrupt in site.py ("Fatal Python
+# error: init_import_site") or a SIGTERM death. install() unblocks them.
+BLOCK_PTH = ("import signal, sys; sys.argv and sys.argv[0].rsplit('/', 1)[-1] in {names!r} "
+             "and signal.pthread_sigmask(signal.SIG_BLOCK, (signal.SIGINT, signal.SIGTERM))\n")
+
+
+class BuildAbandoned(BaseException):  # noqa: N818 - not an error: the stop asked for
+    """Raised in the main thread while a node is built, when a stop signal came and the
+    build did not finish within its grace (:meth:`StopRequest.abandon_build_after`)."""
 
 
 class StopRequest:
@@ -51,6 +72,11 @@ class StopRequest:
         self._lock = threading.Lock()
         self._wakeup: tuple[int, int] | None = None
         self._thread: threading.Thread | None = None
+        # while set (the node executable's imports, before run_node): a signal exits at once
+        self._exit_while_importing: str | None = None
+        self._building = False  # abandon_build_after(): the main thread is building a node
+        self._abandon = False   # ... and is to raise BuildAbandoned at its next bytecode
+        self._grace_timer: threading.Thread | None = None
 
     @property
     def requested(self) -> bool:
@@ -61,7 +87,32 @@ class StopRequest:
         return names[0] if len(names) == 1 else f"{names[0]} (+{len(names) - 1} more)"
 
     def _handler(self, signum: int, _frame: object) -> None:
+        if self._abandon:  # (the grace timer's interrupt_main, not a signal of its own)
+            self._abandon = False
+            if self._building:
+                raise BuildAbandoned
+            return
         self.received.append(signum)
+        prog, self._exit_while_importing = self._exit_while_importing, None
+        if prog is not None:
+            # Nothing started yet (no device, no bag, no thread): no reason to finish seconds
+            # of imports. Exit now, without the interpreter's finalization: half-imported
+            # extension modules (llvmlite's) print "Exception ignored" tracebacks from their
+            # __del__ when torn down.
+            with contextlib.suppress(Exception):
+                print(f"{prog}: stopped by {signal.Signals(signum).name} while importing; "
+                      "exiting", file=sys.stderr, flush=True)
+                sys.stdout.flush()
+            os._exit(0)
+
+    def exit_while_importing(self, prog: str) -> None:
+        """Until :meth:`imports_done`: a stop signal ends the process at once (exit 0, one
+        line ``<prog>: stopped by SIGINT while importing; exiting``)."""
+        self._exit_while_importing = prog
+
+    def imports_done(self) -> None:
+        """From now on signals are only recorded (run_node stops the node itself)."""
+        self._exit_while_importing = None
 
     def install(self) -> StopRequest:
         """Record SIGINT/SIGTERM from now on (main thread only; idempotent)."""
@@ -74,7 +125,43 @@ class StopRequest:
         for s in STOP_SIGNALS:
             signal.signal(s, self._handler)
         self.installed = True
+        # blocked since the interpreter's site import (BLOCK_PTH)? A pending one runs the
+        # handler now.
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, STOP_SIGNALS)
         return self
+
+    @contextlib.contextmanager
+    def abandon_build_after(self, grace: float):
+        """While the block runs (building a node on the main thread): if a stop signal comes
+        and the block has not finished ``grace`` s later, raise :class:`BuildAbandoned` in
+        it (at its next bytecode; a C call in progress, e.g. a compiled solve, ends first).
+        A build that finishes within the grace is kept and then destroyed in full."""
+        done = threading.Event()
+
+        def expire() -> None:
+            if not done.wait(grace) and self._building:
+                self._abandon = True
+                _thread.interrupt_main(signal.SIGINT)  # runs _handler on the main thread
+
+        def started() -> None:
+            with self._lock:
+                if self._grace_timer is None and not done.is_set():
+                    self._grace_timer = threading.Thread(target=expire, daemon=True,
+                                                         name="stop-grace")
+                    self._grace_timer.start()
+
+        self._grace_timer = None
+        self._building = True
+        self.on_stop(started)
+        try:
+            yield
+        finally:
+            self._building = False
+            done.set()
+            with self._lock:
+                if started in self._callbacks:
+                    self._callbacks.remove(started)
+            self._abandon = False
 
     def on_stop(self, callback: Callable[[], None]) -> None:
         """Call ``callback`` (from a helper thread) on every stop signal from now on, and
@@ -128,4 +215,5 @@ def install_for_node_executable() -> None:
     prog = Path(sys.argv[0]).name if sys.argv and sys.argv[0] else ""
     if prog and not prog.endswith(".py") and not prog.startswith("_") and \
             (Path(__file__).parent / f"{prog}.py").is_file():
+        stop.exit_while_importing(prog)
         stop.install()
