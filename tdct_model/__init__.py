@@ -1,8 +1,27 @@
-"""Mechanics model of the TDCT soft robot (Xiao et al. 2022): pure numpy/scipy/numba, no ROS."""
+"""Mechanics model of the TDCT soft robot (Xiao et al. 2022): pure numpy/scipy/numba, no ROS.
 
-from .compliance import Compliance, compliance, compliance_fd, ellipsoid
-from .params import DEFAULT_PARAMS_FILE, RobotParams, load_params
-from .solver import ForwardResult, TDCTModel
+The names below load on first use (PEP 562): ``from tdct_model import load_params`` reads
+parameters without importing numba and scipy (~0.3 s of a node's start-up, and its memory),
+which only the solver and compliance need.
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from .compliance import Compliance, compliance, compliance_fd, ellipsoid
+    from .params import DEFAULT_PARAMS_FILE, RobotParams, load_params
+    from .solver import ForwardResult, TDCTModel
+
+# name -> submodule it lives in
+_WHERE = {
+    "Compliance": "compliance", "compliance": "compliance", "compliance_fd": "compliance",
+    "ellipsoid": "compliance",
+    "DEFAULT_PARAMS_FILE": "params", "RobotParams": "params", "load_params": "params",
+    "ForwardResult": "solver", "TDCTModel": "solver",
+}
 
 __all__ = [
     "DEFAULT_PARAMS_FILE",
@@ -15,3 +34,16 @@ __all__ = [
     "ellipsoid",
     "load_params",
 ]
+
+
+def __getattr__(name: str):
+    module = _WHERE.get(name)
+    if module is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(f".{module}", __name__), name)
+    globals()[name] = value  # the next lookup is a plain attribute
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))

@@ -17,8 +17,6 @@ from std_msgs.msg import ColorRGBA, Header
 from tdct_msgs.msg import RobotShape
 from visualization_msgs.msg import Marker, MarkerArray
 
-from tdct_model.rotations import quaternions_xyzw
-
 __all__ = [
     "diagnostic_status",
     "ellipsoid_marker",
@@ -35,7 +33,11 @@ __all__ = [
 
 def quaternions(rotations: np.ndarray) -> np.ndarray:
     """(N, 3, 3) rotation matrices -> (N, 4) unit quaternions x, y, z, w with w >= 0
-    (compiled Shepperd, :func:`tdct_model.rotations.quaternions_xyzw`)."""
+    (compiled Shepperd, :func:`tdct_model.rotations.quaternions_xyzw`). Imported here, on
+    first use: the drivers, force sensors and recorder use this module without poses, and
+    so start without numba (a node that publishes poses imports it up front)."""
+    from tdct_model.rotations import quaternions_xyzw  # noqa: PLC0415 - see above
+
     return quaternions_xyzw(rotations)
 
 
