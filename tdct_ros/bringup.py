@@ -80,6 +80,18 @@ def _exe(name: str) -> str:
     return str(path)
 
 
+def popen_signals_held(cmd: list[str], **kwargs) -> subprocess.Popen:
+    """Start a node with SIGINT/SIGTERM blocked: the child inherits the mask, so a Ctrl-C in
+    its interpreter's first moments (before Python or tdct_ros has a handler: up to ~1 s on
+    a loaded machine) stays pending until its handler takes it (stop_signals.py), instead
+    of killing it or raising in site.py. Signals to this process wait the few ms too."""
+    held = signal.pthread_sigmask(signal.SIG_BLOCK, (signal.SIGINT, signal.SIGTERM))
+    try:
+        return subprocess.Popen(cmd, **kwargs)
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, held)
+
+
 class Suite:
     """The child processes of one bringup, started and stopped together."""
 
@@ -109,8 +121,8 @@ class Suite:
             if name == "recorder_node":
                 cmd += ["-p", f"output_dir:={self.out}", "-p", f"bag_name:={bag_name}"]
             with (self.logs / f"{name}.log").open("w") as log:  # the child keeps its own fd
-                self.procs[name] = subprocess.Popen(cmd, env=self.env, stdout=log,
-                                                    stderr=subprocess.STDOUT)
+                self.procs[name] = popen_signals_held(cmd, env=self.env, stdout=log,
+                                                      stderr=subprocess.STDOUT)
 
     def dead(self) -> list[str]:
         return [n for n, p in self.procs.items() if p.poll() is not None]

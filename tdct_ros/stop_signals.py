@@ -51,6 +51,14 @@ STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 # error: init_import_site") or a SIGTERM death. install() unblocks them.
 BLOCK_PTH = ("import signal, sys; sys.argv and sys.argv[0].rsplit('/', 1)[-1] in {names!r} "
              "and signal.pthread_sigmask(signal.SIG_BLOCK, (signal.SIGINT, signal.SIGTERM))\n")
+# programs that are not nodes but start them: until their own handlers are set, a signal
+# ends them at once too (tdct-bringup before it has started any node)
+LAUNCHERS = ("tdct-bringup",)
+
+
+def block_pth(nodes: list[str] | tuple[str, ...]) -> str:
+    """The .pth line for these node executables (and LAUNCHERS)."""
+    return BLOCK_PTH.format(names=tuple(sorted({*nodes, *LAUNCHERS})))
 
 
 class BuildAbandoned(BaseException):  # noqa: N818 - not an error: the stop asked for
@@ -210,10 +218,12 @@ def install_for_node_executable() -> None:
     """Install when this process is one of the package's node executables.
 
     Their console scripts are named after the module whose ``main`` they run
-    (``model_node`` -> ``tdct_ros/model_node.py``, setup.py); any other program importing
-    tdct_ros (pytest, tdct-bringup, a user's script) keeps its own signal handling."""
+    (``model_node`` -> ``tdct_ros/model_node.py``, setup.py); a launcher (tdct-bringup) gets
+    the import-time exit only (its main sets its own handlers before it starts a node); any
+    other program importing tdct_ros (pytest, a user's script) keeps its own signal
+    handling."""
     prog = Path(sys.argv[0]).name if sys.argv and sys.argv[0] else ""
-    if prog and not prog.endswith(".py") and not prog.startswith("_") and \
-            (Path(__file__).parent / f"{prog}.py").is_file():
+    if prog in LAUNCHERS or prog and not prog.endswith(".py") and not prog.startswith("_") \
+            and (Path(__file__).parent / f"{prog}.py").is_file():
         stop.exit_while_importing(prog)
         stop.install()

@@ -258,3 +258,169 @@ def test_a_moving_axis_is_stopped_and_its_device_closed(tmp_path, ros_env, ros_c
     assert report["moving"] is False, report
     assert 0.002 < report["position"] < target / 2, report  # stopped mid-move
     assert report["driver_connected"] is False, report
+
+
+# ---------------------------------------------------------------- any moment, every executable
+# The issue's spread, 0.05-8 s after exec, across every executable: each process gets one
+# delay and one way of being stopped per round; the rounds rotate both, so every delay and
+# every executable is covered in two rounds (bench/bench_startup.py --signals runs the full
+# grid: every delay on every executable). The nodes of a round run side by side, as in the
+# suite, on the test's domain.
+DELAYS = (0.05, 0.1, 0.2, 0.3, 0.5, 0.8, 1.2, 1.8, 2.5, 3.5, 5.0, 8.0)
+WAYS = ((signal.SIGINT,), (signal.SIGINT, signal.SIGINT), (signal.SIGTERM,),
+        (signal.SIGINT, signal.SIGTERM))
+EXECUTABLES = (*(e[0] for e in bringup.NODES), *getattr(bringup, "SIM_NODES", ()),
+               "experiment_runner")
+
+
+@pytest.mark.parametrize("round_", [0, 1])
+def test_signals_at_a_spread_of_delays_after_exec(round_, tmp_path, ros_env):
+    from ament_index_python.packages import get_package_prefix
+
+    lib = Path(get_package_prefix("tdct_ros")) / "lib" / "tdct_ros"
+    takes_sim = {e[0] for e in bringup.NODES if e[1]}
+    plan = {}
+    for i, name in enumerate(EXECUTABLES):
+        k = i + round_ * len(EXECUTABLES)
+        plan[name] = (DELAYS[k % len(DELAYS)], WAYS[(i + round_) % len(WAYS)])
+    procs, started, logs = {}, {}, {}
+    env = {**ros_env, "PYTHONFAULTHANDLER": "1"}
+    for name in EXECUTABLES:
+        cmd = [str(lib / name), "--ros-args", "--params-file", str(PARAMS)]
+        if name in takes_sim:
+            cmd += ["-p", "simulate:=true"]
+        if name == "recorder_node":
+            cmd += ["-p", f"output_dir:={tmp_path}", "-p", "bag_name:=bag"]
+        if name == "experiment_runner":
+            cmd += ["-p", f"output:={tmp_path / 'summary.csv'}"]
+        logs[name] = tmp_path / f"{name}.log"
+        with logs[name].open("w") as log:  # as tdct-bringup starts them (signals held)
+            procs[name] = bringup.popen_signals_held(cmd, env=env, stdout=log,
+                                                     stderr=subprocess.STDOUT)
+        started[name] = time.monotonic()
+    signalled: dict[str, float] = {}
+    ended: dict[str, float] = {}
+    try:
+        # send each process its signals at its delay after its own exec; note each end
+        while len(ended) < len(procs):
+            now = time.monotonic()
+            for name, p in procs.items():
+                delay, way = plan[name]
+                if name not in signalled and now - started[name] >= delay:
+                    for n, sig in enumerate(way):
+                        if n:
+                            time.sleep(0.01)
+                        if p.poll() is None:
+                            p.send_signal(sig)
+                    signalled[name] = time.monotonic()
+                if name in signalled and name not in ended and p.poll() is not None:
+                    ended[name] = time.monotonic()
+                elif name in signalled and name not in ended and \
+                        time.monotonic() - signalled[name] > 60.0:  # a hang, not a speed limit
+                    p.send_signal(signal.SIGABRT)  # faulthandler: its stacks, in its log
+                    p.wait(timeout=10.0)
+                    ended[name] = float("inf")
+            time.sleep(0.002)
+    finally:
+        for p in procs.values():
+            if p.poll() is None:
+                p.kill()
+                p.wait()
+    report = []
+    for name, p in procs.items():
+        delay, way = plan[name]
+        text = logs[name].read_text(errors="replace")
+        said = re.search(rf"^{name}: stopped by .*$", text, re.M)
+        report.append(f"{name:<26s} {delay:5.2f} s {'+'.join(signal.Signals(s).name for s in way):<15s}"
+                      f" exit {p.returncode} after {ended[name] - signalled[name]:.2f} s: "
+                      f"{said.group(0) if said else '(said nothing)'}")
+    print("\n" + "\n".join(report))
+    everything = "\n".join(f"--- {n}\n{logs[n].read_text(errors='replace')[-2000:]}"
+                           for n in procs)
+    assert {n: p.returncode for n, p in procs.items()} == {n: 0 for n in procs}, \
+        "\n".join(report) + everything
+    for name in procs:
+        text = logs[name].read_text(errors="replace")
+        assert "Traceback" not in text and "KeyboardInterrupt" not in text \
+            and "Fatal Python error" not in text, everything
+        assert re.search(rf"^{name}: stopped by SIG(INT|TERM)\b", text, re.M), everything
+    if (tmp_path / "bag" / "metadata.yaml").exists() or list((tmp_path / "bag").glob("*.mcap")):
+        _check_bag(tmp_path / "bag")  # the recorder had opened its bag: finalized
+
+
+BLOCKED_PROBE = '''\
+import os, signal, sys
+blocked = signal.pthread_sigmask(signal.SIG_BLOCK, [])
+print("BLOCKED", sorted(int(s) for s in blocked if s in (signal.SIGINT, signal.SIGTERM)),
+      flush=True)
+os.kill(os.getpid(), signal.SIGTERM)  # blocked: stays pending
+print("STILL HERE", flush=True)
+import tdct_ros  # its handler, then unblocked: the pending SIGTERM ends the imports at once
+print("NOT REACHED", flush=True)
+'''
+
+
+def test_a_signal_before_tdct_ros_waits_for_its_handler(tmp_path, ros_env):
+    """From the interpreter's site import on, a node executable holds SIGINT/SIGTERM pending
+    (the venv's .pth), through ros-wheels-bootstrapper's re-exec, until tdct_ros takes them:
+    a SIGTERM there neither kills the process nor raises in site.py; it stops the node."""
+    import sys
+
+    script = tmp_path / "model_node"  # a node executable's name: the .pth blocks for it
+    script.write_text(BLOCKED_PROBE)
+    res = subprocess.run([sys.executable, str(script)], env=ros_env, capture_output=True,
+                         text=True, timeout=120)
+    out = res.stdout + res.stderr
+    assert f"BLOCKED {[int(signal.SIGINT), int(signal.SIGTERM)]}" in out, \
+        out + "\n(no 00_tdct_stop_signals.pth in the venv? run scripts/bootstrap)"
+    assert "STILL HERE" in out and "NOT REACHED" not in out, out
+    assert res.returncode == 0, out
+    assert "model_node: stopped by SIGTERM while importing; exiting" in out, out
+    assert "Traceback" not in out, out
+
+
+SLOW_BUILD = '''\
+import sys, time
+from rclpy.node import Node
+from tdct_ros.node_support import run_node
+
+class NeverBuilt(Node):
+    def __init__(self):
+        super().__init__("never_built", namespace="/tdct_test")
+        self.create_timer(1.0, lambda: None)
+        print("BUILDING", flush=True)
+        while True:  # a build that does not end (a device that never answers)
+            time.sleep(0.01)
+
+    def destroy_node(self):
+        print("DESTROYED", flush=True)
+        super().destroy_node()
+
+run_node(NeverBuilt, name="never_built")
+print("NOT REACHED", flush=True)
+'''
+
+
+def test_a_build_that_does_not_end_is_abandoned(tmp_path, ros_env):
+    """A signal while a node is being built: the build gets run_node's grace, then is
+    abandoned; what the half-built node holds is destroyed, exit 0, one line."""
+    import sys
+
+    script = tmp_path / "slow_build.py"
+    script.write_text(SLOW_BUILD)
+    proc = subprocess.Popen([sys.executable, str(script)], env=ros_env, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True)
+    try:
+        assert proc.stdout.readline().strip() == "BUILDING"
+        t = time.monotonic()
+        proc.send_signal(signal.SIGINT)
+        out, _ = proc.communicate(timeout=60.0)  # a hang bound; the time is printed
+        print(f"abandoned build: exit {proc.returncode} {time.monotonic() - t:.2f} s after SIGINT")
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    assert proc.returncode == 0, out
+    assert "DESTROYED" in out and "NOT REACHED" not in out, out
+    assert "never_built: stopped by SIGINT while building (abandoned); exiting" in out, out
+    assert "Traceback" not in out, out
