@@ -3,6 +3,7 @@ gets SIGINT, twice; bringup must say it was stopped, exit 0, and leave a finaliz
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import subprocess
@@ -57,3 +58,47 @@ def test_ctrl_c_stops_bringup_cleanly(ros_env, ros_domain_id, ros_context, tmp_p
     assert "exited early" not in stderr and "exited with errors" not in stderr, stderr
     assert "Traceback" not in logs + stderr, logs + stderr
     _check_bag(out / "bag", ("/tdct/shape/error", "/tdct/shape/measured"))
+
+
+@pytest.mark.parametrize("delay", [0.2, 1.5, 4.0])
+def test_ctrl_c_twice_at_any_moment_of_bringup(delay, ros_env, ros_domain_id, tmp_path):
+    """Ctrl-C twice (20 ms apart) to bringup's whole group ``delay`` s after its exec: while
+    it imports, while its nodes import or are built, or once some are up. Bringup and every
+    node it started exit 0, no traceback; a bag the recorder opened is finalized. (Started
+    with the signals held, as bringup starts its nodes: popen_signals_held.)"""
+    from tdct_ros.bringup import popen_signals_held
+
+    exe = Path(sys.executable).parent / "tdct-bringup"
+    out = tmp_path / "run"
+    t0 = time.monotonic()
+    proc = popen_signals_held(
+        [str(exe), "--experiment", "none", "--out", str(out), "--domain-id", str(ros_domain_id)],
+        env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        process_group=0)
+    try:
+        time.sleep(max(0.0, delay - (time.monotonic() - t0)))
+        os.killpg(proc.pid, signal.SIGINT)
+        time.sleep(0.02)
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, signal.SIGINT)
+        t = time.monotonic()
+        stdout, stderr = proc.communicate(timeout=120.0)  # a hang bound; the time is printed
+        print(f"\ntdct-bringup Ctrl-C at {delay} s: exit {proc.returncode} after "
+              f"{time.monotonic() - t:.2f} s")
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.communicate()
+    logs = "\n".join(f"--- {p.name}\n{p.read_text()[-1500:]}"
+                     for p in sorted((out / "logs").glob("*"))) if (out / "logs").exists() else ""
+    assert proc.returncode == 0, stdout + stderr + logs
+    assert "Traceback" not in logs + stderr + stdout, logs + stderr
+    assert "exited with errors" not in stderr, stderr + logs
+    if "tdct-bringup: domain" in stdout:  # it had started its nodes
+        assert "tdct-bringup: stopped by signal; every node exited cleanly" in stdout, \
+            stdout + stderr + logs
+    else:
+        assert "tdct-bringup: stopped by SIGINT while importing; exiting" in stderr, stderr
+    bag = out / "bag"
+    if bag.exists() and list(bag.glob("*.mcap")):
+        _check_bag(bag)
