@@ -2,7 +2,7 @@
 """Start-up of every node and of the simulated suite, and where it goes (not a test).
 
     .venv/bin/python bench/bench_startup.py [--runs 5] [--nodes model_node,...] [--no-suite]
-                                            [--phases] [--cold]
+                                            [--phases] [--cold] [--signals [--plain]]
 
 Per node: the executable started alone, as ``tdct-bringup`` starts it (this interpreter,
 ``lib/tdct_ros/<node>``, the installed ``sim.yaml``, ``simulate:=true`` for the drivers) on a
@@ -22,6 +22,13 @@ alone is printed too), the imports (``python -X importtime``: the top packages b
 solve, the simulators' first steps), and building until the first ``/diagnostics`` seen from
 outside (the first timer period, DDS discovery). ``--cold`` first points ``NUMBA_CACHE_DIR``
 at an empty directory: what a first run without a kernel cache costs.
+
+``--signals``: Ctrl-C at any moment, the full grid: for each of 22 delays (0.05-8 s after
+exec) every executable is started (side by side, signals held as tdct-bringup starts them;
+``--plain``: as ``ros2 launch`` does, which leaves the interpreter's first moments to the
+default disposition) and stopped at that delay, in one of four ways (SIGINT, SIGINT twice,
+SIGTERM, SIGINT + SIGTERM; rotating); the table gives, per executable, the exit codes, the
+seconds from the signal to its exit (median, max), tracebacks seen and what the nodes said.
 
 Median [max] over ``--runs``; the machine's load average is printed (2 cores shared: compare
 only runs taken side by side).
@@ -305,6 +312,66 @@ def bench_phases(args) -> None:
         print(f"  {name:<26s} {total / 1e3:5.0f} ms: {top}", flush=True)
 
 
+SIGNAL_DELAYS = tuple(round(0.05 * (8.0 / 0.05) ** (i / 21), 3) for i in range(22))
+WAYS = ((signal.SIGINT,), (signal.SIGINT, signal.SIGINT), (signal.SIGTERM,),
+        (signal.SIGINT, signal.SIGTERM))
+
+
+def bench_signals(args) -> None:
+    from tdct_ros.bringup import popen_signals_held
+
+    start = subprocess.Popen if args.plain else popen_signals_held
+    rows: dict[str, list[tuple[float, int, float, bool, str]]] = {n: [] for n in args.nodes}
+    for k, delay in enumerate(SIGNAL_DELAYS):
+        domain = random.randint(150, 230)
+        out = Path(tempfile.mkdtemp(prefix="bench_signals_"))
+        procs, t0, sent, ended = {}, {}, {}, {}
+        for i, name in enumerate(args.nodes):
+            cmd = [sys.executable, str(installed.executable(name)), *_node_cmd(name, out)]
+            if name == "experiment_runner":
+                cmd += ["-p", f"output:={out / 'summary.csv'}"]
+            procs[name] = start(cmd, env=_env(domain), stdout=subprocess.DEVNULL,
+                                stderr=subprocess.PIPE, text=True)
+            t0[name] = time.monotonic()
+        while len(ended) < len(procs):
+            now = time.monotonic()
+            for i, (name, p) in enumerate(procs.items()):
+                if name not in sent and now - t0[name] >= delay:
+                    for j, sig in enumerate(WAYS[(i + k) % len(WAYS)]):
+                        if j:
+                            time.sleep(0.01)
+                        if p.poll() is None:
+                            p.send_signal(sig)
+                    sent[name] = time.monotonic()
+                if name in sent and name not in ended:
+                    if p.poll() is not None:
+                        ended[name] = time.monotonic()
+                    elif time.monotonic() - sent[name] > 30.0:
+                        p.kill()
+                        p.wait()
+                        ended[name] = float("inf")
+            time.sleep(0.002)
+        for i, (name, p) in enumerate(procs.items()):
+            err = p.stderr.read()
+            said = re.findall(r"stopped by \S+(?: \(\+\d+ more\))?( [^;]*)?;", err)
+            rows[name].append((delay, p.returncode, ended[name] - sent[name],
+                               "Traceback" in err or "Fatal Python" in err,
+                               (said[-1].strip() or "running") if said else "-"))
+        print(f"  delay {delay:5.2f} s: exit codes "
+              f"{sorted({r[-1][1] for r in rows.values()})}", flush=True)
+    how = "plain exec (as ros2 launch)" if args.plain else "signals held (as tdct-bringup)"
+    print(f"\nCtrl-C at {len(SIGNAL_DELAYS)} delays {SIGNAL_DELAYS[0]}-{SIGNAL_DELAYS[-1]} s "
+          f"after exec, {how}; s from the signal to the exit:")
+    print(f"  {'executable':<26s} {'exit codes':<14s} {'median':>7s} {'max':>7s} "
+          f"{'tracebacks':>10s}  stopped while")
+    for name, rs in rows.items():
+        times = [r[2] for r in rs]
+        phases = Counter(r[4] for r in rs)
+        print(f"  {name:<26s} {str(sorted({r[1] for r in rs})):<14s} "
+              f"{statistics.median(times):7.2f} {max(times):7.2f} {sum(r[3] for r in rs):10d}  "
+              + ", ".join(f"{k} {v}" for k, v in phases.most_common()))
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--runs", type=int, default=5)
@@ -314,6 +381,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--no-nodes", action="store_true", help="the suite only")
     ap.add_argument("--phases", action="store_true", help="where the start-up goes, per node")
     ap.add_argument("--cold", action="store_true", help="--phases without a numba cache")
+    ap.add_argument("--signals", action="store_true",
+                    help="Ctrl-C at 22 delays after exec on every executable")
+    ap.add_argument("--plain", action="store_true",
+                    help="--signals with the nodes started as ros2 launch does")
     ap.add_argument("--timeout", type=float, default=60.0)
     ap.add_argument("--ok-wait", type=float, default=3.0,
                     help="s after ready to wait for a node's first OK")
@@ -323,6 +394,9 @@ def main(argv: list[str] | None = None) -> int:
     if unknown:
         ap.error(f"unknown node(s) {sorted(unknown)}")
     print(f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores", flush=True)
+    if args.signals:
+        bench_signals(args)
+        return 0
     if args.phases or args.cold:
         bench_phases(args)
         return 0
