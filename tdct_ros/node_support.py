@@ -86,12 +86,15 @@ def run_node(factory: Callable[[], Node], args: list[str] | None = None, *,
     report a bad configuration (ValueError) in one line (exit 2).
 
     Signals (any number of SIGINT/SIGTERM, at any time: stop_signals.py) are recorded, never
-    raised: a signal while the node is being built lets the build finish (a driver never
-    stops half-connected) and then goes straight to destroying it; once it is built, a
-    signal wakes the executor and the spin loop ends after the callback in progress (a bag
-    record is never cut in two). The node is then destroyed exactly once, in full, while its
-    context is still valid (drivers stop their axes and close their devices, the recorder
-    finalizes its bag), whatever else arrives meanwhile; then the context is shut down.
+    raised (one during the imports, before this runs, has already ended the process): a
+    signal while the node is being built lets the build finish within BUILD_GRACE (a driver
+    does not stop half-connected) and then goes straight to destroying it, and abandons a
+    build that takes longer (``_build``); once it is built, a signal wakes the executor and
+    the spin loop ends after the callback in progress (a bag record is never cut in two).
+    The node is then destroyed exactly once, in full, while its context is still valid
+    (drivers stop their axes and close their devices, the recorder finalizes its bag),
+    whatever else arrives meanwhile; then the context is shut down. ``factory`` may build
+    any rclpy Node subclass (a LifecycleNode too).
 
     ``threads=1`` (the default) spins a SingleThreadedExecutor. Measured here (Jazzy rclpy
     7.1 wheels, bench/bench_ros.py and a 500 Hz publisher): the MultiThreadedExecutor
