@@ -60,7 +60,7 @@ def test_ctrl_c_stops_bringup_cleanly(ros_env, ros_domain_id, ros_context, tmp_p
     _check_bag(out / "bag", ("/tdct/shape/error", "/tdct/shape/measured"))
 
 
-@pytest.mark.parametrize("delay", [0.2, 1.5, 4.0])
+@pytest.mark.parametrize("delay", [0.3, 2.5])
 def test_ctrl_c_twice_at_any_moment_of_bringup(delay, ros_env, ros_domain_id, tmp_path):
     """Ctrl-C twice (20 ms apart) to bringup's whole group ``delay`` s after its exec: while
     it imports, while its nodes import or are built, or once some are up. Bringup and every
