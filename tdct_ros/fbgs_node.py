@@ -9,7 +9,8 @@ thread owns the TCP client: it connects (exponential backoff), reads the newest 
 to ``tdct_base`` and resamples it every ``grid_step`` m over the robot length 0..L, and
 publishes ``shape/measured`` and ``shape/measured_path``. ``/diagnostics`` says ERROR
 "disconnected" while the server is away and "stale" when no frame came for
-``stale_timeout`` s. The blocking reads never run in an executor callback.
+``stale_timeout`` s, WARN while frames come slower than ``min_frame_rate`` (and OK again once
+they do not). The blocking reads never run in an executor callback.
 
 Orientation of each published pose: *estimated from the tangent*. FBGS measures positions
 only (no twist), so each pose's z axis is the unit tangent (the chord over +-``tangent_window``
@@ -149,6 +150,11 @@ class FbgsNode(ManagedDriver):
         self._diag = DiagnosticsUpdater(
             self, "tdct/fbgs", f"fbgs {self._endpoint()}", float(p("diagnostics_period")),
             callback_group=MutuallyExclusiveCallbackGroup())
+        # judged only while frames should come (active, connected); a slow stream is a WARN
+        self._frame_rate = self._diag.watch_rate("shape/measured frames",
+                                                 float(p("min_frame_rate")))
+        self._frame_rate.expect(False)
+        self._slow = False
         self._thread = threading.Thread(target=self._run, name="fbgs-reader", daemon=True)
         self._thread.start()
         if self._unset:
@@ -189,6 +195,9 @@ class FbgsNode(ManagedDriver):
             "Frame of the published shape", **ro))
         self.declare_parameter("stale_timeout", 1.0, descriptor(
             "Watchdog: no frame for this long is stale (ERROR) [s]", fmin=0.01, fmax=60.0))
+        self.declare_parameter("min_frame_rate", 20.0, descriptor(
+            "Frames per second below which the stream is degraded (WARN while active and "
+            "connected; 0 = not judged) [Hz]", fmin=0.0, fmax=10000.0, **ro))
         self.declare_parameter("reconnect_backoff", [0.1, 2.0], descriptor(
             "First and largest delay between reconnect attempts [s]", **ro))
         self.declare_parameter("path_rate", 10.0, descriptor(
@@ -242,6 +251,7 @@ class FbgsNode(ManagedDriver):
         timeouts = 0
         while not self.stopping.is_set():
             self._serve_transitions()
+            self._frame_rate.expect(self.mode == "active" and self._live)
             if self.mode != "active":  # nothing to read: wait for a transition or a stop
                 self.wake.wait()
                 self.wake.clear()
@@ -274,9 +284,11 @@ class FbgsNode(ManagedDriver):
                 continue
             timeouts = 0
             self.frames += 1
+            self._frame_rate.tick()
             self._publish(frame)
             self._status(OK, "measuring", sample=frame.sample,
                          tip_z=float(frame.positions[-1, 2]))
+            self._publish_if_rate_changed()
         while True:
             try:
                 _, fut = self._transitions.get_nowait()
@@ -288,6 +300,14 @@ class FbgsNode(ManagedDriver):
                 self.driver.close()
             except DriverError as exc:
                 self.get_logger().warn(f"close failed: {exc}")
+
+    def _publish_if_rate_changed(self) -> None:
+        """A stream that turns slow (or healthy again) is published at once, not at the next
+        diagnostics period."""
+        slow = bool(self._frame_rate.problem())
+        if slow != self._slow:
+            self._slow = slow
+            self._guarded(self._diag.publish)
 
     # ------------------------------------------------------------------ lifecycle
     def request(self, transition: str) -> Future:

@@ -12,7 +12,8 @@ Gaussian noise and writes the length-prefixed tab-separated frame::
     with FbgsSimulator(shape_fn=arc_shape(0.16, 5.0), arc_offset=0.05) as sim:
         drv = FbgsShapeSensor(port=sim.port, arc_offset=0.05)
 
-Faults on command: :meth:`drop_connections`, :meth:`stall` and :meth:`garble`.
+Faults on command: :meth:`drop_connections`, :meth:`stall`, :meth:`set_rate` and
+:meth:`garble`.
 The simulated rig's truth (:class:`hw_drivers.sim.rig.SimRig`) is one ``shape_fn``: this
 module only encodes a shape on the wire; it computes none.
 """
@@ -283,6 +284,14 @@ class FbgsSimulator:
         with self._lock:
             self._stalled = on
 
+    def set_rate(self, rate_hz: float) -> None:
+        """Send frames at ``rate_hz`` from the next frame on (a throttled interrogator)."""
+        if not rate_hz > 0:
+            msg = f"rate_hz must be > 0, got {rate_hz}"
+            raise ValueError(msg)
+        with self._lock:
+            self.rate_hz = float(rate_hz)
+
     def garble(self, count: int = 1, kind: FrameGarble = "fields") -> None:
         """Corrupt the next ``count`` frames sent (to any client)."""
         with self._lock:
@@ -356,11 +365,11 @@ class FbgsSimulator:
         for all its clients: a client that does not read (its socket buffer full beyond
         :data:`MAX_BACKLOG`) loses frames, and never slows the others (50 idle connections
         cut a per-client stream from ~50 to ~14 frames/s)."""
-        period = 1.0 / self.rate_hz
         loop = asyncio.get_running_loop()
         next_t = loop.time()
         while self._writers:
             with self._lock:
+                period = 1.0 / self.rate_hz
                 stalled = self._stalled
                 kind = self._garble.popleft() if self._garble and not stalled else None
             if not stalled:

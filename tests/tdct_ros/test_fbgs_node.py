@@ -221,6 +221,25 @@ def test_dropped_connection_and_stall_show_as_error_then_recover(rig):
     probe.next_shapes(3)  # the reader thread lives on (it alone publishes the shapes)
 
 
+def test_a_throttled_stream_is_a_warn_until_its_rate_is_back(rig):
+    node, rig_node, probe = rig
+    sim = rig_node.simulator
+    probe.wait_status(DiagnosticStatus.OK, "measuring")
+    assert not any("frames at" in s.message for s in probe.status())  # 50/s: healthy
+
+    after = len(probe.status())
+    sim.set_rate(8.0)  # below the node's min_frame_rate (20/s), above 1 / stale_timeout
+    probe.wait_status(DiagnosticStatus.WARN, "shape/measured frames at", after=after)
+    slow = [s for s in probe.status()[after:] if "frames at" in s.message]
+    assert "below 20 Hz" in slow[0].message, slow[0].message
+
+    after = len(probe.status())
+    sim.set_rate(50.0)
+    probe.wait_status(DiagnosticStatus.OK, "measuring", after=after)
+    ok = [s for s in probe.status()[after:] if s.level == DiagnosticStatus.OK]
+    assert "frames at" not in ok[-1].message
+
+
 def test_garbled_frames_never_crash_the_node_nor_reach_the_topic(rig):
     node, rig_node, probe = rig
     sim = rig_node.simulator
