@@ -29,6 +29,7 @@
     acceleration: 0.1          # m/s^2
     max_tension: 12.0          # N, cut-off above the 10 N working range (setpoints < 12 N)
     rate: 50.0                 # Hz
+    min_state_rate: 10.0       # Hz, joint states slower than this: WARN
     force_timeout: 0.3         # s
     kp: 0.004                  # retune for the real tendon stiffness (docs/hardware.md)
     ki: 0.0005
@@ -58,6 +59,7 @@
     acceleration: 0.05         # m/s^2
     position_tolerance: 1.0e-5 # m
     rate: 50.0
+    min_state_rate: 10.0       # Hz, joint states slower than this: WARN
 
 # Force sensors: four Vernier GDX-FOR on USB (HID), one in series with each tendon.
 # serials: the USB serial of each tendon's sensor, in tendon order (printed on the sensor;
@@ -92,6 +94,7 @@
     robot_params_file: ""
     frame_id: tdct_base
     stale_timeout: 1.0         # s
+    min_frame_rate: 20.0       # Hz, frames slower than this: WARN
     reconnect_backoff: [0.1, 2.0]
     diagnostics_period: 1.0
 

@@ -17,6 +17,7 @@
     node_ids: [1, 2, 3, 4]
     max_tension: 12.0          # N, cut-off (the experiments go to 10 N; setpoints < 12 N)
     rate: 50.0                 # Hz
+    min_state_rate: 10.0       # Hz, joint states slower than this: WARN
     force_timeout: 0.5         # s, force watchdog (simulators share the CPU)
     kp: 0.004                  # m/s per N (about 2 kN/m tendons)
     ki: 0.0005
@@ -37,6 +38,7 @@
     acceleration: 0.2
     node_id: 5
     rate: 50.0
+    min_state_rate: 10.0       # Hz, joint states slower than this: WARN
 
 # Force sensors (tdct_ros/force_sensor_node.py): one simulated GDX-FOR per tendon behind the
 # real HID driver, each encoding the tension the simulated rig measured (sim/tendon_forces).
@@ -69,6 +71,7 @@
     robot_params_file: ""      # packaged tdct_model parameters
     frame_id: tdct_base
     stale_timeout: 1.0         # s, watchdog
+    min_frame_rate: 20.0       # Hz, frames slower than this: WARN
     reconnect_backoff: [0.1, 2.0]
     diagnostics_period: 1.0
 

@@ -47,7 +47,7 @@ from hw_drivers.interfaces import AxisState
 from hw_drivers.registry import SimulatorHandle, create, start_simulator
 from tdct_model import load_params
 
-from .axis_worker import UNCONFIGURED, AxisWorker
+from .axis_worker import UNCONFIGURED, AxisWorker, check_state_rate
 from .diagnostics import ERROR, WARN, DiagnosticsUpdater
 from .halt import REASON, subscribe_halt
 from .managed_driver import ManagedDriver
@@ -94,6 +94,7 @@ class InsertionDriverNode(ManagedDriver):
             msg = f"backend must be one of {', '.join(BACKENDS)}, got {p['backend']!r}"
             raise ValueError(msg)
         self.backend: str = p["backend"]
+        check_state_rate(p)
         self.min_position, self.max_position = self._limits(p)
         self.max_velocity = float(p["max_velocity"])
         self.acceleration = float(p["acceleration"])
@@ -131,6 +132,7 @@ class InsertionDriverNode(ManagedDriver):
         diag = DiagnosticsUpdater(self, "tdct/insertion_driver/insertion",
                                   hardware_id=self._hardware_id(p),
                                   period=p["diagnostics_period"])
+        self._state_rate = diag.watch_rate("insertion/joint_states", p["min_state_rate"])
         self.halt = subscribe_halt(self)
         self.worker = worker = AxisWorker(
             axis=self.axis, name="insertion", diag=diag,
@@ -213,6 +215,9 @@ class InsertionDriverNode(ManagedDriver):
             "A move has reached its target within this [m]", fmin=0.0, fmax=0.01, **ro))
         declare("rate", 50.0, descriptor(
             "State publish and polling rate [Hz]", fmin=1.0, fmax=500.0, **ro))
+        declare("min_state_rate", 10.0, descriptor(
+            "insertion/joint_states slower than this is a WARN; at most rate; 0 = not judged "
+            "[Hz]", fmin=0.0, fmax=500.0, **ro))
         declare("state_timeout", 0.5, descriptor(
             "Axis state watchdog: no state for this long is an ERROR [s]", fmin=0.01,
             fmax=10.0, **ro))
@@ -464,6 +469,8 @@ class InsertionDriverNode(ManagedDriver):
         """(Worker thread, after each cycle.)"""
         if self._closed:
             return
+        self._state_rate.expect(self.worker.mode != UNCONFIGURED)
+        self._state_rate.tick()
         state = self.worker.snapshot()
         msg = JointState()
         msg.header.stamp = self.get_clock().now().to_msg()

@@ -57,7 +57,7 @@ from hw_drivers.tension_control import (
     TensionLoop,
 )
 
-from .axis_worker import UNCONFIGURED, AxisWorker
+from .axis_worker import UNCONFIGURED, AxisWorker, check_state_rate
 from .diagnostics import ERROR, WARN, DiagnosticsUpdater
 from .halt import REASON, subscribe_halt
 from .managed_driver import ManagedDriver
@@ -139,6 +139,7 @@ class TendonDriverNode(ManagedDriver):
             msg = f"max_tension must be > 0, got {p['max_tension']}"
             raise ValueError(msg)
         self.max_tension = float(p["max_tension"])
+        check_state_rate(p)
         period = 1.0 / p["rate"]
 
         self.simulators: list[SimulatorHandle] = []
@@ -178,6 +179,9 @@ class TendonDriverNode(ManagedDriver):
             diag = DiagnosticsUpdater(self, f"tdct/tendon_driver/{name}",
                                       hardware_id=self._hardware_id(i, p),
                                       period=p["diagnostics_period"])
+            if i == 0:  # its thread publishes the joint states: its status judges their rate
+                self._state_rate = diag.watch_rate("tendons/joint_states",
+                                                   p["min_state_rate"])
             self.workers.append(AxisWorker(
                 axis=axis, name=name, diag=diag, logger=self.get_logger().get_child(name),
                 period=period, state_timeout=p["state_timeout"],
@@ -266,6 +270,10 @@ class TendonDriverNode(ManagedDriver):
             fmin=0.01, fmax=200.0))
         declare("rate", 50.0, descriptor(
             "State publish and control rate [Hz]", fmin=1.0, fmax=500.0, **ro))
+        declare("min_state_rate", 10.0, descriptor(
+            "tendons/joint_states slower than this is a WARN on tendon_1's status (the first "
+            "axis' thread publishes them); at most rate; 0 = not judged [Hz]",
+            fmin=0.0, fmax=500.0, **ro))
         declare("force_timeout", 0.3, descriptor(
             "Force watchdog: a tension sample older than this stops the axis [s]",
             fmin=0.01, fmax=10.0))
@@ -441,6 +449,8 @@ class TendonDriverNode(ManagedDriver):
         """(Worker thread of the first axis.)"""
         if self._closed:
             return
+        self._state_rate.expect(self.workers[0].mode != UNCONFIGURED)
+        self._state_rate.tick()
         msg = JointState()
         msg.header.stamp = self.get_clock().now().to_msg()
         msg.name = list(self.names)

@@ -4,6 +4,7 @@ and once as a console script."""
 from __future__ import annotations
 
 import math
+import threading
 import signal
 import subprocess
 import time
@@ -193,6 +194,27 @@ def test_out_of_limit_targets_are_refused_with_a_reason(graph: Graph) -> None:
     result = wait_result(graph, send_goal(graph, 0.02))  # an accepted goal clears its own
     assert result.result.success, result.result.message
     assert graph.spin_until(lambda: graph.level() == DiagnosticStatus.OK)
+
+
+def test_slow_joint_states_are_a_warn_until_their_rate_is_back(graph: Graph) -> None:
+    node = graph.start(rate=50.0, min_state_rate=15.0)
+    slow = threading.Event()
+    read_state = node.axis.read_state
+
+    def slow_read():  # a stage that answers in 0.2 s: at most 5 cycles per second
+        if slow.is_set():
+            time.sleep(0.2)
+        return read_state()
+
+    node.axis.read_state = slow_read
+    slow.set()
+    assert graph.spin_until(lambda: graph.level() == DiagnosticStatus.WARN
+                            and "insertion/joint_states at" in graph.diagnostics[DIAG].message)
+    assert "below 15 Hz" in graph.diagnostics[DIAG].message
+    slow.clear()
+    assert graph.spin_until(lambda: graph.level() == DiagnosticStatus.OK), \
+        graph.diagnostics[DIAG].message
+    assert "joint_states" not in graph.diagnostics[DIAG].message
 
 
 def test_cancel_stops_the_axis(graph: Graph) -> None:

@@ -9,6 +9,7 @@ talking to the simulated drives).
 from __future__ import annotations
 
 import math
+import threading
 import time
 from collections.abc import Callable
 from typing import Any
@@ -238,11 +239,35 @@ def test_fault_and_unplug_show_error_per_axis_then_recover(graph: Graph) -> None
     assert graph.spin_until(lambda: math.isfinite(graph.states[-1].position[1]))
 
 
+def test_slow_joint_states_are_a_warn_until_their_rate_is_back(graph: Graph) -> None:
+    node = graph.start(rate=50.0, min_state_rate=15.0)
+    slow = threading.Event()
+    axis = node.axes[0]  # its worker thread publishes the joint states
+    read_state = axis.read_state
+
+    def slow_read():  # a bus that answers in 0.2 s: at most 5 cycles per second
+        if slow.is_set():
+            time.sleep(0.2)
+        return read_state()
+
+    axis.read_state = slow_read
+    assert "joint_states" not in graph.message(1)
+    slow.set()
+    assert graph.spin_until(lambda: graph.level(1) == DiagnosticStatus.WARN
+                            and "tendons/joint_states at" in graph.message(1))
+    assert "below 15 Hz" in graph.message(1), graph.message(1)
+    slow.clear()
+    assert graph.spin_until(lambda: graph.level(1) == DiagnosticStatus.OK)
+    assert "joint_states" not in graph.message(1)
+
+
 def test_bad_parameters_raise_value_error(ros_context: Any) -> None:
     for params, match in (({"node_ids": [1, 2]}, "node_ids needs 4 entries"),
                           ({"node_ids": [1, 1, 2, 3]}, "distinct"),
                           ({"backend": "zaber"}, "backend must be one of"),
-                          ({"min_position": 0.03}, "min_position must be < max_position")):
+                          ({"min_position": 0.03}, "min_position must be < max_position"),
+                          ({"rate": 20.0, "min_state_rate": 30.0},
+                           "min_state_rate .* must not exceed rate")):
         overrides = [Parameter(k, value=v) for k, v in {**FAST, **params}.items()]
         with pytest.raises(ValueError, match=match):
             TendonDriverNode(context=ros_context, parameter_overrides=overrides)
