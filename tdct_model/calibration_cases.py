@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from .numbers import finite_float
+from .number_checks import finite_float
 from .params import RobotParams
 
 __all__ = ["ShapeCase", "check_cases", "load_cases", "make_case", "save_cases"]

@@ -22,7 +22,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from . import kernels
-from .numbers import finite_float
+from .number_checks import finite_float
 from .params import RobotParams
 from .stability import conjugate_point
 

@@ -23,7 +23,7 @@ from scipy.optimize import brentq, minimize_scalar
 
 from .compliance import compliance
 from .forward_model import ForwardResult, TDCTModel
-from .numbers import finite_float
+from .number_checks import finite_float
 
 __all__ = [
     "FIG9_DEPTHS",

@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 import yaml
 
-from .numbers import finite_float
+from .number_checks import finite_float
 
 __all__ = ["DEFAULT_PARAMS_FILE", "SECTION_KEYS", "RobotParams", "load_params", "parse_override",
            "read_yaml_file"]

@@ -17,7 +17,7 @@ import numpy as np
 
 from ..jsonout import dump_json
 from ..load_estimate import estimate_tip_load
-from ..numbers import finite_float
+from ..number_checks import finite_float
 from .parsing import add_option_unless_given
 
 __all__ = ["add_estimate_load_parser", "read_shape_csv", "run_estimate_load"]

@@ -18,7 +18,7 @@ from typing import Any, NoReturn
 
 import numpy as np
 
-from ..numbers import finite_float
+from ..number_checks import finite_float
 
 __all__ = [
     "EXIT_BAD_INPUT",
@@ -47,7 +47,7 @@ def one_line(text: str) -> str:
 
 
 def number(text: str, what: str) -> float:
-    """A finite number given on the command line (:func:`tdct_model.numbers.finite_float`)."""
+    """A finite number given on the command line (:func:`tdct_model.number_checks.finite_float`)."""
     try:
         return finite_float(text.strip(), what)
     except ValueError as exc:

@@ -18,7 +18,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from ..compliance import ellipsoid
 from ..forward_model import ForwardResult, TDCTModel
-from ..numbers import finite_float
+from ..number_checks import finite_float
 from ..params import RobotParams
 from . import lm
 from .result import FORWARD_FAILED, OUTSIDE_WORKSPACE, SUCCESS, TENSION_LIMIT, InverseResult

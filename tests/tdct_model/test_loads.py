@@ -45,7 +45,7 @@ def test_slack_noise_counts_as_zero_only_within_the_floor():
 
 
 def test_finite_float_names_what_is_wrong():
-    from tdct_model.numbers import finite_float
+    from tdct_model.number_checks import finite_float
 
     assert finite_float("0.25", "depth") == 0.25
     assert finite_float(3, "tension") == 3.0
