@@ -52,6 +52,7 @@ from .diagnostics import ERROR, WARN, DiagnosticsUpdater
 from .halt import REASON, subscribe_halt
 from .managed_driver import ManagedDriver
 from .node_support import Backoff, descriptor, run_node
+from .thread_served import InputThread
 
 __all__ = ["BACKENDS", "InsertionDriverNode", "main"]
 
@@ -144,7 +145,15 @@ class InsertionDriverNode(ManagedDriver):
         worker.set_values(min_position=self.min_position, max_position=self.max_position)
 
         self._pub = self.create_publisher(JointState, "insertion/joint_states", 10)
-        self.create_subscription(Float64, "insertion/setpoint", self._on_setpoint, 10)
+        # setpoints on a thread of their own: in the MultiThreadedExecutor the action needs, a
+        # 50 Hz setpoint stream kept rclpy's spin loop busy (one core, measured: 0.06 -> 0.99
+        # cores), starving the axis worker (joint states at 2 Hz); the executor keeps only
+        # the action, the services and the timers
+        self._inputs = InputThread(self, "insertion-inputs", on_error=lambda exc: self
+                                   .get_logger().error(f"input failed: {exc!r}",
+                                                       throttle_duration_sec=2.0))
+        self._inputs.subscribe(Float64, "insertion/setpoint", self._on_setpoint, 10)
+        self._inputs.start()
         group = ReentrantCallbackGroup()
         self._action = ActionServer(self, MoveAxis, "~/move", self._execute,
                                     goal_callback=self._on_goal,
@@ -489,6 +498,8 @@ class InsertionDriverNode(ManagedDriver):
         if getattr(self, "_closed", True):
             return
         self._closed = True
+        if getattr(self, "_inputs", None) is not None:
+            self._inputs.stop()
         if self.worker is not None:
             self.worker.shutdown()  # fails a running move ("driver shutting down")
         self._close_simulator()

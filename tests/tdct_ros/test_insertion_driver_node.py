@@ -19,7 +19,7 @@ rclpy = pytest.importorskip("rclpy")
 from action_msgs.msg import GoalStatus  # noqa: E402
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus  # noqa: E402
 from rclpy.action import ActionClient  # noqa: E402
-from rclpy.executors import MultiThreadedExecutor  # noqa: E402
+from rclpy.executors import MultiThreadedExecutor, SingleThreadedExecutor  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 from std_msgs.msg import Float64  # noqa: E402
@@ -44,11 +44,17 @@ SCRIPT = Path(__file__).resolve().parents[2] / ".venv" / "bin" / "insertion_driv
 
 
 class Graph:
-    """The node under test, a helper node, and a multi-threaded executor spun by the test."""
+    """The node under test alone in a multi-threaded executor on a thread of its own (as
+    ``run_node`` spins it: its MoveAxis execute blocks), and a helper node in a
+    single-threaded executor spun by the test. (One MultiThreadedExecutor for both kept
+    rclpy's spin loop busy on the helper's 50 Hz joint-state subscription: a full core,
+    starving the driver's axis thread to 2 joint states/s.)"""
 
     def __init__(self, context: Any) -> None:
         self.context = context
-        self.executor = MultiThreadedExecutor(num_threads=4, context=context)
+        self.executor = SingleThreadedExecutor(context=context)
+        self.node_executor = MultiThreadedExecutor(num_threads=4, context=context)
+        self._spinning = threading.Thread(target=self._spin_nodes, daemon=True)
         self.helper = rclpy.create_node("insertion_test", namespace="/tdct", context=context)
         self.executor.add_node(self.helper)
         self.nodes: list[Any] = []
@@ -58,6 +64,7 @@ class Graph:
                                         self.states.append, 10)
         self.helper.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, 50)
         self.setpoint: float | None = None
+        self._stopped = False
         self._setpoint_pub = self.helper.create_publisher(Float64, "insertion/setpoint", 10)
         self.helper.create_timer(0.05, self._stream_setpoint)
 
@@ -74,12 +81,18 @@ class Graph:
         overrides = [Parameter(k, value=v) for k, v in {**FAST, **params}.items()]
         node = InsertionDriverNode(context=self.context, parameter_overrides=overrides)
         self.nodes.append(node)
-        self.executor.add_node(node)
+        self.node_executor.add_node(node)
+        if not self._spinning.is_alive():
+            self._spinning.start()
         # OK shows at the next periodic /diagnostics: allow a few periods
         period = float({**FAST, **params}["diagnostics_period"])
         assert self.spin_until(lambda: self.level() == DiagnosticStatus.OK
                                and math.isfinite(self.position()), timeout=10.0 + 3 * period)
         return node
+
+    def _spin_nodes(self) -> None:
+        while self.context.ok() and not self._stopped:
+            self.node_executor.spin_once(timeout_sec=0.1)
 
     def spin_until(self, predicate: Callable[[], bool], timeout: float = 10.0) -> bool:
         deadline = time.monotonic() + timeout
@@ -97,9 +110,14 @@ class Graph:
         return status.level if status is not None else None
 
     def close(self) -> None:
+        self._stopped = True
+        self.node_executor.wake()
+        if self._spinning.is_alive():
+            self._spinning.join(timeout=10)
         for node in self.nodes:
             node.destroy_node()
         self.helper.destroy_node()
+        self.node_executor.shutdown()
         self.executor.shutdown()
 
 
