@@ -68,9 +68,15 @@ def test_an_overloaded_service_is_a_warn_and_recovers(ros_context):
             for _ in futures:  # every call answered (queued, not dropped)
                 assert answered.acquire(timeout=120)
             assert all(f.result().success for f in futures), futures[0].result().message
-            diags.wait_for(lambda m: any(st.level == DiagnosticStatus.WARN
-                                         and "services slow: p99" in st.message
-                                         for st in model_statuses(m)), timeout=10)
+            try:
+                diags.wait_for(lambda m: any(st.level == DiagnosticStatus.WARN
+                                             and "services slow: p99" in st.message
+                                             for st in model_statuses(m)), timeout=10)
+            except AssertionError:  # what the node said instead (a failure to diagnose)
+                last = model_statuses(diags.messages)[-3:]
+                raise AssertionError([(st.level, st.message, {kv.key: kv.value for kv in
+                                      st.values if kv.key.startswith("service")})
+                                      for st in last]) from None
             slow = next(st for st in model_statuses(diags.messages)
                         if "services slow" in st.message)
             values = {kv.key: kv.value for kv in slow.values}
