@@ -62,10 +62,19 @@ class PtyLink:
         """Bytes the driver wrote, or ``b""`` after ``timeout`` or while unplugged."""
         with self._lock:
             fd = self._master
-            if fd is None:
-                return b""
+        if fd is None:
+            return b""
+        # the wait outside the lock: holding it through select() starved unplug() of it for
+        # seconds (the loop re-took it at once), long enough for a move to end before the
+        # cable was "pulled"
+        try:
             ready, _, _ = select.select([fd], [], [], timeout)
-            if not ready:
+        except (OSError, ValueError):  # closed by unplug() meanwhile
+            return b""
+        if not ready:
+            return b""
+        with self._lock:
+            if self._master != fd:  # unplugged (and perhaps plugged again) meanwhile
                 return b""
             try:
                 return os.read(fd, 4096)
@@ -109,6 +118,9 @@ class SerialDeviceSim:
         self.responsive = True
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
+        # a request is handled whole before or after a pulled cable, never across it (bytes
+        # read just before the unplug are lost with the link, as on a real cable)
+        self._handling = threading.Lock()
 
     @property
     def port(self) -> str:
@@ -139,8 +151,9 @@ class SerialDeviceSim:
 
     def unplug(self) -> None:
         """Pull the cable: the driver's port fails, the device reacts (on_link_lost)."""
-        self.link.unplug()
-        self.on_link_lost()
+        with self._handling:
+            self.link.unplug()
+            self.on_link_lost()
 
     def replug(self) -> None:
         self.link.plug()
@@ -153,7 +166,10 @@ class SerialDeviceSim:
             data = self.link.read(self.POLL)
             if not data or not self.responsive:
                 continue
-            reply = self.handle(data)
+            with self._handling:
+                if not self.link.plugged:  # pulled since the read: the request never arrived
+                    continue
+                reply = self.handle(data)
             if reply:
                 self.link.write(reply)
 
