@@ -118,6 +118,7 @@ class ThreadServedGroup(CallbackGroup):
         """
         errors = _Errors()
         events, taken, requests = self._take(timeout_sec, errors)
+        taken_at = time.time()  # (system clock, as the middleware's receipt stamps)
         for handler, data in events:
             with errors:
                 _run_to_end(handler.execute(data))
@@ -134,7 +135,7 @@ class ThreadServedGroup(CallbackGroup):
                 srv.send_response(response, header)
             if self.on_answered is not None:
                 with errors:
-                    self.on_answered(_latency(header), len(requests) - 1 - i)
+                    self.on_answered(_latency(header, taken_at), len(requests) - 1 - i)
         errors.raise_first()
         return len(taken) + len(requests)
 
@@ -225,11 +226,14 @@ def _hold(held: contextlib.ExitStack, entities: list, handle) -> list:
     return live
 
 
-def _latency(header) -> float:
-    """Seconds from the middleware's receipt of a request (system clock, ns) to now."""
+def _latency(header, taken_at: float) -> float:
+    """Seconds from the middleware's receipt of a request (system clock, ns) to now; without
+    a receipt stamp, from when this group took it (the wait behind the requests of its batch
+    still counts), rather than NaN, which the service figures would read as no request."""
     received = getattr(header, "received_timestamp", 0) or getattr(header, "source_timestamp",
                                                                     0)
-    return max(0.0, time.time() - received * 1e-9) if received else float("nan")
+    since = received * 1e-9 if received else taken_at
+    return max(0.0, time.time() - since)
 
 
 class _Errors:

@@ -91,7 +91,10 @@ def test_rotate_and_stop(iface, sim):
     motor.stop()
     while motor.actual_velocity != 0:
         assert time.monotonic() < deadline
-    assert not sim.moving
+    # the reported speed is rounded to the TMC429's units: it reads 0 in the last fraction
+    # of a unit of the ramp, when the simulated motor is a step or two short of rest
+    while sim.moving:
+        assert time.monotonic() < deadline, "the motor never came to rest"
     assert sim.position_counts > 0
 
 

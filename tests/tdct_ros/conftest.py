@@ -7,6 +7,10 @@
 - Where rclpy is absent, the tests here are skipped with the reason; nowhere else.
 - Fixtures: ``ros_domain_id`` (the test's domain id), ``ros_context`` (an initialised rclpy
   Context of the test's own, shut down afterwards), ``ros_env`` (environment for subprocesses).
+- A process a test started (or its children) that still runs after the test is killed and
+  named in a warning: left running, it kept its nodes on the domain, and the next test given
+  that domain was refused by bringup ("in use by nodes this run did not start: /tdct/fbgs").
+  Each test's processes carry a token in their environment (``TDCT_TEST_TOKEN``).
 """
 
 from __future__ import annotations
@@ -14,6 +18,10 @@ from __future__ import annotations
 import contextlib
 import os
 import random
+import signal
+import time
+import uuid
+import warnings
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -60,13 +68,49 @@ def _reserve_domain() -> Iterator[int]:
         yield did
 
 
+def _processes_with(token: str) -> dict[int, str]:
+    """pid -> command line of the processes whose environment holds ``token``."""
+    mark = f"TDCT_TEST_TOKEN={token}".encode()
+    found = {}
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit() or int(entry.name) == os.getpid():
+            continue
+        try:
+            if mark in (entry / "environ").read_bytes().split(b"\0"):
+                found[int(entry.name)] = (entry / "cmdline").read_bytes().replace(
+                    b"\0", b" ").decode(errors="replace").strip()
+        except OSError:  # gone meanwhile, or not ours to read
+            continue
+    return found
+
+
+def _kill_leftovers(token: str, test: str, grace: float = 5.0) -> None:
+    deadline = time.monotonic() + grace  # (a process may still be on its way out)
+    while (left := _processes_with(token)) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    for pid in left:
+        with contextlib.suppress(OSError):
+            os.kill(pid, signal.SIGKILL)
+    if left:
+        warnings.warn(f"{test} left {len(left)} process(es) running, killed: "
+                      f"{sorted(left.values())}", stacklevel=1)
+
+
 @pytest.fixture(autouse=True)
-def ros_domain_id(monkeypatch: pytest.MonkeyPatch) -> Iterator[int]:
-    """A ROS_DOMAIN_ID reserved for this test (1..100), set in os.environ for its duration."""
+def ros_domain_id(monkeypatch: pytest.MonkeyPatch, request: pytest.FixtureRequest
+                  ) -> Iterator[int]:
+    """A ROS_DOMAIN_ID reserved for this test (1..100), set in os.environ for its duration;
+    whatever the test started that is still running afterwards is killed (and named)."""
+    token = uuid.uuid4().hex
     with _reserve_domain() as did:
         monkeypatch.setenv("ROS_DOMAIN_ID", str(did))
         monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-        yield did
+        monkeypatch.setenv("TDCT_TEST_TOKEN", token)
+        try:
+            yield did
+        finally:
+            if Path("/proc").is_dir():
+                _kill_leftovers(token, request.node.nodeid)
 
 
 @pytest.fixture

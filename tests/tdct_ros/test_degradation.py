@@ -73,7 +73,10 @@ def test_an_overloaded_service_is_a_warn_and_recovers(ros_context):
                                              and "services slow: p99" in st.message
                                              for st in model_statuses(m)), timeout=10)
             except AssertionError:  # what the node said instead (a failure to diagnose)
-                last = model_statuses(diags.messages)[-3:]
+                seen = model_statuses(diags.messages)
+                last = [st for st in seen if any(kv.key == "service_requests_per_s"
+                                                 and kv.value not in ("0", "0.0")
+                                                 for kv in st.values)][-3:] or seen[-3:]
                 raise AssertionError([(st.level, st.message, {kv.key: kv.value for kv in
                                       st.values if kv.key.startswith("service")})
                                       for st in last]) from None
