@@ -1,6 +1,6 @@
 """Degradation is reported on /diagnostics, and clears on its own (issue 18, item 5-6).
 
-The model node over real DDS: a burst of inverse solves from three clients is an overload
+The model node over real DDS: a backlog of inverse solves from three clients is an overload
 (p99 receipt-to-answer above the limit: WARN naming it, OK again once the calls stop); a
 model node stopped (SIGSTOP) for 3 s says so when it runs again (WARN "stalled"), then OK.
 """
@@ -19,13 +19,11 @@ rclpy = pytest.importorskip("rclpy")
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus  # noqa: E402
 from rclpy.node import Node  # noqa: E402
-from rclpy.parameter import Parameter  # noqa: E402
 from tdct_msgs.msg import Actuation, RobotShape  # noqa: E402
 from tdct_msgs.srv import SolveInverse  # noqa: E402
 
 from tdct_model import TDCTModel, load_params  # noqa: E402
 from tdct_ros.client import SERVICE_QOS  # noqa: E402
-from tdct_ros.model_node import ModelNode  # noqa: E402
 
 from .ros_helpers import Collector, Spinner  # noqa: E402
 
@@ -48,50 +46,67 @@ def inverse_request() -> SolveInverse.Request:
     return req
 
 
-def test_an_overloaded_service_is_a_warn_and_recovers(ros_context):
-    node = ModelNode(context=ros_context, parameter_overrides=[
-        Parameter("service_p99_limit", value=0.02), Parameter("diagnostics_period", value=0.2)])
+def test_an_overloaded_service_is_a_warn_and_recovers(ros_env, ros_context):
+    # A backlog made on purpose: 45 requests sent while the model node is stopped (SIGSTOP)
+    # are all waiting when it runs again, so the last are answered ~44 solves after their
+    # receipt, however fast the sender and the solves are. (Sent to a running node, the
+    # burst had queued 43 deep on a quiet machine and only 3 deep in a CI process whose
+    # sender was slow: p99 10 ms, under the limit, no WARN.)
+    proc = subprocess.Popen([str(VENV_BIN / "model_node"), "--ros-args",
+                             "-p", "service_p99_limit:=0.02", "-p", "diagnostics_period:=0.2"],
+                            env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            text=True)
     client = Node("loader", context=ros_context)
     diags = Collector()
     client.create_subscription(DiagnosticArray, "/diagnostics", diags, 100)
     # (keep-all clients: rclpy's default keep-last-10 drops responses of a burst)
     clients = [client.create_client(SolveInverse, "/tdct/model/solve_inverse",
                                     qos_profile=SERVICE_QOS) for _ in range(3)]
+    slow = None
     try:
-        with Spinner(ros_context, node, client):
+        with Spinner(ros_context, client):
             for c in clients:
-                assert c.wait_for_service(timeout_sec=30)
+                assert c.wait_for_service(timeout_sec=90)
+            diags.wait_for(lambda m: bool(model_statuses(m)), timeout=30)
+            proc.send_signal(signal.SIGSTOP)
             answered = threading.Semaphore(0)
             futures = [c.call_async(inverse_request()) for _ in range(15) for c in clients]
             for f in futures:
                 f.add_done_callback(lambda _f: answered.release())
+            threading.Event().wait(1.0)  # the backlog waits this long in the middleware
+            n = len(diags.messages)
+            proc.send_signal(signal.SIGCONT)
             for _ in futures:  # every call answered (queued, not dropped)
                 assert answered.acquire(timeout=120)
             assert all(f.result().success for f in futures), futures[0].result().message
             try:
                 diags.wait_for(lambda m: any(st.level == DiagnosticStatus.WARN
                                              and "services slow: p99" in st.message
-                                             for st in model_statuses(m)), timeout=10)
+                                             for st in model_statuses(m, n)), timeout=10)
             except AssertionError:  # what the node said instead (a failure to diagnose)
-                seen = model_statuses(diags.messages)
-                last = [st for st in seen if any(kv.key == "service_requests_per_s"
-                                                 and kv.value not in ("0", "0.0")
-                                                 for kv in st.values)][-3:] or seen[-3:]
+                seen = model_statuses(diags.messages, n)
                 raise AssertionError([(st.level, st.message, {kv.key: kv.value for kv in
                                       st.values if kv.key.startswith("service")})
-                                      for st in last]) from None
-            slow = next(st for st in model_statuses(diags.messages)
+                                      for st in seen[-3:]]) from None
+            slow = next(st for st in model_statuses(diags.messages, n)
                         if "services slow" in st.message)
             values = {kv.key: kv.value for kv in slow.values}
             assert float(values["service_p99_latency"]) > 0.02
             assert int(values["service_queue_depth"]) >= 1
-            n = len(diags.messages)
+            k = len(diags.messages)
             # no more calls: the 5 s window empties and the WARN goes on its own
             diags.wait_for(lambda m: any("services slow" not in st.message
-                                         for st in model_statuses(m, n)), timeout=20)
+                                         for st in model_statuses(m, k)), timeout=20)
     finally:
         client.destroy_node()
-        node.destroy_node()
+        proc.send_signal(signal.SIGCONT)
+        proc.send_signal(signal.SIGINT)
+        try:
+            out, _ = proc.communicate(timeout=30)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            out, _ = proc.communicate()
+    assert proc.returncode == 0, out
     print(f"\noverload: {slow.message}")
 
 
