@@ -407,8 +407,9 @@ class InsertionDriverNode(ManagedDriver):
         self.worker.set_values(setpoint=float(msg.data))
 
     def _goal_error(self, goal: MoveAxis.Goal) -> str:
-        """Why a goal is invalid ('' = valid): checked at goal time, so a bad goal is
-        rejected, not accepted and aborted."""
+        """Why a goal is invalid ('' = valid): checked at goal time (the goal is then
+        accepted and aborted at once with the reason, before anything moves: a rejection
+        carries no reason to the client) and again when it runs."""
         if not self.active:
             return f"the node is {self.lifecycle_state} (lifecycle); activate it first"
         speed = goal.max_velocity
@@ -421,20 +422,25 @@ class InsertionDriverNode(ManagedDriver):
         return ""
 
     def _on_goal(self, goal: MoveAxis.Goal) -> GoalResponse:
-        why = self._goal_error(goal)
-        if not why:
-            return GoalResponse.ACCEPT
-        self.get_logger().warning(f"move goal rejected: {why}")
-        self.worker.set_condition("goal", WARN, f"move goal rejected: {why}")
-        return GoalResponse.REJECT
+        """Every goal is accepted; a bad one is aborted at once by :meth:`_execute` with
+        ``bad goal: <reason>`` in its result (as MoveTip's), so ``ros2 action send_goal``
+        and a script see why, not only "Goal was rejected"."""
+        if why := self._goal_error(goal):
+            self.get_logger().warning(f"bad move goal: {why}")
+            self.worker.set_condition("goal", WARN, f"bad move goal: {why}")
+        return GoalResponse.ACCEPT
 
     def _execute(self, goal_handle: Any) -> MoveAxis.Result:
         goal = goal_handle.request
         result = MoveAxis.Result()
         speed = goal.max_velocity
+        if why := self._goal_error(goal):  # accepted only to carry the reason to the client
+            state = self.worker.snapshot()
+            result.success, result.message = False, f"bad goal: {why}"
+            result.final_position = state.position if state is not None else math.nan
+            goal_handle.abort()
+            return result
         try:
-            if why := self._goal_error(goal):  # (validated at goal time too)
-                raise LimitError(why)
             self.worker.clear_condition("goal")
             speed = self.max_velocity if speed == 0.0 else min(speed, self.max_velocity)
             move = self._submit(goal.position, speed, "goal")

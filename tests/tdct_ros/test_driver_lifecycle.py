@@ -234,7 +234,8 @@ def test_insertion_deactivate_ends_the_move_stops_and_disables(ros_context: Any)
                             and "refused setpoint: the node is inactive"
                             in g.diagnostics[DIAG].message), \
             g.diagnostics[DIAG].message
-        send_goal(g, 0.02, accepted=False)  # a goal is rejected while inactive
+        refused = wait_result(g, send_goal(g, 0.02)).result  # aborted while inactive
+        assert not refused.success and "inactive" in refused.message, refused.message
         seen = len(g.states)
         assert g.spin_until(lambda: len(g.states) > seen + 50)
         assert depth(node) == held  # not one count moved

@@ -189,13 +189,17 @@ def test_out_of_limit_targets_are_refused_with_a_reason(graph: Graph) -> None:
     assert node.max_position == pytest.approx(0.16)
     set_points = node.simulator.device.set_points
 
-    # invalid goals are rejected at goal time, with the reason on /diagnostics
+    # invalid goals are accepted and aborted at once with the reason in the result (the
+    # client hears why) and on /diagnostics; nothing moves
     for position, speed, why in ((0.17, 0.0, "outside soft limits"),
                                  (0.5, 0.0, "outside soft limits"),
                                  (math.nan, 0.0, "not a finite number"),
                                  (0.05, -1.0, "max_velocity"),
                                  (0.05, math.nan, "max_velocity")):
-        send_goal(graph, position, max_velocity=speed, accepted=False)
+        result = wait_result(graph, send_goal(graph, position, max_velocity=speed))
+        assert result.status == GoalStatus.STATUS_ABORTED
+        assert not result.result.success
+        assert result.result.message.startswith("bad goal: ") and why in result.result.message
         assert graph.spin_until(lambda why=why: why in graph.diagnostics[DIAG].message)
         assert graph.level() == DiagnosticStatus.WARN
     assert sim_position(node) == pytest.approx(0.0, abs=1e-6)
