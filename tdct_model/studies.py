@@ -17,6 +17,7 @@ flight, and rows are handed on as each batch finishes.
 from __future__ import annotations
 
 import dataclasses
+import importlib
 import itertools
 import logging
 import math
@@ -203,10 +204,15 @@ def run_batch(analysis: str, spec: dict, batch: list[tuple[int, dict, RobotParam
 
 def warm_numba() -> str:
     """Load the compiled kernels (numba's on-disk cache) before the first task: one
-    solve of the paper's robot at d = 0 and d = L/2 touches both segments' kernels."""
+    solve of the paper's robot at d = 0 and d = L/2 touches both segments' kernels, and a
+    warm-started one the Broyden kernel a sweep's later cases use; and the analyses' module
+    with the scipy.optimize it imports (0.21 s: left to the first task, it made a fresh
+    cluster's first 10^4-solve study 0.25 s slower than the next)."""
+    importlib.import_module(f"{__package__}.paper_analyses")
     model = TDCTModel(RobotParams())
     model.solve(np.zeros(model.n_tendons), 0.0)
-    model.solve(np.ones(model.n_tendons), 0.5 * model.length)
+    half = model.solve(np.ones(model.n_tendons), 0.5 * model.length)
+    model.solve(2.0 * np.ones(model.n_tendons), 0.5 * model.length + 1e-3, guess=half)
     return "warm"
 
 
