@@ -36,6 +36,17 @@ def model_statuses(msgs, since: int = 0) -> list:
     return [st for m in msgs[since:] for st in m.status if st.name == "tdct/model"]
 
 
+def stop_node(proc: subprocess.Popen, timeout: float = 30.0) -> str:
+    """Resume a stopped node, Ctrl-C it and return its output (killed if it hangs)."""
+    proc.send_signal(signal.SIGCONT)
+    proc.send_signal(signal.SIGINT)
+    try:
+        return proc.communicate(timeout=timeout)[0]
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        return proc.communicate()[0]
+
+
 def inverse_request() -> SolveInverse.Request:
     """A reachable target: the packaged robot's tip at 4 N on tendon 1, depth 5 cm."""
     tip = TDCTModel(load_params()).solve([4.0, 0.0, 0.0, 0.0], 0.05).tip_position
@@ -99,13 +110,7 @@ def test_an_overloaded_service_is_a_warn_and_recovers(ros_env, ros_context):
                                          for st in model_statuses(m, k)), timeout=20)
     finally:
         client.destroy_node()
-        proc.send_signal(signal.SIGCONT)
-        proc.send_signal(signal.SIGINT)
-        try:
-            out, _ = proc.communicate(timeout=30)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            out, _ = proc.communicate()
+        out = stop_node(proc)
     assert proc.returncode == 0, out
     print(f"\noverload: {slow.message}")
 
@@ -146,13 +151,7 @@ def test_a_stopped_model_node_says_it_stalled_then_recovers(ros_env, ros_context
     finally:
         stop.set()
         client.destroy_node()
-        proc.send_signal(signal.SIGCONT)
-        proc.send_signal(signal.SIGINT)
-        try:
-            out, _ = proc.communicate(timeout=10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            out, _ = proc.communicate()
+        out = stop_node(proc)
     assert "stalled: " in first.message, first.message  # the first status after it ran again
     assert proc.returncode == 0, out
     print(f"\nafter SIGCONT: {first.message}")
