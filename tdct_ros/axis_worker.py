@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import contextlib
 import math
-import queue
 import threading
 import time
 from collections.abc import Callable
@@ -29,6 +28,7 @@ from hw_drivers.preflight import axis_cause
 
 from .diagnostics import ERROR, OK, WARN, DiagnosticsUpdater
 from .halt import HALTED_MESSAGE
+from .managed_driver import TransitionQueue
 from .node_support import Backoff
 from .retry_notice import RetryNotice
 
@@ -115,8 +115,7 @@ class AxisWorker:
         self._fault: str | None = None
         self._failed = False
         self._enable_request: Future[tuple[bool, str]] | None = None
-        self._requests: queue.SimpleQueue[tuple[str, Future[tuple[bool, str]]]] = \
-            queue.SimpleQueue()
+        self._requests = TransitionQueue(name, lambda: self._wake.set())
         self.mode = initial
         self.identity = ""
         if initial == UNCONFIGURED:
@@ -178,10 +177,7 @@ class AxisWorker:
     def request(self, transition: str) -> Future[tuple[bool, str]]:
         """Ask the worker thread for a lifecycle transition: ``configure``, ``activate``,
         ``deactivate`` or ``cleanup``; the future gives (ok, reason)."""
-        future: Future[tuple[bool, str]] = Future()
-        self._requests.put((transition, future))
-        self._wake.set()
-        return future
+        return self._requests.request(transition)
 
     def request_enable(self) -> Future[tuple[bool, str]]:
         """Ask the worker to clear a fault and re-enable; the future gives (ok, message)."""
@@ -262,12 +258,7 @@ class AxisWorker:
             self._fail("driver shutting down")
             with contextlib.suppress(DriverError):
                 self.axis.close()  # stops motion first (best effort)
-            while True:
-                try:
-                    _, future = self._requests.get_nowait()
-                except queue.Empty:
-                    break
-                future.set_result((False, f"{self.name}: driver shutting down"))
+            self._requests.refuse_all("driver shutting down")
 
     def _after(self) -> None:
         if self._after_cycle is None:
@@ -279,17 +270,8 @@ class AxisWorker:
 
     # -- lifecycle transitions (worker thread) ----------------------------------------------
     def _serve_requests(self) -> None:
-        while True:
-            try:
-                transition, future = self._requests.get_nowait()
-            except queue.Empty:
-                return
-            handler = {"configure": self._configure, "activate": self._activate,
-                       "deactivate": self._deactivate, "cleanup": self._cleanup}[transition]
-            try:
-                future.set_result(handler())
-            except Exception as exc:  # a transition must answer, whatever happened
-                future.set_result((False, f"{self.name}: {transition} failed: {exc!r}"))
+        if self._requests.serve({"configure": self._configure, "activate": self._activate,
+                                 "deactivate": self._deactivate, "cleanup": self._cleanup}):
             self._publish_status(urgent=True)
 
     def _configure(self) -> tuple[bool, str]:

@@ -28,7 +28,6 @@ the actuation; this node connects its driver there. It holds no model and no sim
 from __future__ import annotations
 
 import math
-import queue
 import threading
 import time
 from collections.abc import Callable
@@ -59,7 +58,7 @@ from tdct_model import DEFAULT_PARAMS_FILE, load_params
 from . import cdr
 from . import conversions as conv
 from .diagnostics import ERROR, OK, WARN, DiagnosticsUpdater
-from .managed_driver import ManagedDriver
+from .managed_driver import ManagedDriver, TransitionQueue
 from .node_support import LATCHED_QOS, Backoff, descriptor, run_node
 from .retry_notice import RetryNotice
 
@@ -136,7 +135,7 @@ class FbgsNode(ManagedDriver):
         self.stopping = threading.Event()
         self.wake = threading.Event()
         self.mode = "unconfigured"  # the lifecycle state the reader thread follows
-        self._transitions: queue.SimpleQueue[tuple[str, Future]] = queue.SimpleQueue()
+        self._transitions = TransitionQueue("fbgs", self.wake.set)
         self._live = False
         self.backoff = Backoff(backoff[0], backoff[1])
         self._notice = RetryNotice()  # one clear line when the server is missing, then rarely
@@ -289,12 +288,7 @@ class FbgsNode(ManagedDriver):
             self._status(OK, "measuring", sample=frame.sample,
                          tip_z=float(frame.positions[-1, 2]))
             self._publish_if_rate_changed()
-        while True:
-            try:
-                _, fut = self._transitions.get_nowait()
-            except queue.Empty:
-                break
-            fut.set_result((False, "fbgs: node shutting down"))
+        self._transitions.refuse_all("node shutting down")
         if self.driver is not None:
             try:
                 self.driver.close()
@@ -312,10 +306,7 @@ class FbgsNode(ManagedDriver):
     # ------------------------------------------------------------------ lifecycle
     def request(self, transition: str) -> Future:
         """A lifecycle transition for the reader thread; the future gives (ok, reason)."""
-        fut: Future = Future()
-        self._transitions.put((transition, fut))
-        self.wake.set()
-        return fut
+        return self._transitions.request(transition)
 
     def _device_workers(self) -> list[FbgsNode]:
         return [self]
@@ -324,17 +315,8 @@ class FbgsNode(ManagedDriver):
         return self._endpoint_known.is_set() or self._unset
 
     def _serve_transitions(self) -> None:
-        while True:
-            try:
-                transition, fut = self._transitions.get_nowait()
-            except queue.Empty:
-                return
-            handler = {"configure": self._configure, "activate": self._activate,
-                       "deactivate": self._deactivate, "cleanup": self._cleanup}[transition]
-            try:
-                fut.set_result(handler())
-            except Exception as exc:  # a transition must answer, whatever happened
-                fut.set_result((False, f"fbgs: {transition} failed: {exc!r}"))
+        self._transitions.serve({"configure": self._configure, "activate": self._activate,
+                                 "deactivate": self._deactivate, "cleanup": self._cleanup})
 
     def _configure(self) -> tuple[bool, str]:
         if self.mode != "unconfigured":

@@ -50,7 +50,7 @@ from hw_drivers.preflight import force_cause
 
 from .diagnostics import ERROR, OK, WARN, DiagnosticsUpdater
 from .joint_states import joint_values
-from .managed_driver import ManagedDriver
+from .managed_driver import ManagedDriver, TransitionQueue
 from .node_support import Backoff, descriptor, run_node
 from .retry_notice import RetryNotice
 
@@ -83,9 +83,9 @@ class _SensorWorker:
         self.serial = serial
         self.notice = RetryNotice()  # one clear line per missing sensor, then rarely
         self.requests: queue.SimpleQueue[Future] = queue.SimpleQueue()
-        self.transitions: queue.SimpleQueue[tuple[str, Future]] = queue.SimpleQueue()
         self.mode = "unconfigured"  # the node's lifecycle state, as this worker follows it
         self.wake = threading.Event()
+        self.transitions = TransitionQueue(self.name, self.wake.set)
         self.live = False  # connected and streaming, as far as this worker knows
         self.samples = 0
         self.connections = 0
@@ -149,12 +149,7 @@ class _SensorWorker:
             self.node.guarded(self.pub.publish, self.node.wrench(self.name, sample))
             self._status(OK, "streaming", force=sample.force)
         self._fail_requests("node shutting down")
-        while True:
-            try:
-                _, fut = self.transitions.get_nowait()
-            except queue.Empty:
-                break
-            fut.set_result((False, f"{self.name}: node shutting down"))
+        self.transitions.refuse_all("node shutting down")
         try:
             self.driver.close()
         except DriverError as exc:
@@ -194,23 +189,11 @@ class _SensorWorker:
     # ------------------------------------------------------------------ lifecycle
     def request(self, transition: str) -> Future:
         """A lifecycle transition for this sensor's thread; the future gives (ok, reason)."""
-        fut: Future = Future()
-        self.transitions.put((transition, fut))
-        self.wake.set()
-        return fut
+        return self.transitions.request(transition)
 
     def _serve_transitions(self) -> None:
-        while True:
-            try:
-                transition, fut = self.transitions.get_nowait()
-            except queue.Empty:
-                return
-            handler = {"configure": self._configure, "activate": self._activate,
-                       "deactivate": self._deactivate, "cleanup": self._cleanup}[transition]
-            try:
-                fut.set_result(handler())
-            except Exception as exc:  # a transition must answer, whatever happened
-                fut.set_result((False, f"{self.name}: {transition} failed: {exc!r}"))
+        self.transitions.serve({"configure": self._configure, "activate": self._activate,
+                                "deactivate": self._deactivate, "cleanup": self._cleanup})
 
     def _configure(self) -> tuple[bool, str]:
         """Open the sensor and read its device information (no streaming yet)."""

@@ -21,7 +21,8 @@ retried with the node's reconnect backoff, so a device plugged in later is picke
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import queue
+from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import Future
 from typing import Any, Protocol
 
@@ -29,11 +30,56 @@ from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackRet
 
 from .node_support import Backoff, descriptor
 
-__all__ = ["DeviceWorker", "ManagedDriver"]
+__all__ = ["DeviceWorker", "ManagedDriver", "TransitionQueue"]
 
 SUCCESS = TransitionCallbackReturn.SUCCESS
 FAILURE = TransitionCallbackReturn.FAILURE
 TRANSITION_TIMEOUT = 20.0  # s a worker may take for one transition (connect timeouts)
+
+
+class TransitionQueue:
+    """Lifecycle transitions handed from the executor to the one thread that owns a device.
+
+    ``request`` (any thread) queues a transition and wakes that thread; ``serve`` (that
+    thread) runs each queued transition's handler and answers its future with ``(ok,
+    reason)`` whatever happens (an unknown transition or a handler's exception is a failed
+    transition with the reason); ``refuse_all`` answers what is left when the thread ends.
+    """
+
+    def __init__(self, name: str, wake: Callable[[], None]) -> None:
+        self.name = name
+        self._wake = wake
+        self._queue: queue.SimpleQueue[tuple[str, Future[tuple[bool, str]]]] = \
+            queue.SimpleQueue()
+
+    def request(self, transition: str) -> Future[tuple[bool, str]]:
+        future: Future[tuple[bool, str]] = Future()
+        self._queue.put((transition, future))
+        self._wake()
+        return future
+
+    def serve(self, handlers: Mapping[str, Callable[[], tuple[bool, str]]]) -> int:
+        """Answer every queued transition; returns how many were served."""
+        served = 0
+        while True:
+            try:
+                transition, future = self._queue.get_nowait()
+            except queue.Empty:
+                return served
+            try:
+                future.set_result(handlers[transition]())
+            except Exception as exc:  # a transition must answer, whatever happened
+                future.set_result((False, f"{self.name}: {transition} failed: {exc!r}"))
+            served += 1
+
+    def refuse_all(self, why: str) -> None:
+        """Answer every queued transition with ``(False, "<name>: <why>")``."""
+        while True:
+            try:
+                _, future = self._queue.get_nowait()
+            except queue.Empty:
+                return
+            future.set_result((False, f"{self.name}: {why}"))
 
 
 class DeviceWorker(Protocol):

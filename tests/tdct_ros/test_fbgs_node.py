@@ -29,10 +29,10 @@ from scipy.spatial.transform import Rotation  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 from tdct_msgs.msg import RobotShape  # noqa: E402
 
-from tdct_model import TDCTModel, load_params  # noqa: E402
-from tdct_ros.conversions import shape_arrays  # noqa: E402
 from hw_drivers.fbgs_geometry import uniform_grid  # noqa: E402
 from hw_drivers.sim.rig import apply_overrides  # noqa: E402
+from tdct_model import TDCTModel, load_params  # noqa: E402
+from tdct_ros.conversions import shape_arrays  # noqa: E402
 from tdct_ros.fbgs_node import FbgsNode  # noqa: E402
 from tdct_ros.sim_rig_node import SimRigNode  # noqa: E402
 

@@ -4,9 +4,9 @@ and once as a console script."""
 from __future__ import annotations
 
 import math
-import threading
 import signal
 import subprocess
+import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
