@@ -524,9 +524,11 @@ def test_driver_fault_aborts_the_goal(rig):
     assert not res.success
     assert "driver fault" in res.reason
     print(f"driver fault: goal aborted {latency:.3f} s after the first NaN tension")
-    # the NaN itself stopped it (its reason names the missing tension reading), at a control
-    # tick (20 ms): before the state_timeout (0.4 s) watchdog on joint states could have
-    assert "no tension reading" in res.reason, res.reason
+    # the tendon driver's force timeout (0.5 s) makes both its joint states' effort NaN and
+    # its status ERROR ("force watchdog"), from the same axis thread; whichever reaches the
+    # controller first aborts the goal at a control tick (20 ms), before the state_timeout
+    # (0.4 s) watchdog on joint states could have (latency < 0; the status came first)
+    assert "no tension reading" in res.reason or "force watchdog" in res.reason, res.reason
     assert latency < 0.4
     # the force sensor is back: once no driver reports an ERROR, goals succeed again (the
     # tendon driver's watchdog leaves a WARN until the controller's setpoints re-arm it)
