@@ -225,7 +225,7 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"tdct-bringup: {name} exited early:\n{suite.tail(name)}", file=sys.stderr)
             status = status or 1
     finally:
-        children.stopping = True
+        children.begin_stopping()
         codes = suite.stop()
         children.close()
         for s, h in old.items():

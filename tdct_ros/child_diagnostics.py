@@ -46,6 +46,7 @@ class ChildDiagnostics:
         self._procs = procs
         self._period = period
         self.stopping = False
+        self._early: set[str] = set()  # children already ended when the stop began
         self._done = threading.Event()
         self._ready = threading.Event()
         self._thread = threading.Thread(target=self._run, name="bringup-diagnostics",
@@ -71,7 +72,7 @@ class ChildDiagnostics:
         self._ready.set()
 
         def publish() -> dict:
-            now = {name: (child_status(p.poll(), self.stopping), p.pid)
+            now = {name: (child_status(p.poll(), self._stopping(name)), p.pid)
                    for name, p in self._procs().items()}
             msg = DiagnosticArray()
             msg.header.stamp = node.get_clock().now().to_msg()
@@ -86,7 +87,7 @@ class ChildDiagnostics:
         next_at = 0.0
         try:
             while not self._done.wait(0.0 if last is None else 0.1):  # 10 Hz look, 1 Hz say
-                states = {n: child_status(p.poll(), self.stopping)
+                states = {n: child_status(p.poll(), self._stopping(n))
                           for n, p in self._procs().items()}
                 if states != last or time.monotonic() >= next_at:
                     last = publish()
@@ -95,6 +96,16 @@ class ChildDiagnostics:
         finally:
             node.destroy_node()
             rclpy.try_shutdown(context=ctx)
+
+    def begin_stopping(self) -> None:
+        """Bringup starts stopping its children: a child that has already ended ended early,
+        whether or not this thread's 10 Hz look saw it before (a node killed just before
+        the experiment gave up on it had read "exited ... while stopping")."""
+        self._early = {n for n, p in self._procs().items() if p.poll() is not None}
+        self.stopping = True
+
+    def _stopping(self, name: str) -> bool:
+        return self.stopping and name not in self._early
 
     def close(self) -> None:
         """One last publication (the final states), then stop."""

@@ -1,0 +1,53 @@
+"""tdct-bringup's status per child: a child that ended before the stop began ended early,
+however soon after its death the stop came (CI: a killed fbgs_node read "exited with an
+error while stopping" when the experiment gave up on it within the 10 Hz look)."""
+
+from __future__ import annotations
+
+import signal
+import subprocess
+
+import pytest
+
+rclpy = pytest.importorskip("rclpy")
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus  # noqa: E402
+from rclpy.node import Node  # noqa: E402
+
+from tdct_ros.child_diagnostics import ChildDiagnostics  # noqa: E402
+
+from .ros_helpers import Collector, Spinner  # noqa: E402
+
+
+def test_a_child_dead_before_the_stop_is_early_the_others_stopped(ros_context):
+    watcher = Node("_child_watcher", context=ros_context)
+    diags = Collector()
+    watcher.create_subscription(DiagnosticArray, "/diagnostics", diags, 100)
+    dead = subprocess.Popen(["sleep", "30"])
+    alive = subprocess.Popen(["sleep", "30"])
+    procs = {"victim": dead, "other": alive}
+    children = None
+    try:
+        with Spinner(ros_context, watcher):
+            children = ChildDiagnostics(lambda: procs, period=0.1)
+            diags.wait_for(lambda m: any(s.name == "tdct/bringup/victim"
+                                         and s.message == "running"
+                                         for msg in m for s in msg.status), timeout=30)
+            dead.kill()  # killed ...
+            dead.wait()
+            children.begin_stopping()  # ... and the stop begun before its next 10 Hz look
+            alive.send_signal(signal.SIGINT)
+            alive.wait()
+            children.close()  # its last publication: the final states
+            final = diags.wait_for(lambda m: any(
+                all(s.message != "running" for s in msg.status) for msg in m))
+    finally:
+        for p in procs.values():
+            if p.poll() is None:
+                p.kill()
+        watcher.destroy_node()
+    last = {s.name: s for msg in final for s in msg.status}  # the newest of each
+    assert last["tdct/bringup/victim"].level == DiagnosticStatus.ERROR
+    assert last["tdct/bringup/victim"].message == "exited early (exit code -9)"
+    assert last["tdct/bringup/other"].level == DiagnosticStatus.OK
+    assert last["tdct/bringup/other"].message == f"stopped (exit code {-signal.SIGINT})"
