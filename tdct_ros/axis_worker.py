@@ -285,18 +285,10 @@ class AxisWorker:
             with contextlib.suppress(DriverError):
                 self.axis.close()
             self._backoff.failed()
-            config = getattr(self.axis, "config", None)
-            cause = axis_cause(config, exc) if config is not None else str(exc)
+            cause = self._open_failed(exc)
             self._set_hw(ERROR, f"unconfigured: cannot open the device: {cause}")
-            if line := self._notice.failed(cause, self._backoff.maximum):
-                self.log.warning(line)
             return False, f"{self.name}: {cause}"
-        if line := self._notice.succeeded():
-            self.log.info(line)
-        self._backoff.succeeded()
-        self._fault = None
-        self._failed = False
-        self._last_ok = time.monotonic()
+        self._opened()
         self.mode = INACTIVE
         self.set_values(identity=self.identity or "(none read)")
         self._set_hw(OK, "connected")
@@ -390,6 +382,23 @@ class AxisWorker:
         self._fail(REASON)
         return True
 
+    def _open_failed(self, exc: DriverError) -> str:
+        """The cause and fix of a device that did not open (logged once, then rarely)."""
+        config = getattr(self.axis, "config", None)
+        cause = axis_cause(config, exc) if config is not None else str(exc)
+        if line := self._notice.failed(cause, self._backoff.maximum):
+            self.log.warning(line)
+        return cause
+
+    def _opened(self) -> None:
+        """The device opened: the retry notice, backoff and fault state start afresh."""
+        if line := self._notice.succeeded():
+            self.log.info(line)
+        self._backoff.succeeded()
+        self._fault = None
+        self._failed = False
+        self._last_ok = time.monotonic()
+
     def _connect(self) -> None:
         try:
             self.axis.connect()
@@ -399,18 +408,10 @@ class AxisWorker:
             with contextlib.suppress(DriverError):
                 self.axis.close()
             delay = self._backoff.failed()
-            config = getattr(self.axis, "config", None)
-            cause = axis_cause(config, exc) if config is not None else str(exc)
+            cause = self._open_failed(exc)
             self._set_hw(ERROR, f"disconnected: {cause}; retry in {delay:.2g} s")
-            if line := self._notice.failed(cause, self._backoff.maximum):
-                self.log.warning(line)
             return
-        if line := self._notice.succeeded():
-            self.log.info(line)
-        self._backoff.succeeded()
-        self._fault = None
-        self._failed = False
-        self._last_ok = time.monotonic()
+        self._opened()
         self._set_hw(OK, "connected")
         self.log.info("connected and enabled" if self.mode == ACTIVE else "connected")
 
