@@ -372,10 +372,8 @@ def test_diagnostics_report_the_stream_rate_and_latency(graph):
         st = _model_status(after(diags.wait_for(after, 10.0)))
     finally:
         client.destroy_timer(timer)
-    # the rate of the predictions this subscriber received over the last 2 s before the
-    # report, by their stamps (the inputs' times), not their receipt: under load receipts
-    # come in bursts (a second suite beside it: 78 /s received for 100 /s sent)
-    recent = sorted(stamp for _, stamp in received if t_report - 2e9 <= stamp <= t_report)
+    # the rate this subscriber saw over the last 2 s before the report
+    recent = [t for t, _ in received if t_report - 2e9 <= t <= t_report]
     rate = (len(recent) - 1) / ((recent[-1] - recent[0]) * 1e-9)
     print(f"\nmodel stream: reported {st['predictions_per_s']} /s, received {rate:.1f} /s; "
           f"max_latency {st['max_latency']} s")
