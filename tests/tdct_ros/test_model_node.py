@@ -338,8 +338,13 @@ def test_config_section_is_the_node_s_parameters(ros_context, config):
 
 def test_diagnostics_report_the_stream_rate_and_latency(graph):
     """Stamped actuation at 100 Hz: /diagnostics carries predictions_per_s, the rate of
-    predictions the subscriber receives, and the worst input-stamp-to-publish latency of the
-    last window, which cannot exceed the input-stamp-to-receipt latency seen here."""
+    predictions published, and the worst input-stamp-to-publish latency of the last window,
+    which cannot exceed the input-stamp-to-receipt latency seen here.
+
+    The published rate is bounded by two independent counts: it cannot exceed the rate of
+    inputs this test sent, and cannot fall below the rate this subscriber received (a
+    keep-last writer may overwrite what a starved reader has not acknowledged, so beside a
+    second suite the subscriber can see fewer than were published, never more)."""
     _, client, _ = graph
     diags = Collector()
     client.create_subscription(DiagnosticArray, "/diagnostics", diags, 50)
@@ -354,10 +359,14 @@ def test_diagnostics_report_the_stream_rate_and_latency(graph):
     client.create_subscription(RobotShape, "/tdct/shape/predicted", on_shape, 1000)
     pub = client.create_publisher(Actuation, "/tdct/actuation", 10)
 
+    sent: list[int] = []  # publish time (ns) of each input
+
     def tick():
         msg = Actuation(tendon_tensions=[3.0, 0.0, 0.5, 0.0], insertion_depth=0.04)
-        msg.header.stamp = client.get_clock().now().to_msg()
+        now = client.get_clock().now()
+        msg.header.stamp = now.to_msg()
         pub.publish(msg)
+        sent.append(now.nanoseconds)
 
     timer = client.create_timer(0.01, tick)
     try:
@@ -372,12 +381,17 @@ def test_diagnostics_report_the_stream_rate_and_latency(graph):
         st = _model_status(after(diags.wait_for(after, 10.0)))
     finally:
         client.destroy_timer(timer)
-    # the rate this subscriber saw over the last 2 s before the report
-    recent = [t for t, _ in received if t_report - 2e9 <= t <= t_report]
-    rate = (len(recent) - 1) / ((recent[-1] - recent[0]) * 1e-9)
-    print(f"\nmodel stream: reported {st['predictions_per_s']} /s, received {rate:.1f} /s; "
-          f"max_latency {st['max_latency']} s")
-    assert float(st["predictions_per_s"]) == pytest.approx(rate, rel=0.25)
+    def rate_before_report(times: list[int]) -> float:
+        """Messages per second over the last 2 s before the report."""
+        recent = [t for t in times if t_report - 2e9 <= t <= t_report]
+        return (len(recent) - 1) / ((recent[-1] - recent[0]) * 1e-9)
+
+    sent_rate = rate_before_report(sent)
+    received_rate = rate_before_report([t for t, _ in received])
+    reported = float(st["predictions_per_s"])
+    print(f"\nmodel stream: sent {sent_rate:.1f} /s, reported {reported} /s, received "
+          f"{received_rate:.1f} /s; max_latency {st['max_latency']} s")
+    assert received_rate * 0.8 <= reported <= sent_rate * 1.2
     worst_received = max(t - s for t, s in received) * 1e-9
     assert 0.0 <= float(st["max_latency"]) <= worst_received
 
