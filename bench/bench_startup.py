@@ -239,13 +239,22 @@ def bench_suite(args) -> None:
     for _ in range(args.runs):
         domain = random.randint(150, 230)
         out = Path(tempfile.mkdtemp(prefix="bench_startup_suite_"))
-        watcher = DiagWatcher(domain)
+        watcher = DiagWatcher(domain) if args.watch_first else None
         t0 = time.monotonic()
         proc = subprocess.Popen([str(BIN / "tdct-bringup"), "--experiment", "none",
                                  "--domain-id", str(domain), "--out", str(out)],
-                                env=_env(domain), stdout=subprocess.DEVNULL,
-                                stderr=subprocess.DEVNULL)
+                                env=_env(domain), stdout=subprocess.PIPE,
+                                stderr=subprocess.DEVNULL, text=True)
         try:
+            # bringup's first line names the domain once it has found it empty; a watcher
+            # already on the domain would make it look at the graph for its 5 s window
+            # (--watch-first measures that path)
+            line = proc.stdout.readline()
+            threading.Thread(target=proc.stdout.read, daemon=True).start()  # (drain)
+            if watcher is None:
+                watcher = DiagWatcher(domain)
+            if "domain" not in line:
+                print(f"  tdct-bringup said {line!r}", flush=True)
             deadline = t0 + args.timeout
             while time.monotonic() < deadline and any(
                     watcher.when(NODES[n][0], True) is None for n in SUITE):
@@ -258,7 +267,8 @@ def bench_suite(args) -> None:
         finally:
             dt, _code = _stop(proc)
             exits.append(dt)
-            watcher.close()
+            if watcher is not None:
+                watcher.close()
     print(f"\nsuite through tdct-bringup --experiment none (s from exec to each node's first OK; "
           f"median [max] of {args.runs}):")
     for n in SUITE:
@@ -379,6 +389,9 @@ def main(argv: list[str] | None = None) -> int:
                     help="comma-separated executables (default: every node)")
     ap.add_argument("--no-suite", action="store_true", help="nodes alone only")
     ap.add_argument("--no-nodes", action="store_true", help="the suite only")
+    ap.add_argument("--watch-first", action="store_true",
+                    help="suite: the watcher joins the domain before tdct-bringup starts (a "
+                         "domain in use: bringup looks at the graph for its window)")
     ap.add_argument("--phases", action="store_true", help="where the start-up goes, per node")
     ap.add_argument("--cold", action="store_true", help="--phases without a numba cache")
     ap.add_argument("--signals", action="store_true",

@@ -2,8 +2,18 @@
 
 Why: a second ``/tdct/model`` (another run, a developer's shell) on the same ROS_DOMAIN_ID
 answers the first run's requests and streams into its topics, and the results are wrong
-without any error. Before bringup starts its nodes it looks at the domain for a discovery
-window and names every node it finds.
+without any error. Before bringup starts its nodes it makes sure the domain is empty:
+
+* at once, where discovery is limited to this machine (``ROS_AUTOMATIC_DISCOVERY_RANGE`` of
+  LOCALHOST, no static peers, no discovery server): every DDS participant on a domain binds
+  its discovery port in that domain's block of the RTPS port mapping, so a block with no
+  bound UDP port on this machine is a domain nobody uses;
+* otherwise (or if a port of the block is bound: maybe a participant, maybe a sending socket
+  of another domain's in the ephemeral range) by looking at the graph for a discovery window,
+  naming every node it finds. A participant already on the domain is seen by a new one only
+  at its next announcement, up to its 3 s announcement period later (measured here with a
+  fresh participant looking for a running node: 0.13 s or 1.1-2.9 s, about half each),
+  hence the window of 5 s.
 """
 
 from __future__ import annotations
@@ -56,13 +66,61 @@ def foreign_nodes(domain_id: int, window: float = 5.0) -> list[str]:
     return found
 
 
-def choose_domain(requested: int | None) -> int | None:
+# RTPS default port mapping (DDSI-RTPS 2.x, section 9.6.1.1): port base PB, domain gain DG;
+# a participant's discovery (d1 + PG * id) and user (d3 + PG * id) unicast ports, and the
+# multicast ones (d0, d2), all lie in PB + DG * domain + [0, DG)
+RTPS_PORT_BASE = 7400
+RTPS_DOMAIN_GAIN = 250
+
+
+def _bound_udp_ports() -> set[int]:
+    """Local UDP ports bound on this machine (IPv4 and IPv6), from /proc/net."""
+    ports: set[int] = set()
+    for table in ("/proc/net/udp", "/proc/net/udp6"):
+        try:
+            with open(table) as f:
+                next(f, None)
+                for line in f:
+                    fields = line.split()
+                    if len(fields) > 1:
+                        ports.add(int(fields[1].rsplit(":", 1)[1], 16))
+        except OSError:
+            continue
+    return ports
+
+
+def discovery_is_local() -> bool:
+    """Whether this process's DDS discovery reaches only this machine."""
+    return (os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE", "").upper() == "LOCALHOST"
+            and not os.environ.get("ROS_STATIC_PEERS", "").strip()
+            and not os.environ.get("ROS_DISCOVERY_SERVER", "").strip())
+
+
+def domain_unused_here(domain_id: int) -> bool:
+    """True when no UDP port of ``domain_id``'s RTPS block is bound on this machine (with
+    local discovery: no participant can be on the domain); False when one is, or the ports
+    cannot be read: the graph has to be looked at."""
+    if not discovery_is_local() or not os.path.exists("/proc/net/udp"):
+        return False
+    lo = RTPS_PORT_BASE + RTPS_DOMAIN_GAIN * domain_id
+    return not any(lo <= p < lo + RTPS_DOMAIN_GAIN for p in _bound_udp_ports())
+
+
+def choose_domain(requested: int | None, *, window: float = 5.0) -> int | None:
     """The requested domain, or a random one of BRINGUP_DOMAINS, if no other node is on it;
-    None (after printing which nodes are) if every domain tried is in use."""
+    None (after printing which nodes are) if every domain tried is in use. A domain whose
+    ports nobody holds is taken at once (:func:`domain_unused_here`); any other is looked at
+    for ``window`` seconds."""
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    tries = [requested] if requested is not None else random.sample(BRINGUP_DOMAINS, 3)
+    if requested is not None:
+        tries = [requested]
+    else:  # (a random order: two bringups started together rarely pick the same)
+        tries = random.sample(BRINGUP_DOMAINS, len(BRINGUP_DOMAINS))
     for domain in tries:
-        found = foreign_nodes(domain)
+        if domain_unused_here(domain):
+            return domain
+    for domain in tries[:3]:
+        found = foreign_nodes(domain, window)
         if not found:
             return domain
         print(f"tdct-bringup: ROS_DOMAIN_ID {domain} is in use by nodes this run did not "
