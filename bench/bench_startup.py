@@ -58,6 +58,10 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from tdct_ros import installed
 
 BIN = Path(sys.executable).parent
+# the watchers announce themselves as tdct-bringup's nodes do (config/fastdds_startup.xml):
+# a watcher that waited for a node's 3 s announcement would time its own discovery
+os.environ.setdefault("FASTDDS_DEFAULT_PROFILES_FILE",
+                      str(installed.config_file("fastdds_startup.xml")))
 OK = int.from_bytes(DiagnosticStatus.OK, "little")
 # executable: (status name prefix on /diagnostics, takes `simulate`)
 NODES = {

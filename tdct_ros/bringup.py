@@ -179,6 +179,21 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
+def _quick_discovery(env: dict[str, str]) -> None:
+    """Point Fast DDS at config/fastdds_startup.xml (announce every 0.2 s for a participant's
+    first 6 s: the file says why) for bringup and its nodes, unless ``env`` names a profile
+    file already (a lab's own Fast DDS profile wins)."""
+    if env.get("FASTDDS_DEFAULT_PROFILES_FILE"):
+        return
+    try:
+        path = installed.config_file("fastdds_startup.xml")
+    except FileNotFoundError:
+        return
+    if path.is_file():
+        env["FASTDDS_DEFAULT_PROFILES_FILE"] = str(path)
+        os.environ["FASTDDS_DEFAULT_PROFILES_FILE"] = str(path)  # (bringup's own nodes)
+
+
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     if not args.params.exists():
@@ -189,6 +204,7 @@ def main(argv: list[str] | None = None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     env = dict(os.environ)
     env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    _quick_discovery(env)
     if (domain := choose_domain(args.domain_id)) is None:  # refuses a domain in use
         return 2
     env["ROS_DOMAIN_ID"] = str(domain)

@@ -1,7 +1,9 @@
 """A small /diagnostics publisher shared by every tdct node.
 
 Each node keeps one status (level, message, key values) current and this helper publishes it
-on ``/diagnostics`` at a fixed period, as diagnostic_aggregator expects. On top of the status
+on ``/diagnostics`` at a fixed period, as diagnostic_aggregator expects, and at once on the
+node's first executor turn and whenever the level changes (a node that comes up or recovers
+says so without waiting up to a period: each such wait was ~1 s of the suite's start-up). On top of the status
 a node can hold *conditions* (a problem with a key, e.g. an input it cannot read: WARN until
 cleared) and *rate watches* (:class:`~tdct_ros.rate_watch.RateWatch`: WARN while a stream is
 below its minimum); the published level is the worst of them, the message names each. A
@@ -29,6 +31,9 @@ ERROR = DiagnosticStatus.ERROR
 STALE = DiagnosticStatus.STALE
 # a publish this many periods after the last one reports a stall
 STALL_PERIODS = 2.5
+# a level change is published at once unless the last publish is more recent than this
+# (a status flapping at a stream's rate stays at a bounded rate; the period catches up)
+MIN_CHANGE_INTERVAL = 0.05
 
 
 class DiagnosticsUpdater:
@@ -52,6 +57,12 @@ class DiagnosticsUpdater:
         # publish_soon(): another thread asks, the executor publishes (no publishing from
         # worker threads while the node may be shutting down)
         self._soon = node.create_guard_condition(self.publish, callback_group=callback_group)
+        self._published_level: bytes | None = None
+        # a change held back by MIN_CHANGE_INTERVAL goes out when the interval is over
+        self._catch_up = node.create_timer(MIN_CHANGE_INTERVAL, self._publish_held,
+                                           callback_group=callback_group)
+        self._catch_up.cancel()
+        self._soon.trigger()  # the first status on the first executor turn
 
     def publish_soon(self) -> None:
         """Publish now from the executor (a new problem must not wait for the period)."""
@@ -59,10 +70,24 @@ class DiagnosticsUpdater:
             self._soon.trigger()
 
     def update(self, level: bytes, message: str, **values: object) -> None:
+        """Set the status; a level other than the one last published goes out at once."""
         with self._lock:
             self._level = level
             self._message = message
             self._values.update(values)
+            changed = self._published_level is not None and level != self._published_level
+            last = self._last_publish
+            held = (changed and last is not None
+                    and time.monotonic() - last < MIN_CHANGE_INTERVAL)
+        if held:
+            with contextlib.suppress(Exception):  # (destroyed at shutdown)
+                self._catch_up.reset()
+        elif changed:
+            self.publish_soon()
+
+    def _publish_held(self) -> None:
+        self._catch_up.cancel()
+        self.publish()
 
     def set_values(self, **values: object) -> None:
         """Update key values without changing the status."""
@@ -112,6 +137,7 @@ class DiagnosticsUpdater:
             now = time.monotonic()
             level, message = self._current(now)
             self._last_publish = now
+            self._published_level = self._level  # (the status's own: conditions say theirs)
             st = diagnostic_status(self._name, level, message, dict(self._values),
                                    self._hardware_id)
         msg = DiagnosticArray()

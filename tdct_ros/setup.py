@@ -54,7 +54,7 @@ DATA_FILES = [
     (f"share/{PACKAGE}", ["package.xml"]),
     (f"share/{PACKAGE}/launch",
      sorted(glob("launch/*.py") + glob("launch/*.xml") + glob("launch/*.yaml"))),
-    (f"share/{PACKAGE}/config", sorted(glob("../config/*.yaml"))),
+    (f"share/{PACKAGE}/config", sorted(glob("../config/*.yaml") + glob("../config/*.xml"))),
     (f"share/{PACKAGE}/rviz", sorted(glob("rviz/*.rviz"))),
 ]
 
