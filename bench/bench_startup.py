@@ -45,34 +45,17 @@ import statistics
 import subprocess
 import sys
 import tempfile
-import threading
 import time
 from collections import Counter
 from pathlib import Path
 
-import rclpy
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-from rclpy.executors import SingleThreadedExecutor
-from rclpy.qos import QoSProfile, ReliabilityPolicy
+from diag_watch import STATUS_PREFIX, SUITE, DiagWatcher
 
 from tdct_ros import installed
 
 BIN = Path(sys.executable).parent
-OK = int.from_bytes(DiagnosticStatus.OK, "little")
-# executable: (status name prefix on /diagnostics, takes `simulate`)
-NODES = {
-    "model_node": ("tdct/model", False),
-    "tendon_driver_node": ("tdct/tendon_driver", True),
-    "insertion_driver_node": ("tdct/insertion_driver", True),
-    "force_sensor_node": ("tdct/force_sensor", True),
-    "fbgs_node": ("tdct/fbgs", True),
-    "stiffness_scheduler_node": ("tdct/stiffness_scheduler", False),
-    "tip_controller_node": ("tdct/tip_controller", False),
-    "recorder_node": ("tdct/recorder", False),
-    "sim_rig_node": ("tdct/sim_rig", False),
-    "experiment_runner": ("tdct/experiment_runner", False),
-}
-SUITE = [n for n in NODES if n != "experiment_runner"]
+# executables that take `simulate` (the drivers)
+SIMULATED = {"tendon_driver_node", "insertion_driver_node", "force_sensor_node", "fbgs_node"}
 
 # Runs a node's main() with run_node's factory timed (--phases); prints PHASE lines.
 PHASE_WRAPPER = r"""
@@ -98,54 +81,6 @@ mod.main()
 """
 
 
-class DiagWatcher:
-    """First status and first OK per status name on /diagnostics of one domain."""
-
-    def __init__(self, domain: int) -> None:
-        self.ctx = rclpy.Context()
-        rclpy.init(context=self.ctx, domain_id=domain,
-                   signal_handler_options=rclpy.SignalHandlerOptions.NO)
-        self.node = rclpy.create_node("_bench_startup", context=self.ctx,
-                                      start_parameter_services=False)
-        self.first: dict[str, float] = {}
-        self.first_ok: dict[str, float] = {}
-        self.node.create_subscription(
-            DiagnosticArray, "/diagnostics", self._on_diag,
-            QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE))
-        self.executor = SingleThreadedExecutor(context=self.ctx)
-        self.executor.add_node(self.node)
-        self._thread = threading.Thread(target=self._spin, daemon=True)
-        self._thread.start()
-
-    def _spin(self) -> None:
-        try:
-            self.executor.spin()
-        except Exception:  # torn down at shutdown
-            pass
-
-    def _on_diag(self, msg: DiagnosticArray) -> None:
-        now = time.monotonic()
-        for st in msg.status:
-            level = int.from_bytes(st.level, "little") if isinstance(st.level, bytes) \
-                else int(st.level)
-            self.first.setdefault(st.name, now)
-            if level == OK:
-                self.first_ok.setdefault(st.name, now)
-
-    def when(self, prefix: str, ok: bool) -> float | None:
-        """When every status under ``prefix`` seen so far had been seen (OK) once."""
-        seen = self.first_ok if ok else self.first
-        names = [n for n in self.first if n == prefix or n.startswith(prefix + "/")]
-        if not names or any(n not in seen for n in names):
-            return None
-        return max(seen[n] for n in names)
-
-    def close(self) -> None:
-        self.executor.shutdown(timeout_sec=1.0)
-        self.node.destroy_node()
-        rclpy.try_shutdown(context=self.ctx)
-
-
 def _env(domain: int, extra: dict[str, str] | None = None) -> dict[str, str]:
     return dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
                 **(extra or {}))
@@ -153,7 +88,7 @@ def _env(domain: int, extra: dict[str, str] | None = None) -> dict[str, str]:
 
 def _node_cmd(name: str, out: Path) -> list[str]:
     cmd = ["--ros-args", "--params-file", str(installed.config_file("sim.yaml"))]
-    if NODES[name][1]:
+    if name in SIMULATED:
         cmd += ["-p", "simulate:=true"]
     if name == "recorder_node":
         cmd += ["-p", f"output_dir:={out}", "-p", "bag_name:=bag"]
@@ -176,7 +111,7 @@ def one_node(name: str, timeout: float, ok_wait: float, extra_env=None,
              phases: bool = False) -> dict:
     domain = random.randint(150, 230)
     out = Path(tempfile.mkdtemp(prefix="bench_startup_"))
-    watcher = DiagWatcher(domain)
+    watcher = DiagWatcher(domain, "_bench_startup")
     if phases:
         cmd = [sys.executable, "-c", PHASE_WRAPPER, name, *_node_cmd(name, out)]
     else:
@@ -184,7 +119,7 @@ def one_node(name: str, timeout: float, ok_wait: float, extra_env=None,
     t0 = time.monotonic()
     proc = subprocess.Popen(cmd, env=_env(domain, extra_env), stdout=subprocess.DEVNULL,
                             stderr=subprocess.PIPE, text=True)
-    prefix = NODES[name][0]
+    prefix = STATUS_PREFIX[name]
     r: dict = {"load": os.getloadavg()[0]}
     try:
         deadline = t0 + timeout
@@ -239,7 +174,7 @@ def bench_suite(args) -> None:
     for _ in range(args.runs):
         domain = random.randint(150, 230)
         out = Path(tempfile.mkdtemp(prefix="bench_startup_suite_"))
-        watcher = DiagWatcher(domain)
+        watcher = DiagWatcher(domain, "_bench_startup")
         t0 = time.monotonic()
         proc = subprocess.Popen([str(BIN / "tdct-bringup"), "--experiment", "none",
                                  "--domain-id", str(domain), "--out", str(out)],
@@ -248,10 +183,10 @@ def bench_suite(args) -> None:
         try:
             deadline = t0 + args.timeout
             while time.monotonic() < deadline and any(
-                    watcher.when(NODES[n][0], True) is None for n in SUITE):
+                    watcher.when(STATUS_PREFIX[n], True) is None for n in SUITE):
                 time.sleep(0.02)
             for n in SUITE:
-                w = watcher.when(NODES[n][0], True)
+                w = watcher.when(STATUS_PREFIX[n], True)
                 per[n].append(None if w is None else w - t0)
             got = [per[n][-1] for n in SUITE]
             ups.append(None if None in got else max(got))
@@ -375,7 +310,7 @@ def bench_signals(args) -> None:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--runs", type=int, default=5)
-    ap.add_argument("--nodes", default=",".join(NODES),
+    ap.add_argument("--nodes", default=",".join(STATUS_PREFIX),
                     help="comma-separated executables (default: every node)")
     ap.add_argument("--no-suite", action="store_true", help="nodes alone only")
     ap.add_argument("--no-nodes", action="store_true", help="the suite only")
@@ -390,7 +325,7 @@ def main(argv: list[str] | None = None) -> int:
                     help="s after ready to wait for a node's first OK")
     args = ap.parse_args(argv)
     args.nodes = [n for n in args.nodes.split(",") if n]
-    unknown = set(args.nodes) - set(NODES)
+    unknown = set(args.nodes) - set(STATUS_PREFIX)
     if unknown:
         ap.error(f"unknown node(s) {sorted(unknown)}")
     print(f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores", flush=True)

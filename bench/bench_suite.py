@@ -35,27 +35,16 @@ import threading
 import time
 from pathlib import Path
 
-import rclpy
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+from diag_watch import STATUS_PREFIX, SUITE, DiagWatcher
 
 ROOT = Path(__file__).resolve().parent.parent
 BIN = Path(sys.executable).parent
 CLK_TCK = os.sysconf("SC_CLK_TCK")
 
-# the status each node's readiness is read from (its first OK)
-READY = {
-    "model_node": "tdct/model",
-    "tendon_driver_node": "tdct/tendon_driver",
-    "insertion_driver_node": "tdct/insertion_driver",
-    "force_sensor_node": "tdct/force_sensor",
-    "fbgs_node": "tdct/fbgs",
-    "stiffness_scheduler_node": "tdct/stiffness_scheduler",
-    "tip_controller_node": "tdct/tip_controller",
-    "recorder_node": "tdct/recorder",
-    "sim_rig_node": "tdct/sim_rig",
-}
+# the nodes the suite starts, each ready at its statuses' first OK
+READY = {n: STATUS_PREFIX[n] for n in SUITE}
 TOPICS = {  # topic: type, for the rate window
     "/tdct/tendons/joint_states": "sensor_msgs/msg/JointState",
     "/tdct/insertion/joint_states": "sensor_msgs/msg/JointState",
@@ -114,49 +103,14 @@ def _cpu_sample(pid: int) -> tuple[int, int, dict[str, int]]:
     return total, sim, threads
 
 
-class Watcher:
+class Watcher(DiagWatcher):
     """/diagnostics (first OK per status) and, on demand, raw counts of the main topics."""
 
     def __init__(self, domain: int) -> None:
-        self.ctx = rclpy.Context()
-        rclpy.init(context=self.ctx, domain_id=domain,
-                   signal_handler_options=rclpy.SignalHandlerOptions.NO)
-        self.node = rclpy.create_node("_bench_suite", context=self.ctx,
-                                      start_parameter_services=False)
-        self.first_ok: dict[str, float] = {}
-        self.levels: dict[str, int] = {}
         self.counts: dict[str, int] = {}
         self._subs = []
         self._lock = threading.Lock()
-        self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag,
-                                      QoSProfile(depth=50,
-                                                 reliability=ReliabilityPolicy.RELIABLE))
-        self.executor = SingleThreadedExecutor(context=self.ctx)
-        self.executor.add_node(self.node)
-        self._thread = threading.Thread(target=self._spin, daemon=True)
-        self._thread.start()
-
-    def _spin(self) -> None:
-        try:
-            self.executor.spin()
-        except Exception:  # torn down at shutdown
-            pass
-
-    def _on_diag(self, msg: DiagnosticArray) -> None:
-        now = time.monotonic()
-        for st in msg.status:
-            level = int.from_bytes(st.level, "little") if isinstance(st.level, bytes) \
-                else int(st.level)
-            self.levels[st.name] = level
-            if level == int.from_bytes(DiagnosticStatus.OK, "little"):
-                self.first_ok.setdefault(st.name, now)
-
-    def ready_time(self, prefix: str) -> float | None:
-        """When every status under ``prefix`` (seen so far) had been OK once; None if not."""
-        names = [n for n in self.levels if n == prefix or n.startswith(prefix + "/")]
-        if not names or any(n not in self.first_ok for n in names):
-            return None
-        return max(self.first_ok[n] for n in names)
+        super().__init__(domain, "_bench_suite")
 
     def count_topics(self) -> None:
         import importlib  # noqa: PLC0415
@@ -181,11 +135,6 @@ class Watcher:
         with self._lock:
             return dict(self.counts)
 
-    def close(self) -> None:
-        self.executor.shutdown(timeout_sec=1.0)
-        self.node.destroy_node()
-        rclpy.try_shutdown(context=self.ctx)
-
 
 def one_run(args, domain: int) -> dict:
     out = Path(tempfile.mkdtemp(prefix="bench_suite_"))
@@ -205,9 +154,9 @@ def one_run(args, domain: int) -> dict:
     try:
         deadline = t0 + args.startup_timeout
         while time.monotonic() < deadline and not all(
-                watcher.ready_time(s) is not None for s in READY.values()):
+                watcher.when(s) is not None for s in READY.values()):
             time.sleep(0.05)
-        result["startup"] = {n: (None if (t := watcher.ready_time(s)) is None else t - t0)
+        result["startup"] = {n: (None if (t := watcher.when(s)) is None else t - t0)
                              for n, s in READY.items()}
         up = [v for v in result["startup"].values() if v is not None]
         result["suite_up"] = max(up) if len(up) == len(READY) else None
