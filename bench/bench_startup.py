@@ -49,7 +49,7 @@ import time
 from collections import Counter
 from pathlib import Path
 
-from diag_watch import STATUS_PREFIX, SUITE, DiagWatcher
+from suite_tools import STATUS_PREFIX, SUITE, DiagWatcher, stop
 
 from tdct_ros import installed
 
@@ -95,18 +95,6 @@ def _node_cmd(name: str, out: Path) -> list[str]:
     return cmd
 
 
-def _stop(proc: subprocess.Popen) -> tuple[float, int]:
-    t = time.monotonic()
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGINT)
-    try:
-        proc.wait(timeout=20)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        proc.wait()
-    return time.monotonic() - t, proc.returncode
-
-
 def one_node(name: str, timeout: float, ok_wait: float, extra_env=None,
              phases: bool = False) -> dict:
     domain = random.randint(150, 230)
@@ -133,7 +121,7 @@ def one_node(name: str, timeout: float, ok_wait: float, extra_env=None,
         ok = watcher.when(prefix, True)
         r["ok"] = None if ok is None else ok - t0
     finally:
-        r["exit_s"], r["code"] = _stop(proc)
+        r["exit_s"], r["code"] = stop(proc)
         err = proc.stderr.read()
         watcher.close()
     if phases:
@@ -191,7 +179,7 @@ def bench_suite(args) -> None:
             got = [per[n][-1] for n in SUITE]
             ups.append(None if None in got else max(got))
         finally:
-            dt, _code = _stop(proc)
+            dt, _code = stop(proc)
             exits.append(dt)
             watcher.close()
     print(f"\nsuite through tdct-bringup --experiment none (s from exec to each node's first OK; "

@@ -26,7 +26,6 @@ import argparse
 import json
 import os
 import random
-import signal
 import statistics
 import subprocess
 import sys
@@ -37,7 +36,7 @@ from pathlib import Path
 
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
-from diag_watch import STATUS_PREFIX, SUITE, DiagWatcher
+from suite_tools import STATUS_PREFIX, SUITE, DiagWatcher, stop
 
 ROOT = Path(__file__).resolve().parent.parent
 BIN = Path(sys.executable).parent
@@ -188,12 +187,7 @@ def one_run(args, domain: int) -> dict:
             result["rates"] = {t: (c1[t] - c0[t]) / (tb - ta) for t in c1}
         result["loadavg"] = os.getloadavg()
     finally:
-        if proc.poll() is None:
-            proc.send_signal(signal.SIGINT)
-        try:
-            proc.wait(timeout=30)
-        except subprocess.TimeoutExpired:
-            proc.kill()
+        stop(proc, timeout=30)
         watcher.close()
     result["exit"] = proc.returncode
     return result

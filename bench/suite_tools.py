@@ -1,5 +1,5 @@
-"""What the suite benchmarks share (not a benchmark): the nodes' status names and a watcher of
-``/diagnostics`` on one domain.
+"""What the suite benchmarks share (not a benchmark): the nodes' status names, a watcher of
+``/diagnostics`` on one domain, and stopping a started process.
 
 ``bench_startup.py`` and ``bench_suite.py`` import it from this folder (a script's own folder
 is first on ``sys.path``).
@@ -7,6 +7,8 @@ is first on ``sys.path``).
 
 from __future__ import annotations
 
+import signal
+import subprocess
 import threading
 import time
 
@@ -84,5 +86,20 @@ class DiagWatcher:
 
     def close(self) -> None:
         self.executor.shutdown(timeout_sec=1.0)
+        self._thread.join(timeout=2.0)  # out of spin before the node goes
         self.node.destroy_node()
         rclpy.try_shutdown(context=self.ctx)
+
+
+def stop(proc: subprocess.Popen, timeout: float = 20.0) -> tuple[float, int]:
+    """SIGINT (as Ctrl-C), then SIGKILL if it has not exited within ``timeout`` s: (seconds
+    from the signal to its exit, its exit code)."""
+    t = time.monotonic()
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGINT)
+    try:
+        proc.wait(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait()
+    return time.monotonic() - t, proc.returncode
