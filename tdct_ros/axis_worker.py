@@ -32,8 +32,7 @@ from .managed_driver import TransitionQueue
 from .node_support import Backoff
 from .retry_notice import RetryNotice
 
-__all__ = ["ACTIVE", "INACTIVE", "UNCONFIGURED", "AxisWorker", "axis_identity",
-           "check_state_rate"]
+__all__ = ["ACTIVE", "INACTIVE", "UNCONFIGURED", "AxisWorker", "axis_identity"]
 
 # what the worker may do with its axis (the node's lifecycle state)
 UNCONFIGURED = "unconfigured"  # no device open; the thread only reports
@@ -43,14 +42,6 @@ INACTIVE_MESSAGE = ("inactive: axis stopped, power stage off, setpoints refused;
                     "activate the node (ros2 lifecycle set <node> activate) to run")
 UNCONFIGURED_MESSAGE = ("unconfigured: device closed; configure the node (ros2 lifecycle set "
                         "<node> configure)")
-
-
-def check_state_rate(p: dict[str, Any]) -> None:
-    """``min_state_rate`` above ``rate`` would be a WARN forever: refuse it at load."""
-    if p["min_state_rate"] > p["rate"]:
-        msg = (f"min_state_rate ({p['min_state_rate']:g} Hz) must not exceed rate "
-               f"({p['rate']:g} Hz), the rate the joint states are published at")
-        raise ValueError(msg)
 
 
 def axis_identity(axis: Any) -> str:

@@ -47,7 +47,8 @@ from hw_drivers.interfaces import AxisState
 from hw_drivers.registry import SimulatorHandle, create, start_simulator
 from tdct_model import load_params
 
-from .axis_worker import UNCONFIGURED, AxisWorker, check_state_rate
+from .axis_driver import check_axis_parameters, close_axes, declare_axis_parameters
+from .axis_worker import UNCONFIGURED, AxisWorker
 from .diagnostics import ERROR, WARN, DiagnosticsUpdater
 from .halt import REASON, subscribe_halt
 from .managed_driver import ManagedDriver
@@ -91,11 +92,8 @@ class InsertionDriverNode(ManagedDriver):
             self._declare_autostart()
         except ParameterException as exc:
             raise ValueError(str(exc)) from exc
-        if p["backend"] not in BACKENDS:
-            msg = f"backend must be one of {', '.join(BACKENDS)}, got {p['backend']!r}"
-            raise ValueError(msg)
+        check_axis_parameters(p, BACKENDS)
         self.backend: str = p["backend"]
-        check_state_rate(p)
         self.min_position, self.max_position = self._limits(p)
         self.max_velocity = float(p["max_velocity"])
         self.acceleration = float(p["acceleration"])
@@ -183,12 +181,6 @@ class InsertionDriverNode(ManagedDriver):
             f"Axis backend: {' | '.join(BACKENDS)}", **ro))
         declare("simulate", False, descriptor(
             "Start the backend's simulator and point the real driver at it", **ro))
-        declare("screw_lead", 0.002, descriptor(
-            "Lead-screw travel per revolution [m]", fmin=1e-6, fmax=0.1, **ro))
-        declare("counts_per_rev", 4000, descriptor(
-            "Device counts per motor revolution", imin=1, imax=2**31 - 1, **ro))
-        declare("gear_ratio", 1.0, descriptor(
-            "Motor revolutions per screw revolution", fmin=1e-3, fmax=1e3, **ro))
         declare("invert", False, descriptor(
             "Device counts run opposite to the insertion direction", **ro))
         declare("min_position", 0.0, descriptor(
@@ -199,19 +191,7 @@ class InsertionDriverNode(ManagedDriver):
             "Axis profile velocity [m/s]", fmin=1e-6, fmax=1.0, **ro))
         declare("acceleration", 0.05, descriptor(
             "Axis profile acceleration [m/s^2]", fmin=1e-6, fmax=100.0, **ro))
-        declare("timeout", 0.5, descriptor(
-            "One device request/reply [s]", fmin=0.01, fmax=10.0, **ro))
-        declare("can_interface", "socketcan", descriptor(
-            "python-can interface (canopen402)", **ro))
-        declare("can_channel", "can0", descriptor("python-can channel (canopen402)", **ro))
         declare("node_id", 5, descriptor("CANopen node ID (canopen402)", imin=1, imax=127, **ro))
-        declare("heartbeat_period", 0.1, descriptor(
-            "CANopen heartbeat producer time [s], 0 = off (canopen402)", fmin=0.0, fmax=10.0,
-            **ro))
-        declare("tpdo_period", 0.02, descriptor(
-            "Event timer of the drive's state TPDOs [s], set at connect; 0 = the drive's own "
-            "(canopen402). The state is read at the loop rate: faster TPDOs only cost CPU",
-            fmin=0.0, fmax=0.049, **ro))
         declare("port", "/dev/ttyUSB0", descriptor(
             "Serial port (zaber; prefer /dev/serial/by-id/...)", **ro))
         declare("baudrate", 115200, descriptor(
@@ -227,15 +207,7 @@ class InsertionDriverNode(ManagedDriver):
         declare("min_state_rate", 10.0, descriptor(
             "insertion/joint_states slower than this is a WARN; at most rate; 0 = not judged "
             "[Hz]", fmin=0.0, fmax=500.0, **ro))
-        declare("state_timeout", 0.5, descriptor(
-            "Axis state watchdog: no state for this long is an ERROR [s]", fmin=0.01,
-            fmax=10.0, **ro))
-        declare("reconnect_delay", 0.2, descriptor(
-            "First reconnect backoff delay [s]", fmin=0.01, fmax=60.0, **ro))
-        declare("reconnect_max_delay", 5.0, descriptor(
-            "Largest reconnect backoff delay [s]", fmin=0.01, fmax=600.0, **ro))
-        declare("diagnostics_period", 1.0, descriptor(
-            "/diagnostics publish period [s]", fmin=0.01, fmax=60.0, **ro))
+        declare_axis_parameters(declare)
         return values
 
     def _limits(self, p: dict[str, Any]) -> tuple[float, float]:
@@ -247,9 +219,6 @@ class InsertionDriverNode(ManagedDriver):
                 f"[{lo}, {hi}] m (0 <= d <= max depth = {self.depth_limit} m)")
         if not lo < hi:
             msg = f"soft limits empty after clamping to [0, max depth = {self.depth_limit}]: [{lo}, {hi}]"
-            raise ValueError(msg)
-        if p["reconnect_delay"] > p["reconnect_max_delay"]:
-            msg = "reconnect_delay must be <= reconnect_max_delay"
             raise ValueError(msg)
         return lo, hi
 
@@ -495,20 +464,15 @@ class InsertionDriverNode(ManagedDriver):
         self._pub.publish(msg)
 
     # -- shutdown --------------------------------------------------------------------------
-    def _close_simulator(self) -> None:
-        if self.simulator is not None:
-            self.simulator.close()
-
     def close(self) -> None:
         """Stop the axis, close the driver and the simulator. Safe twice."""
         if getattr(self, "_closed", True):
             return
         self._closed = True
-        if getattr(self, "_inputs", None) is not None:
-            self._inputs.stop()
-        if self.worker is not None:
-            self.worker.shutdown()  # fails a running move ("driver shutting down")
-        self._close_simulator()
+        # the worker's shutdown fails a running move ("driver shutting down")
+        close_axes([self.worker] if self.worker is not None else [],
+                   [self.simulator] if self.simulator is not None else [],
+                   getattr(self, "_inputs", None))
 
     def destroy_node(self) -> None:
         self.close()

@@ -57,7 +57,8 @@ from hw_drivers.tension_control import (
     TensionLoop,
 )
 
-from .axis_worker import UNCONFIGURED, AxisWorker, check_state_rate
+from .axis_driver import check_axis_parameters, close_axes, declare_axis_parameters
+from .axis_worker import UNCONFIGURED, AxisWorker
 from .diagnostics import ERROR, WARN, DiagnosticsUpdater
 from .halt import REASON, subscribe_halt
 from .managed_driver import ManagedDriver
@@ -139,7 +140,6 @@ class TendonDriverNode(ManagedDriver):
             msg = f"max_tension must be > 0, got {p['max_tension']}"
             raise ValueError(msg)
         self.max_tension = float(p["max_tension"])
-        check_state_rate(p)
         period = 1.0 / p["rate"]
 
         self.simulators: list[SimulatorHandle] = []
@@ -228,12 +228,6 @@ class TendonDriverNode(ManagedDriver):
             "Start one simulator per tendon and point the real driver at it", **ro))
         declare("tendon_count", 4, descriptor(
             "Number of tendons", imin=1, imax=8, **ro))
-        declare("screw_lead", 0.002, descriptor(
-            "Lead-screw travel per revolution [m]", fmin=1e-6, fmax=0.1, **ro))
-        declare("counts_per_rev", 4000, descriptor(
-            "Device counts per motor revolution", imin=1, imax=2**31 - 1, **ro))
-        declare("gear_ratio", 1.0, descriptor(
-            "Motor revolutions per screw revolution", fmin=1e-3, fmax=1e3, **ro))
         declare("invert", False, descriptor(
             "Device counts run opposite to the pull direction", **ro))
         declare("min_position", 0.0, descriptor(
@@ -244,21 +238,8 @@ class TendonDriverNode(ManagedDriver):
             "Axis profile velocity [m/s]", fmin=1e-6, fmax=1.0, **ro))
         declare("acceleration", 0.1, descriptor(
             "Axis profile acceleration [m/s^2]", fmin=1e-6, fmax=100.0, **ro))
-        declare("timeout", 0.5, descriptor(
-            "One device request/reply [s]", fmin=0.01, fmax=10.0, **ro))
-        declare("can_interface", "socketcan", descriptor(
-            "python-can interface (canopen402)", **ro))
-        declare("can_channel", "can0", descriptor(
-            "python-can channel (canopen402)", **ro))
         declare("node_ids", [1, 2, 3, 4], descriptor(
             "CANopen node ID per tendon (canopen402)", **ro))
-        declare("heartbeat_period", 0.1, descriptor(
-            "CANopen heartbeat producer time [s], 0 = off (canopen402)", fmin=0.0, fmax=10.0,
-            **ro))
-        declare("tpdo_period", 0.02, descriptor(
-            "Event timer of the drive's state TPDOs [s], set at connect; 0 = the drive's own "
-            "(canopen402). The state is read at the loop rate: faster TPDOs only cost CPU",
-            fmin=0.0, fmax=0.049, **ro))
         declare("ports", [f"/dev/ttyACM{i}" for i in range(4)], descriptor(
             "Serial port per tendon (tmcl; prefer /dev/serial/by-id/...)", **ro))
         declare("baudrate", 9600, descriptor(
@@ -277,9 +258,6 @@ class TendonDriverNode(ManagedDriver):
         declare("force_timeout", 0.3, descriptor(
             "Force watchdog: a tension sample older than this stops the axis [s]",
             fmin=0.01, fmax=10.0))
-        declare("state_timeout", 0.5, descriptor(
-            "Axis state watchdog: no state for this long is an ERROR [s]", fmin=0.01,
-            fmax=10.0, **ro))
         declare("kp", 0.004, descriptor(
             "Tension PI proportional gain [m/s per N]", fmin=0.0, fmax=1.0))
         declare("ki", 0.0005, descriptor(
@@ -288,25 +266,15 @@ class TendonDriverNode(ManagedDriver):
             "Tension loop pull speed limit [m/s]", fmin=1e-6, fmax=1.0))
         declare("integral_band", 0.2, descriptor(
             "Integrate only while |tension error| is below this [N]", fmin=0.0, fmax=100.0))
-        declare("reconnect_delay", 0.2, descriptor(
-            "First reconnect backoff delay [s]", fmin=0.01, fmax=60.0, **ro))
-        declare("reconnect_max_delay", 5.0, descriptor(
-            "Largest reconnect backoff delay [s]", fmin=0.01, fmax=600.0, **ro))
-        declare("diagnostics_period", 1.0, descriptor(
-            "/diagnostics publish period [s]", fmin=0.01, fmax=60.0, **ro))
+        declare_axis_parameters(declare)
         return declared
 
     def _axis_configs(self, p: dict[str, Any]) -> list[dict[str, Any]]:
         """Driver config per tendon. Raises: ValueError naming the bad parameter."""
-        if p["backend"] not in BACKENDS:
-            msg = f"backend must be one of {', '.join(BACKENDS)}, got {p['backend']!r}"
-            raise ValueError(msg)
+        check_axis_parameters(p, BACKENDS)
         if not p["min_position"] < p["max_position"]:
             msg = f"min_position must be < max_position, got {p['min_position']}, " \
                   f"{p['max_position']}"
-            raise ValueError(msg)
-        if p["reconnect_delay"] > p["reconnect_max_delay"]:
-            msg = "reconnect_delay must be <= reconnect_max_delay"
             raise ValueError(msg)
         common = {k: p[k] for k in ("screw_lead", "counts_per_rev", "gear_ratio", "invert",
                                      "min_position", "max_position", "max_velocity",
@@ -482,22 +450,12 @@ class TendonDriverNode(ManagedDriver):
             worker.log.error(step.message, throttle_duration_sec=2.0)
 
     # -- shutdown --------------------------------------------------------------------------
-    def _close_simulators(self) -> None:
-        for sim in self.simulators:
-            sim.close()
-
     def close(self) -> None:
         """Stop the loops and the axes, close the drivers and simulators. Safe twice."""
         if getattr(self, "_closed", True):
             return
         self._closed = True
-        if getattr(self, "_inputs", None) is not None:
-            self._inputs.stop()
-        for worker in self.workers:
-            worker.signal_stop()
-        for worker in self.workers:
-            worker.shutdown()
-        self._close_simulators()
+        close_axes(self.workers, self.simulators, getattr(self, "_inputs", None))
 
     def destroy_node(self) -> None:
         self.close()
