@@ -1,12 +1,16 @@
-"""Helpers for the ROS tests: spin an executor in a thread, wait on events, call services."""
+"""Helpers for the ROS tests: spin an executor in a thread, wait on events, call services; the
+harness of the axis driver tests (``DriverGraph``, ``AXIS_TEST_PARAMS``)."""
 
 from __future__ import annotations
 
 import threading
+import time
 from collections.abc import Callable
 
+from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.executors import MultiThreadedExecutor, SingleThreadedExecutor
 from rclpy.node import Node
+from sensor_msgs.msg import JointState
 
 
 class Spinner:
@@ -69,3 +73,73 @@ class Collector:
             ok = self._cond.wait_for(lambda: predicate(self.messages), timeout)
         assert ok, f"condition not met within {timeout} s ({len(self.messages)} messages)"
         return self.messages
+
+
+# What an axis driver test runs with on top of its own parameters: the simulated drives, and
+# timeouts generous for a loaded machine (the in-process simulator shares the GIL) but
+# backoffs and diagnostics fast enough that a reconnect or a status change shows at once.
+AXIS_TEST_PARAMS = {
+    "simulate": True,
+    "timeout": 2.0,
+    "state_timeout": 3.0,
+    "heartbeat_period": 0.05,
+    "diagnostics_period": 0.1,
+    "reconnect_delay": 0.05,
+    "reconnect_max_delay": 0.4,
+}
+
+
+class DriverGraph:
+    """The harness of an axis driver test: a helper node in a single-threaded executor that
+    the test spins (``spin_until``), keeping the driver's joint states (``states``) and the
+    latest /diagnostics status per name (``diagnostics``), and streaming ``setpoint`` every
+    0.05 s while it is not None. A subclass names the topics (``STATES``) and publishes a
+    setpoint (``_publish_setpoint``); ``close`` destroys the nodes under test (``nodes``)."""
+
+    STATES = ""
+
+    def __init__(self, context, name: str) -> None:
+        self.context = context
+        self.executor = SingleThreadedExecutor(context=context)
+        self.helper = Node(name, namespace="/tdct", context=context)
+        self.executor.add_node(self.helper)
+        self.nodes: list = []
+        self.states: list = []
+        self.diagnostics: dict = {}
+        self.setpoint = None
+        self.helper.create_subscription(JointState, self.STATES, self._on_state, 10)
+        self.helper.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, 50)
+        self.helper.create_timer(0.05, self._stream_setpoint)
+
+    def _on_state(self, msg) -> None:
+        self.states.append(msg)
+
+    def _on_diag(self, msg) -> None:
+        for status in msg.status:
+            self.diagnostics[status.name] = status
+
+    def _stream_setpoint(self) -> None:
+        if self.setpoint is not None:
+            self._publish_setpoint(self.setpoint)
+
+    def _publish_setpoint(self, value) -> None:
+        raise NotImplementedError
+
+    def spin_until(self, predicate: Callable[[], bool], timeout: float = 10.0) -> bool:
+        """Spin the helper until ``predicate()`` holds (True) or ``timeout`` s pass (False)."""
+        deadline = time.monotonic() + timeout
+        while not predicate():
+            if time.monotonic() > deadline:
+                return False
+            self.executor.spin_once(timeout_sec=0.02)
+        return True
+
+    def status_level(self, name: str) -> bytes | None:
+        status = self.diagnostics.get(name)
+        return status.level if status is not None else None
+
+    def close(self) -> None:
+        for node in self.nodes:
+            node.destroy_node()
+        self.helper.destroy_node()
+        self.executor.shutdown()

@@ -8,7 +8,6 @@ import signal
 import subprocess
 import threading
 import time
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -17,64 +16,41 @@ import pytest
 rclpy = pytest.importorskip("rclpy")
 
 from action_msgs.msg import GoalStatus  # noqa: E402
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus  # noqa: E402
+from diagnostic_msgs.msg import DiagnosticStatus  # noqa: E402
 from rclpy.action import ActionClient  # noqa: E402
-from rclpy.executors import MultiThreadedExecutor, SingleThreadedExecutor  # noqa: E402
+from rclpy.executors import MultiThreadedExecutor  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
-from sensor_msgs.msg import JointState  # noqa: E402
 from std_msgs.msg import Float64  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
 from tdct_msgs.action import MoveAxis  # noqa: E402
 
 from tdct_ros.insertion_driver_node import InsertionDriverNode  # noqa: E402
 
+from .ros_helpers import AXIS_TEST_PARAMS, DriverGraph  # noqa: E402
+
 DIAG = "tdct/insertion_driver/insertion"
-FAST = {
-    "simulate": True,
-    "max_velocity": 0.05,
-    "acceleration": 1.0,
-    "timeout": 2.0,  # generous: CI machines are loaded, the in-process simulator shares the GIL
-    "state_timeout": 3.0,
-    "heartbeat_period": 0.05,
-    "diagnostics_period": 0.1,
-    "reconnect_delay": 0.05,
-    "reconnect_max_delay": 0.4,
-}
+FAST = {**AXIS_TEST_PARAMS, "max_velocity": 0.05, "acceleration": 1.0}
 SCRIPT = Path(__file__).resolve().parents[2] / ".venv" / "bin" / "insertion_driver_node"
 
 
-class Graph:
+class Graph(DriverGraph):
     """The node under test alone in a multi-threaded executor on a thread of its own (as
-    ``run_node`` spins it: its MoveAxis execute blocks), and a helper node in a
+    ``run_node`` spins it: its MoveAxis execute blocks), and the helper node in a
     single-threaded executor spun by the test. (One MultiThreadedExecutor for both kept
     rclpy's spin loop busy on the helper's 50 Hz joint-state subscription: a full core,
     starving the driver's axis thread to 2 joint states/s.)"""
 
+    STATES = "insertion/joint_states"
+
     def __init__(self, context: Any) -> None:
-        self.context = context
-        self.executor = SingleThreadedExecutor(context=context)
+        super().__init__(context, "insertion_test")
         self.node_executor = MultiThreadedExecutor(num_threads=4, context=context)
         self._spinning = threading.Thread(target=self._spin_nodes, daemon=True)
-        self.helper = rclpy.create_node("insertion_test", namespace="/tdct", context=context)
-        self.executor.add_node(self.helper)
-        self.nodes: list[Any] = []
-        self.states: list[JointState] = []
-        self.diagnostics: dict[str, DiagnosticStatus] = {}
-        self.helper.create_subscription(JointState, "insertion/joint_states",
-                                        self.states.append, 10)
-        self.helper.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, 50)
-        self.setpoint: float | None = None
         self._stopped = False
         self._setpoint_pub = self.helper.create_publisher(Float64, "insertion/setpoint", 10)
-        self.helper.create_timer(0.05, self._stream_setpoint)
 
-    def _on_diag(self, msg: DiagnosticArray) -> None:
-        for status in msg.status:
-            self.diagnostics[status.name] = status
-
-    def _stream_setpoint(self) -> None:
-        if self.setpoint is not None:
-            self._setpoint_pub.publish(Float64(data=self.setpoint))
+    def _publish_setpoint(self, value: float) -> None:
+        self._setpoint_pub.publish(Float64(data=value))
 
     def start(self, **params: Any) -> InsertionDriverNode:
         """The node, once its axis is connected (diagnostics OK) and its state arrives."""
@@ -94,31 +70,19 @@ class Graph:
         while self.context.ok() and not self._stopped:
             self.node_executor.spin_once(timeout_sec=0.1)
 
-    def spin_until(self, predicate: Callable[[], bool], timeout: float = 10.0) -> bool:
-        deadline = time.monotonic() + timeout
-        while not predicate():
-            if time.monotonic() > deadline:
-                return False
-            self.executor.spin_once(timeout_sec=0.02)
-        return True
-
     def position(self) -> float:
         return self.states[-1].position[0] if self.states else math.nan
 
     def level(self, name: str = DIAG) -> bytes | None:
-        status = self.diagnostics.get(name)
-        return status.level if status is not None else None
+        return self.status_level(name)
 
     def close(self) -> None:
         self._stopped = True
         self.node_executor.wake()
         if self._spinning.is_alive():
             self._spinning.join(timeout=10)
-        for node in self.nodes:
-            node.destroy_node()
-        self.helper.destroy_node()
+        super().close()
         self.node_executor.shutdown()
-        self.executor.shutdown()
 
 
 @pytest.fixture

@@ -11,16 +11,14 @@ from __future__ import annotations
 import math
 import threading
 import time
-from collections.abc import Callable
 from typing import Any
 
 import pytest
 
 rclpy = pytest.importorskip("rclpy")
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus  # noqa: E402
+from diagnostic_msgs.msg import DiagnosticStatus  # noqa: E402
 from geometry_msgs.msg import WrenchStamped  # noqa: E402
-from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
@@ -29,48 +27,32 @@ from tdct_msgs.msg import TensionSetpoint  # noqa: E402
 from hw_drivers.errors import DriverTimeout  # noqa: E402
 from tdct_ros.tendon_driver_node import ForceStale, TendonDriverNode, TopicForceReader  # noqa: E402
 
+from .ros_helpers import AXIS_TEST_PARAMS, DriverGraph  # noqa: E402
+
 STIFFNESS = 2000.0  # N/m, the force sensor node's documented default spring
-FAST = {
-    "simulate": True,
-    "max_velocity": 0.02,
-    "acceleration": 0.5,
-    "timeout": 2.0,  # generous: CI machines are loaded, the in-process simulator shares the GIL
-    "state_timeout": 3.0,
-    "heartbeat_period": 0.05,
-    "diagnostics_period": 0.1,
-    "reconnect_delay": 0.05,
-    "reconnect_max_delay": 0.4,
-}
+FAST = {**AXIS_TEST_PARAMS, "max_velocity": 0.02, "acceleration": 0.5}
 
 
 def diag_name(i: int) -> str:
     return f"tdct/tendon_driver/tendon_{i}"
 
 
-class Graph:
-    """The node under test, a helper node playing the force sensor, one executor (single-
-    threaded, as the node runs in production: see tdct_ros/node_support.py)."""
+class Graph(DriverGraph):
+    """The node under test and the helper node playing the force sensor, in one executor
+    (single-threaded, as the node runs in production: see tdct_ros/node_support.py)."""
+
+    STATES = "tendons/joint_states"
 
     def __init__(self, context: Any) -> None:
-        self.context = context
-        self.executor = SingleThreadedExecutor(context=context)
-        self.helper = rclpy.create_node("tendon_test", namespace="/tdct", context=context)
-        self.executor.add_node(self.helper)
-        self.nodes: list[Any] = []
-        self.states: list[JointState] = []
-        self.diagnostics: dict[str, DiagnosticStatus] = {}
+        super().__init__(context, "tendon_test")
         self.spring = False  # publish spring forces from the joint states
-        self.setpoint: list[float] | None = None
-        self.helper.create_subscription(JointState, "tendons/joint_states", self._on_state, 10)
-        self.helper.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, 50)
         self._force_pubs = [self.helper.create_publisher(WrenchStamped, f"force/tendon_{i}", 10)
                             for i in range(1, 5)]
         self._setpoint_pub = self.helper.create_publisher(
             TensionSetpoint, "tendons/tension_setpoint", 10)
-        self.helper.create_timer(0.05, self._stream_setpoint)
 
     def _on_state(self, msg: JointState) -> None:
-        self.states.append(msg)
+        super()._on_state(msg)
         if not self.spring:
             return
         for pub, x in zip(self._force_pubs, msg.position, strict=False):
@@ -80,13 +62,8 @@ class Graph:
                 out.wrench.force.z = STIFFNESS * max(0.0, x)
                 pub.publish(out)
 
-    def _on_diag(self, msg: DiagnosticArray) -> None:
-        for status in msg.status:
-            self.diagnostics[status.name] = status
-
-    def _stream_setpoint(self) -> None:
-        if self.setpoint is not None:
-            self._setpoint_pub.publish(TensionSetpoint(tensions=self.setpoint))
+    def _publish_setpoint(self, value: list[float]) -> None:
+        self._setpoint_pub.publish(TensionSetpoint(tensions=value))
 
     def start(self, **params: Any) -> TendonDriverNode:
         """The node, once every axis is connected (diagnostics OK) and states arrive."""
@@ -100,26 +77,11 @@ class Graph:
                                and all(math.isfinite(x) for x in self.states[-1].position))
         return node
 
-    def spin_until(self, predicate: Callable[[], bool], timeout: float = 10.0) -> bool:
-        deadline = time.monotonic() + timeout
-        while not predicate():
-            if time.monotonic() > deadline:
-                return False
-            self.executor.spin_once(timeout_sec=0.02)
-        return True
-
     def level(self, i: int) -> bytes | None:
-        status = self.diagnostics.get(diag_name(i))
-        return status.level if status is not None else None
+        return self.status_level(diag_name(i))
 
     def message(self, i: int) -> str:
         return self.diagnostics[diag_name(i)].message
-
-    def close(self) -> None:
-        for node in self.nodes:
-            node.destroy_node()
-        self.helper.destroy_node()
-        self.executor.shutdown()
 
 
 @pytest.fixture
