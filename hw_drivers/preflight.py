@@ -233,22 +233,47 @@ def _jog(axis: Any) -> tuple[bool, str]:
                 f"back at {(p2 - p0) * 1e3:+.3f} mm")
 
 
+def _probe(row: Row, kind: str, backend: str, cfg: dict[str, Any], simulate: bool, *,
+           cause: Callable[[dict[str, Any], BaseException], str],
+           look: Callable[[Any, dict[str, Any]], None],
+           failed: Callable[[dict[str, Any], BaseException], str] | None = None,
+           sim_address: bool = False) -> Row:
+    """One device's check, the part every kind shares: start its simulator when
+    ``simulate`` (``sim_address``: the row then shows the simulator's address), create the real
+    driver on that config, connect (a failure: ``cause(cfg, exc)`` and done), ``look(device,
+    cfg)`` fills the row; a later DriverError is ``failed(cfg, exc)`` (default ``cause``). The
+    device is closed and the simulator stopped whatever happens."""
+    sim = None
+    device = None
+    try:
+        if simulate:
+            sim = registry.start_simulator(kind, backend, **cfg)
+            cfg = sim.config
+            row.address = (_address(backend, cfg) if sim_address else row.address) \
+                + " (simulated)"
+        device = registry.create(kind, backend, **cfg)
+        try:
+            device.connect()
+        except DriverError as exc:
+            row.cause = cause(cfg, exc)
+            return row
+        look(device, cfg)
+    except DriverError as exc:
+        row.ok, row.cause = False, (failed or cause)(cfg, exc)
+    finally:
+        if device is not None:
+            with contextlib.suppress(DriverError):
+                device.close()
+        if sim is not None:
+            sim.close()
+    return row
+
+
 def _check_axis(role: str, backend: str, cfg: dict[str, Any], simulate: bool,
                 move: bool) -> Row:
     row = Row(role, backend, _address(backend, cfg))
-    sim = None
-    axis = None
-    try:
-        if simulate:
-            sim = registry.start_simulator("axis", backend, **cfg)
-            cfg = sim.config
-            row.address += " (simulated)"
-        axis = registry.create("axis", backend, **cfg)
-        try:
-            axis.connect()
-        except DriverError as exc:
-            row.cause = _axis_cause(backend, cfg, exc)
-            return row
+
+    def look(axis: Any, _cfg: dict[str, Any]) -> None:
         row.identity, row.state = _axis_identity(axis, backend)
         state = axis.read_state()
         row.reading = f"position {state.position * 1e3:.3f} mm"
@@ -259,15 +284,9 @@ def _check_axis(role: str, backend: str, cfg: dict[str, Any], simulate: bool,
             row.ok, row.moved = _jog(axis)
             if not row.ok:
                 row.cause = "the jog did not reach its target: check the mechanics and limits"
-    except DriverError as exc:
-        row.ok, row.cause = False, _axis_cause(backend, cfg, exc)
-    finally:
-        if axis is not None:
-            with contextlib.suppress(DriverError):
-                axis.close()
-        if sim is not None:
-            sim.close()
-    return row
+
+    return _probe(row, "axis", backend, cfg, simulate, look=look,
+                  cause=lambda c, exc: _axis_cause(backend, c, exc))
 
 
 def _hid_serials() -> list[str] | None:
@@ -281,19 +300,8 @@ def _hid_serials() -> list[str] | None:
 
 def _check_force(role: str, backend: str, cfg: dict[str, Any], simulate: bool) -> Row:
     row = Row(role, backend, _address(backend, cfg))
-    sim = None
-    sensor = None
-    try:
-        if simulate:
-            sim = registry.start_simulator("force", backend, **cfg)
-            cfg = sim.config
-            row.address += " (simulated)"
-        sensor = registry.create("force", backend, **cfg)
-        try:
-            sensor.connect()
-        except DriverError as exc:
-            row.cause = force_cause(cfg.get("serial"), exc)
-            return row
+
+    def look(sensor: Any, cfg: dict[str, Any]) -> None:
         info = getattr(sensor, "device_info", None)
         if info is not None:
             row.identity = (f"Vernier {info.name} order code {info.order_code} serial "
@@ -303,15 +311,10 @@ def _check_force(role: str, backend: str, cfg: dict[str, Any], simulate: bool) -
         sample = sensor.read(timeout=2.0)
         row.reading = f"tension {sample.force:.3f} N"
         row.ok = math.isfinite(sample.force)
-    except DriverError as exc:
-        row.ok, row.cause = False, f"{exc}"
-    finally:
-        if sensor is not None:
-            with contextlib.suppress(DriverError):
-                sensor.close()
-        if sim is not None:
-            sim.close()
-    return row
+
+    return _probe(row, "force", backend, cfg, simulate, look=look,
+                  cause=lambda c, exc: force_cause(c.get("serial"), exc),
+                  failed=lambda _c, exc: f"{exc}")
 
 
 def force_cause(serial: str | None, exc: BaseException) -> str:
@@ -348,26 +351,15 @@ def _check_fbgs(role: str, backend: str, cfg: dict[str, Any], simulate: bool) ->
         row.cause = ("not configured: set host (the interrogator PC's address) and port in "
                      "/tdct/fbgs of the parameter file")
         return row
-    sim = None
-    sensor = None
-    try:
-        if simulate:
-            sim = registry.start_simulator("shape", backend, **cfg)
-            cfg = sim.config
-            row.address = _address(backend, cfg) + " (simulated)"
-        sensor = registry.create("shape", backend, **cfg)
-        try:
-            sensor.connect()
-        except DriverError as exc:
-            row.cause = fbgs_cause(cfg["host"], cfg["port"], exc)
-            return row
+
+    def look(sensor: Any, cfg: dict[str, Any]) -> None:
         row.identity = "FBGS Shape Sensing server (the protocol carries no identity)"
         try:
             first = sensor.read_raw(FRAME_WAIT)
         except DriverTimeout:
             row.cause = (f"{cfg['host']}:{cfg['port']}: connected but no frames in "
                          f"{FRAME_WAIT:g} s: start the acquisition in Shape Sensing")
-            return row
+            return
         t0, frames = time.monotonic(), 0
         while time.monotonic() - t0 < 0.5:
             sensor.read_raw(FRAME_WAIT)
@@ -380,15 +372,9 @@ def _check_fbgs(role: str, backend: str, cfg: dict[str, Any], simulate: bool) ->
         row.ok = frames > 0 and len(first.channels) > 0
         if not row.ok:
             row.cause = "frames carry no channels: check the fiber connection in Shape Sensing"
-    except DriverError as exc:
-        row.ok, row.cause = False, fbgs_cause(cfg.get("host", ""), cfg.get("port", 0), exc)
-    finally:
-        if sensor is not None:
-            with contextlib.suppress(DriverError):
-                sensor.close()
-        if sim is not None:
-            sim.close()
-    return row
+
+    return _probe(row, "shape", backend, cfg, simulate, look=look, sim_address=True,
+                  cause=lambda c, exc: fbgs_cause(c.get("host", ""), c.get("port", 0), exc))
 
 
 def _force_devices(p: Mapping[str, Any]) -> list[tuple[str, str, dict[str, Any]]]:
