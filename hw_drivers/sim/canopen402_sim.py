@@ -37,6 +37,7 @@ heartbeats but drops SDO requests and stops the PDOs (a hung drive application).
 from __future__ import annotations
 
 import threading
+import time
 import uuid
 from typing import Any
 
@@ -103,6 +104,7 @@ class Canopen402Simulator:
         self.error_register = 0
         self.set_points = 0  # latched new set-points, for tests
         self.emcy_sent: list[int] = []  # error codes sent, for tests
+        self.last_tpdo_sent = 0.0  # time.monotonic() of the last TPDO sent, for tests
         self.boot_ups = 0
         self._lock = threading.RLock()
         self._reset_drive_objects()
@@ -281,6 +283,8 @@ class Canopen402Simulator:
                 for v in pdo_map:
                     v.raw = values.get(v.index, 0)
                 network.send_message(pdo_map.cob_id, bytes(pdo_map.data))
+            if self._tpdos:
+                self.last_tpdo_sent = time.monotonic()
 
     def _on_rpdo(self, pdo_map: Any) -> None:
         if self._node.nmt.state != "OPERATIONAL" or not self.responsive:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import threading
 import time
 
 import pytest
@@ -79,22 +80,47 @@ def test_timeout_when_drive_hangs_but_heartbeats(make_rig, contract):
                                                   heartbeat_period=0.2))
 
 
-def test_hung_drive_pdo_values_expire_then_timeout(make_rig):
-    """A hung drive stops its TPDOs: their last values serve for ``pdo_max_age`` (no SDO
-    read), then the SDO fallback times out (heartbeats still arrive: DriverTimeout, not
-    disconnected)."""
-    max_age = 0.5  # long enough that the first read surely falls inside it on a loaded machine
+def _wait_until(t: float) -> None:
+    """Until time.monotonic() reaches ``t`` (the drive's TPDO stamps are on that clock)."""
+    threading.Event().wait(max(0.0, t - time.monotonic()))
+
+
+def test_hung_drive_pdo_values_serve_for_pdo_max_age_then_expire(make_rig):
+    """A hung drive stops its TPDOs: their last values serve while younger than
+    ``pdo_max_age`` (no SDO read), then the SDO fallback times out (heartbeats still arrive:
+    DriverTimeout, not disconnected). The age is counted from the drive's own stamp of its
+    last TPDO (the driver receives it at or after that instant)."""
+    max_age = 0.5
     rig = make_rig("canopen402", heartbeat_period=0.2, pdo_max_age=max_age)
-    axis = rig.axis
-    before = axis.sdo_reads
-    rig.device.responsive = False
-    assert axis.read_state().position == pytest.approx(rig.device_position(), abs=COUNT)
+    axis, drive = rig.axis, rig.device
+    # At 60 % of pdo_max_age the values must still serve. A read descheduled past
+    # pdo_max_age (a loaded machine) is refused rightly: up to three hangs, each after fresh
+    # TPDOs; a driver that refuses young values refuses all three.
+    for _ in range(3):
+        resumed = time.monotonic()
+        drive.responsive = True
+        deadline = resumed + 5.0
+        while drive.last_tpdo_sent <= resumed:  # a fresh TPDO (every tpdo_period)
+            assert time.monotonic() < deadline, "the drive sends no TPDOs"
+            threading.Event().wait(0.005)
+        drive.responsive = False
+        _wait_until(drive.last_tpdo_sent + 0.6 * max_age)
+        before = axis.sdo_reads
+        age = time.monotonic() - drive.last_tpdo_sent
+        try:
+            state = axis.read_state()
+            break
+        except DriverTimeout:
+            state = None
+    assert state is not None, f"TPDO values {age:.2f} s old refused (pdo_max_age {max_age})"
     assert axis.sdo_reads == before  # served from the last TPDOs, not by SDO
-    time.sleep(max_age)  # the last TPDO (sent before the hang) is now older than max_age
+    assert state.position == pytest.approx(rig.device_position(), abs=COUNT)
+    # older than pdo_max_age (+ 0.1 s for the receipt after the send): refused, SDO asked
+    _wait_until(drive.last_tpdo_sent + max_age + 0.1)
     with pytest.raises(DriverTimeout):
         axis.read_state()
-    assert axis.sdo_reads > before  # the stale values were refused: SDO was asked
-    rig.device.responsive = True
+    assert axis.sdo_reads > before
+    drive.responsive = True
     assert axis.read_state().position == pytest.approx(rig.device_position(), abs=COUNT)
 
 
@@ -106,7 +132,8 @@ def test_unplug_with_pdos_then_reconnect(make_rig):
     rig = make_rig("canopen402")
     rig.axis.move_to(0.018)
     rig.device.unplug()
-    time.sleep(rig.axis.config.pdo_max_age * 2)  # the last TPDO values age out
+    # the last TPDO values age out (+ 0.1 s for the receipt after the send)
+    _wait_until(rig.device.last_tpdo_sent + rig.axis.config.pdo_max_age + 0.1)
     with pytest.raises(DeviceDisconnected):
         rig.axis.read_state()
     rig.device.replug()
