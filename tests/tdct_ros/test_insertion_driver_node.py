@@ -16,7 +16,7 @@ import pytest
 rclpy = pytest.importorskip("rclpy")
 
 from action_msgs.msg import GoalStatus  # noqa: E402
-from diagnostic_msgs.msg import DiagnosticStatus  # noqa: E402
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus  # noqa: E402
 from rclpy.action import ActionClient  # noqa: E402
 from rclpy.executors import MultiThreadedExecutor  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
@@ -279,27 +279,55 @@ def _error_within(graph: Graph, text: str, since: float) -> float:
     return seen[0] - since
 
 
+def _stamp_ns(stamp: Any) -> int:
+    return stamp.sec * 1_000_000_000 + stamp.nanosec
+
+
 def test_device_side_stop_fails_the_action_at_once_and_is_reported(graph: Graph) -> None:
     """A stage that stops short with no fault flag (a device-side stop): the action fails
-    as soon as the axis is seen stopped, not at its deadline, and /diagnostics say so."""
+    as soon as the axis is seen stopped, not at its deadline, and /diagnostics say so.
+
+    "At once" is counted in the axis worker's own cycles, by the node's stamps: between
+    the first joint state at the final position and the ERROR, the worker publishes at most
+    two more states (the device's busy flag may lag its position by a cycle). A loaded
+    machine delays the states and the ERROR alike; a debounce or the deadline (7 s away)
+    would put tens to hundreds of states in between."""
     node = graph.start(backend="zaber", diagnostics_period=5.0)  # no periodic rescue
+    errors: list[int] = []  # stamps of the /diagnostics arrays whose status says so
+
+    def on_diag(msg: DiagnosticArray) -> None:
+        errors.extend(_stamp_ns(msg.header.stamp) for st in msg.status
+                      if st.name == DIAG and st.level == DiagnosticStatus.ERROR
+                      and "stopped short" in st.message)
+
+    graph.helper.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 50)
     feedback: list[float] = []
     handle = send_goal(graph, 0.15, feedback=feedback)
     assert graph.spin_until(lambda: bool(feedback) and feedback[-1] > 0.005)
     node.simulator.device.motor.stop()  # the device ends the move on its own
-    stopped = time.monotonic()
+    stopped = node.get_clock().now().nanoseconds
+    t_stopped = time.monotonic()
     result = wait_result(graph, handle)
-    failed_after = time.monotonic() - stopped
+    failed_after = time.monotonic() - t_stopped
     assert result.status == GoalStatus.STATUS_ABORTED
     assert "stopped short" in result.result.message
-    assert result.result.final_position < 0.14
-    latency = _error_within(graph, "stopped short", stopped)
-    # "At once": the stop is seen at the worker's next cycle (rate 50 Hz, 20 ms); the move's
-    # deadline is 2 x 3 s + 1 s away and the start grace 0.25 s. 1 s bounds a loaded VM and
-    # still tells a stop seen at once from one waited out (a debounce, the deadline).
-    assert failed_after < 1.0
-    print(f"\ndevice-side stop: action aborted after {failed_after:.3f} s, "
-          f"/diagnostics ERROR after {latency:.3f} s")
+    rest = result.result.final_position
+    assert rest < 0.14
+    assert graph.spin_until(lambda: bool(errors)), graph.diagnostics.get(DIAG)
+
+    def stamped_states() -> list[tuple[int, float]]:
+        return [(_stamp_ns(m.header.stamp), m.position[0]) for m in graph.states]
+
+    # the states come reliably and in order: once one stamped after the ERROR is here, so
+    # are those before it (or they were lost on the way, which only counts fewer)
+    assert graph.spin_until(lambda: any(t > errors[0] for t, _ in stamped_states()))
+    states = stamped_states()
+    at_rest = min(t for t, x in states if t >= stopped and abs(x - rest) <= 1e-7)
+    between = [t for t, _ in states if at_rest < t < errors[0]]
+    assert len(between) <= 2, (f"{len(between)} worker cycles from the axis at rest to the "
+                               f"ERROR ({(errors[0] - at_rest) * 1e-9:.3f} s)")
+    print(f"\ndevice-side stop: {len(between)} cycles from rest to the ERROR; action aborted "
+          f"{failed_after:.3f} s after the stop here")
 
 
 def test_failed_setpoint_move_is_reported(graph: Graph) -> None:
