@@ -52,7 +52,7 @@ class Probe(Node):
         super().__init__("tip_probe", namespace="/tdct", **kw)
         self.cond = threading.Condition()
         self.shapes: list[tuple[float, np.ndarray, np.ndarray]] = []  # receipt, s, p
-        self.tendons: list[tuple[float, np.ndarray]] = []
+        self.tendons: list[tuple[float, np.ndarray, float]] = []  # receipt, effort, stamp
         self.setpoints: list[tuple[float, float, np.ndarray]] = []  # receipt, stamp, tau
         self.truth: list[tuple[float, float]] = []  # receipt, the rig's true tip angle
         self.truth_pos: list[np.ndarray] = []
@@ -89,7 +89,8 @@ class Probe(Node):
 
     def _on_tendons(self, msg) -> None:
         with self.cond:
-            self.tendons.append((time.monotonic(), np.asarray(msg.effort, float)))
+            self.tendons.append((time.monotonic(), np.asarray(msg.effort, float),
+                                 conv.stamp_seconds(msg.header.stamp)))
             del self.tendons[:-500]
             self.cond.notify_all()
 
@@ -514,10 +515,14 @@ def test_driver_fault_aborts_the_goal(rig):
     suite, probe = rig
     probe.fresh_shapes(10, timeout=30)
 
+    nans: list[float] = []  # the tendon driver's stamp of its first NaN tension
+
     def first_nan(t_stop: float) -> float:
         with probe.cond:
-            bad = [t for t, e in probe.tendons if t > t_stop and not np.all(np.isfinite(e))]
-        return bad[0] if bad else math.inf
+            bad = [(t, st) for t, e, st in probe.tendons
+                   if t > t_stop and not np.all(np.isfinite(e))]
+        nans.extend(st for _, st in bad[:1])
+        return bad[0][0] if bad else math.inf
 
     res, latency = _stop_and_time(probe, suite, "force_sensor_node", angle_goal(45.0, 0.0),
                                   first_nan)
@@ -529,7 +534,14 @@ def test_driver_fault_aborts_the_goal(rig):
     # controller first aborts the goal at a control tick (20 ms), before the state_timeout
     # (0.4 s) watchdog on joint states could have (latency < 0; the status came first)
     assert "no tension reading" in res.reason or "force watchdog" in res.reason, res.reason
-    assert latency < 0.4
+    # counted at the sources, by stamps (the probe's receipts are late alike under load):
+    # the controller sent at most 0.4 s (state_timeout) of 50 Hz setpoints stamped after
+    # the tendon driver stamped its first NaN
+    assert nans, "no NaN tension seen"
+    with probe.cond:
+        late = [st for _, st, _ in probe.setpoints if st > nans[0]]
+    print(f"driver fault: {len(late)} setpoints sent after the first NaN tension's stamp")
+    assert len(late) <= 0.4 * 50, f"{len(late)} setpoints after the fault"
     # the force sensor is back: once no driver reports an ERROR, goals succeed again (the
     # tendon driver's watchdog leaves a WARN until the controller's setpoints re-arm it)
     t_back = time.monotonic()
