@@ -59,7 +59,7 @@ from . import cdr
 from . import conversions as conv
 from .diagnostics import ERROR, OK, WARN, DiagnosticsUpdater
 from .managed_driver import ManagedDriver, TransitionQueue
-from .node_support import LATCHED_QOS, Backoff, descriptor, run_node
+from .node_support import LATCHED_QOS, Backoff, call_from_thread, descriptor, run_node
 from .retry_notice import RetryNotice
 
 __all__ = ["FbgsNode", "main"]
@@ -415,16 +415,8 @@ class FbgsNode(ManagedDriver):
             self._guarded(self._pub_path.publish, conv.path_from_shape(shape))
 
     def _guarded(self, fn: Callable[..., Any], *args: Any) -> None:
-        """Publish from the reader thread; stop quietly if the context went away (Ctrl-C
-        shuts the context down before destroy_node stops the thread)."""
-        if self.stopping.is_set():
-            return
-        try:
-            fn(*args)
-        except Exception:
-            if self.context.ok():
-                raise
-            self.stopping.set()
+        """Publish from the reader thread (see ``node_support.call_from_thread``)."""
+        call_from_thread(self, self.stopping, fn, *args)
 
     # ------------------------------------------------------------------ shutdown
     def destroy_node(self) -> None:

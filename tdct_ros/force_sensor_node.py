@@ -51,7 +51,7 @@ from hw_drivers.preflight import force_cause
 from .diagnostics import ERROR, OK, WARN, DiagnosticsUpdater
 from .joint_states import joint_values
 from .managed_driver import ManagedDriver, TransitionQueue
-from .node_support import Backoff, descriptor, run_node
+from .node_support import Backoff, call_from_thread, descriptor, run_node
 from .retry_notice import RetryNotice
 
 __all__ = ["BACKENDS", "ForceSensorNode", "main"]
@@ -467,16 +467,8 @@ class ForceSensorNode(ManagedDriver):
         return msg
 
     def guarded(self, fn: Callable[..., Any], *args: Any) -> None:
-        """Call a publisher from a worker thread; stop quietly if the context went away
-        (Ctrl-C shuts the context down before destroy_node stops the workers)."""
-        if self.stopping.is_set():
-            return
-        try:
-            fn(*args)
-        except Exception:
-            if self.context.ok():
-                raise
-            self.stopping.set()
+        """Call a publisher from a worker thread (see ``node_support.call_from_thread``)."""
+        call_from_thread(self, self.stopping, fn, *args)
 
     # ------------------------------------------------------------------ tare
     def _srv_tare(self, _req: Trigger.Request, resp: Trigger.Response) -> Trigger.Response:

@@ -9,8 +9,10 @@ import contextlib
 import gc
 import os
 import sys
+import threading
 import time
 from collections.abc import Callable
+from typing import Any
 
 import rclpy
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
@@ -27,7 +29,7 @@ from hw_drivers import thread_names
 
 from . import stop_signals
 
-__all__ = ["LATCHED_QOS", "Backoff", "descriptor", "run_node"]
+__all__ = ["LATCHED_QOS", "Backoff", "call_from_thread", "descriptor", "run_node"]
 
 # A state that changes rarely and must not be missed (the known tip load): reliable, and
 # transient local so a node that starts later still receives the current value.
@@ -77,6 +79,22 @@ class Backoff:
         self._delay = self.initial
         self._next = 0.0
         self.attempts = 0
+
+
+def call_from_thread(node: Node, stopping: threading.Event, fn: Callable[..., Any],
+                     *args: Any) -> None:
+    """Call ``fn(*args)`` (a publisher) from a node's own thread, and quietly never again
+    once the node's context has gone away: Ctrl-C shuts the context down before
+    ``destroy_node`` stops the thread, and the call then raises. ``stopping`` is set then,
+    and checked first; an error while the context is valid is raised."""
+    if stopping.is_set():
+        return
+    try:
+        fn(*args)
+    except Exception:
+        if node.context.ok():
+            raise
+        stopping.set()
 
 
 def run_node(factory: Callable[[], Node], args: list[str] | None = None, *,
