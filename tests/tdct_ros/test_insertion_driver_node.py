@@ -265,22 +265,42 @@ def test_console_script_exits_cleanly_on_sigint(graph: Graph, ros_env: dict[str,
     assert proc.returncode == 0, out
 
 
-def _error_within(graph: Graph, text: str, since: float) -> float:
-    """Seconds from ``since`` to the first ERROR on /diagnostics that says ``text``."""
-    seen: list[float] = []
-
-    def check() -> bool:
-        st = graph.diagnostics.get(DIAG)
-        if st is not None and st.level == DiagnosticStatus.ERROR and text in st.message:
-            seen.append(time.monotonic())
-        return bool(seen)
-
-    assert graph.spin_until(check, timeout=10.0), graph.diagnostics.get(DIAG)
-    return seen[0] - since
-
-
 def _stamp_ns(stamp: Any) -> int:
     return stamp.sec * 1_000_000_000 + stamp.nanosec
+
+
+class StampedErrors:
+    """The node's stamps of the /diagnostics arrays whose insertion status is an ERROR that
+    says ``text``; and the worker's cycles before one, counted by the joint states it
+    stamped (the states come reliably and in order: once one stamped after the ERROR is
+    here, so are those before it, or they were lost on the way, which only counts fewer)."""
+
+    def __init__(self, graph: Graph, text: str) -> None:
+        self.graph, self.text = graph, text
+        self.stamps: list[int] = []
+        graph.helper.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, 50)
+
+    def _on_diag(self, msg: DiagnosticArray) -> None:
+        self.stamps.extend(_stamp_ns(msg.header.stamp) for st in msg.status
+                           if st.name == DIAG and st.level == DiagnosticStatus.ERROR
+                           and self.text in st.message)
+
+    def states_until_first(self) -> list[tuple[int, float]]:
+        """(stamp, position) of every joint state received, once the first ERROR and a state
+        stamped after it are here."""
+        graph = self.graph
+        assert graph.spin_until(lambda: bool(self.stamps)), graph.diagnostics.get(DIAG)
+
+        def stamped() -> list[tuple[int, float]]:
+            return [(_stamp_ns(m.header.stamp), m.position[0]) for m in graph.states]
+
+        assert graph.spin_until(lambda: any(t > self.stamps[0] for t, _ in stamped()))
+        return stamped()
+
+    def cycles_between(self, since: int) -> int:
+        """Joint states stamped after ``since`` and before the first ERROR."""
+        states = self.states_until_first()
+        return sum(1 for t, _ in states if since < t < self.stamps[0])
 
 
 def test_device_side_stop_fails_the_action_at_once_and_is_reported(graph: Graph) -> None:
@@ -293,14 +313,7 @@ def test_device_side_stop_fails_the_action_at_once_and_is_reported(graph: Graph)
     machine delays the states and the ERROR alike; a debounce or the deadline (7 s away)
     would put tens to hundreds of states in between."""
     node = graph.start(backend="zaber", diagnostics_period=5.0)  # no periodic rescue
-    errors: list[int] = []  # stamps of the /diagnostics arrays whose status says so
-
-    def on_diag(msg: DiagnosticArray) -> None:
-        errors.extend(_stamp_ns(msg.header.stamp) for st in msg.status
-                      if st.name == DIAG and st.level == DiagnosticStatus.ERROR
-                      and "stopped short" in st.message)
-
-    graph.helper.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 50)
+    errors = StampedErrors(graph, "stopped short")
     feedback: list[float] = []
     handle = send_goal(graph, 0.15, feedback=feedback)
     assert graph.spin_until(lambda: bool(feedback) and feedback[-1] > 0.005)
@@ -313,31 +326,28 @@ def test_device_side_stop_fails_the_action_at_once_and_is_reported(graph: Graph)
     assert "stopped short" in result.result.message
     rest = result.result.final_position
     assert rest < 0.14
-    assert graph.spin_until(lambda: bool(errors)), graph.diagnostics.get(DIAG)
-
-    def stamped_states() -> list[tuple[int, float]]:
-        return [(_stamp_ns(m.header.stamp), m.position[0]) for m in graph.states]
-
-    # the states come reliably and in order: once one stamped after the ERROR is here, so
-    # are those before it (or they were lost on the way, which only counts fewer)
-    assert graph.spin_until(lambda: any(t > errors[0] for t, _ in stamped_states()))
-    states = stamped_states()
-    at_rest = min(t for t, x in states if t >= stopped and abs(x - rest) <= 1e-7)
-    between = [t for t, _ in states if at_rest < t < errors[0]]
-    assert len(between) <= 2, (f"{len(between)} worker cycles from the axis at rest to the "
-                               f"ERROR ({(errors[0] - at_rest) * 1e-9:.3f} s)")
-    print(f"\ndevice-side stop: {len(between)} cycles from rest to the ERROR; action aborted "
+    at_rest = min(t for t, x in errors.states_until_first()
+                  if t >= stopped and abs(x - rest) <= 1e-7)
+    between = errors.cycles_between(at_rest)
+    assert between <= 2, (f"{between} worker cycles from the axis at rest to the ERROR "
+                          f"({(errors.stamps[0] - at_rest) * 1e-9:.3f} s)")
+    print(f"\ndevice-side stop: {between} cycles from rest to the ERROR; action aborted "
           f"{failed_after:.3f} s after the stop here")
 
 
 def test_failed_setpoint_move_is_reported(graph: Graph) -> None:
     """A streaming setpoint has nobody waiting for its outcome: a stall (FS) during the
-    move is an ERROR on /diagnostics naming the setpoint move, sent when it happens."""
+    move is an ERROR on /diagnostics naming the setpoint move, sent when it happens: the
+    worker reads the fault flag in its next cycle and publishes at once, within 3 of its
+    cycles of the stall by the node's stamps (the periodic status is 5 s away: 250)."""
     node = graph.start(backend="zaber", diagnostics_period=5.0)
+    errors = StampedErrors(graph, "fault")
     graph.setpoint = 0.15
     assert graph.spin_until(lambda: graph.position() > 0.005)
     node.simulator.device.inject_fault("FS")
-    stalled = time.monotonic()
-    latency = _error_within(graph, "fault", stalled)
+    stalled = node.get_clock().now().nanoseconds
+    between = errors.cycles_between(stalled)
     assert "setpoint move to 0.15 m failed" in graph.diagnostics[DIAG].message
-    print(f"\nstall during a setpoint move: /diagnostics ERROR after {latency:.3f} s")
+    assert between <= 3, f"{between} worker cycles from the stall to the ERROR"
+    print(f"\nstall during a setpoint move: /diagnostics ERROR {between} cycles after it, "
+          f"{(errors.stamps[0] - stalled) * 1e-9:.3f} s by the node's stamps")
