@@ -8,7 +8,6 @@ import signal
 import subprocess
 import threading
 import time
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -19,62 +18,39 @@ rclpy = pytest.importorskip("rclpy")
 from action_msgs.msg import GoalStatus  # noqa: E402
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus  # noqa: E402
 from rclpy.action import ActionClient  # noqa: E402
-from rclpy.executors import MultiThreadedExecutor, SingleThreadedExecutor  # noqa: E402
+from rclpy.executors import MultiThreadedExecutor  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
-from sensor_msgs.msg import JointState  # noqa: E402
 from std_msgs.msg import Float64  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
 from tdct_msgs.action import MoveAxis  # noqa: E402
 
 from tdct_ros.insertion_driver_node import InsertionDriverNode  # noqa: E402
 
+from .ros_helpers import AXIS_TEST_PARAMS, DriverGraph  # noqa: E402
+
 DIAG = "tdct/insertion_driver/insertion"
-FAST = {
-    "simulate": True,
-    "max_velocity": 0.05,
-    "acceleration": 1.0,
-    "timeout": 2.0,  # generous: CI machines are loaded, the in-process simulator shares the GIL
-    "state_timeout": 3.0,
-    "heartbeat_period": 0.05,
-    "diagnostics_period": 0.1,
-    "reconnect_delay": 0.05,
-    "reconnect_max_delay": 0.4,
-}
+FAST = {**AXIS_TEST_PARAMS, "max_velocity": 0.05, "acceleration": 1.0}
 SCRIPT = Path(__file__).resolve().parents[2] / ".venv" / "bin" / "insertion_driver_node"
 
 
-class Graph:
+class Graph(DriverGraph):
     """The node under test alone in a multi-threaded executor on a thread of its own (as
-    ``run_node`` spins it: its MoveAxis execute blocks), and a helper node in a
+    ``run_node`` spins it: its MoveAxis execute blocks), and the helper node in a
     single-threaded executor spun by the test. (One MultiThreadedExecutor for both kept
     rclpy's spin loop busy on the helper's 50 Hz joint-state subscription: a full core,
     starving the driver's axis thread to 2 joint states/s.)"""
 
+    STATES = "insertion/joint_states"
+
     def __init__(self, context: Any) -> None:
-        self.context = context
-        self.executor = SingleThreadedExecutor(context=context)
+        super().__init__(context, "insertion_test")
         self.node_executor = MultiThreadedExecutor(num_threads=4, context=context)
         self._spinning = threading.Thread(target=self._spin_nodes, daemon=True)
-        self.helper = rclpy.create_node("insertion_test", namespace="/tdct", context=context)
-        self.executor.add_node(self.helper)
-        self.nodes: list[Any] = []
-        self.states: list[JointState] = []
-        self.diagnostics: dict[str, DiagnosticStatus] = {}
-        self.helper.create_subscription(JointState, "insertion/joint_states",
-                                        self.states.append, 10)
-        self.helper.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, 50)
-        self.setpoint: float | None = None
         self._stopped = False
         self._setpoint_pub = self.helper.create_publisher(Float64, "insertion/setpoint", 10)
-        self.helper.create_timer(0.05, self._stream_setpoint)
 
-    def _on_diag(self, msg: DiagnosticArray) -> None:
-        for status in msg.status:
-            self.diagnostics[status.name] = status
-
-    def _stream_setpoint(self) -> None:
-        if self.setpoint is not None:
-            self._setpoint_pub.publish(Float64(data=self.setpoint))
+    def _publish_setpoint(self, value: float) -> None:
+        self._setpoint_pub.publish(Float64(data=value))
 
     def start(self, **params: Any) -> InsertionDriverNode:
         """The node, once its axis is connected (diagnostics OK) and its state arrives."""
@@ -94,31 +70,19 @@ class Graph:
         while self.context.ok() and not self._stopped:
             self.node_executor.spin_once(timeout_sec=0.1)
 
-    def spin_until(self, predicate: Callable[[], bool], timeout: float = 10.0) -> bool:
-        deadline = time.monotonic() + timeout
-        while not predicate():
-            if time.monotonic() > deadline:
-                return False
-            self.executor.spin_once(timeout_sec=0.02)
-        return True
-
     def position(self) -> float:
         return self.states[-1].position[0] if self.states else math.nan
 
     def level(self, name: str = DIAG) -> bytes | None:
-        status = self.diagnostics.get(name)
-        return status.level if status is not None else None
+        return self.status_level(name)
 
     def close(self) -> None:
         self._stopped = True
         self.node_executor.wake()
         if self._spinning.is_alive():
             self._spinning.join(timeout=10)
-        for node in self.nodes:
-            node.destroy_node()
-        self.helper.destroy_node()
+        super().close()
         self.node_executor.shutdown()
-        self.executor.shutdown()
 
 
 @pytest.fixture
@@ -301,51 +265,89 @@ def test_console_script_exits_cleanly_on_sigint(graph: Graph, ros_env: dict[str,
     assert proc.returncode == 0, out
 
 
-def _error_within(graph: Graph, text: str, since: float) -> float:
-    """Seconds from ``since`` to the first ERROR on /diagnostics that says ``text``."""
-    seen: list[float] = []
+def _stamp_ns(stamp: Any) -> int:
+    return stamp.sec * 1_000_000_000 + stamp.nanosec
 
-    def check() -> bool:
-        st = graph.diagnostics.get(DIAG)
-        if st is not None and st.level == DiagnosticStatus.ERROR and text in st.message:
-            seen.append(time.monotonic())
-        return bool(seen)
 
-    assert graph.spin_until(check, timeout=10.0), graph.diagnostics.get(DIAG)
-    return seen[0] - since
+class StampedErrors:
+    """The node's stamps of the /diagnostics arrays whose insertion status is an ERROR that
+    says ``text``; and the worker's cycles before one, counted by the joint states it
+    stamped (the states come reliably and in order: once one stamped after the ERROR is
+    here, so are those before it, or they were lost on the way, which only counts fewer)."""
+
+    def __init__(self, graph: Graph, text: str) -> None:
+        self.graph, self.text = graph, text
+        self.stamps: list[int] = []
+        graph.helper.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, 50)
+
+    def _on_diag(self, msg: DiagnosticArray) -> None:
+        self.stamps.extend(_stamp_ns(msg.header.stamp) for st in msg.status
+                           if st.name == DIAG and st.level == DiagnosticStatus.ERROR
+                           and self.text in st.message)
+
+    def states_until_first(self) -> list[tuple[int, float]]:
+        """(stamp, position) of every joint state received, once the first ERROR and a state
+        stamped after it are here."""
+        graph = self.graph
+        assert graph.spin_until(lambda: bool(self.stamps)), graph.diagnostics.get(DIAG)
+
+        def stamped() -> list[tuple[int, float]]:
+            return [(_stamp_ns(m.header.stamp), m.position[0]) for m in graph.states]
+
+        assert graph.spin_until(lambda: any(t > self.stamps[0] for t, _ in stamped()))
+        return stamped()
+
+    def cycles_between(self, since: int) -> int:
+        """Joint states stamped after ``since`` and before the first ERROR."""
+        states = self.states_until_first()
+        return sum(1 for t, _ in states if since < t < self.stamps[0])
 
 
 def test_device_side_stop_fails_the_action_at_once_and_is_reported(graph: Graph) -> None:
     """A stage that stops short with no fault flag (a device-side stop): the action fails
-    as soon as the axis is seen stopped, not at its deadline, and /diagnostics say so."""
+    as soon as the axis is seen stopped, not at its deadline, and /diagnostics say so.
+
+    "At once" is counted in the axis worker's own cycles, by the node's stamps: between
+    the first joint state at the final position and the ERROR, the worker publishes at most
+    two more states (the device's busy flag may lag its position by a cycle). A loaded
+    machine delays the states and the ERROR alike; a debounce or the deadline (7 s away)
+    would put tens to hundreds of states in between."""
     node = graph.start(backend="zaber", diagnostics_period=5.0)  # no periodic rescue
+    errors = StampedErrors(graph, "stopped short")
     feedback: list[float] = []
     handle = send_goal(graph, 0.15, feedback=feedback)
     assert graph.spin_until(lambda: bool(feedback) and feedback[-1] > 0.005)
     node.simulator.device.motor.stop()  # the device ends the move on its own
-    stopped = time.monotonic()
+    stopped = node.get_clock().now().nanoseconds
+    t_stopped = time.monotonic()
     result = wait_result(graph, handle)
-    failed_after = time.monotonic() - stopped
+    failed_after = time.monotonic() - t_stopped
     assert result.status == GoalStatus.STATUS_ABORTED
     assert "stopped short" in result.result.message
-    assert result.result.final_position < 0.14
-    latency = _error_within(graph, "stopped short", stopped)
-    # "At once": the stop is seen at the worker's next cycle (rate 50 Hz, 20 ms); the move's
-    # deadline is 2 x 3 s + 1 s away and the start grace 0.25 s. 1 s bounds a loaded VM and
-    # still tells a stop seen at once from one waited out (a debounce, the deadline).
-    assert failed_after < 1.0
-    print(f"\ndevice-side stop: action aborted after {failed_after:.3f} s, "
-          f"/diagnostics ERROR after {latency:.3f} s")
+    rest = result.result.final_position
+    assert rest < 0.14
+    at_rest = min(t for t, x in errors.states_until_first()
+                  if t >= stopped and abs(x - rest) <= 1e-7)
+    between = errors.cycles_between(at_rest)
+    assert between <= 2, (f"{between} worker cycles from the axis at rest to the ERROR "
+                          f"({(errors.stamps[0] - at_rest) * 1e-9:.3f} s)")
+    print(f"\ndevice-side stop: {between} cycles from rest to the ERROR; action aborted "
+          f"{failed_after:.3f} s after the stop here")
 
 
 def test_failed_setpoint_move_is_reported(graph: Graph) -> None:
     """A streaming setpoint has nobody waiting for its outcome: a stall (FS) during the
-    move is an ERROR on /diagnostics naming the setpoint move, sent when it happens."""
+    move is an ERROR on /diagnostics naming the setpoint move, sent when it happens: the
+    worker reads the fault flag in its next cycle and publishes at once, within 3 of its
+    cycles of the stall by the node's stamps (the periodic status is 5 s away: 250)."""
     node = graph.start(backend="zaber", diagnostics_period=5.0)
+    errors = StampedErrors(graph, "fault")
     graph.setpoint = 0.15
     assert graph.spin_until(lambda: graph.position() > 0.005)
     node.simulator.device.inject_fault("FS")
-    stalled = time.monotonic()
-    latency = _error_within(graph, "fault", stalled)
+    stalled = node.get_clock().now().nanoseconds
+    between = errors.cycles_between(stalled)
     assert "setpoint move to 0.15 m failed" in graph.diagnostics[DIAG].message
-    print(f"\nstall during a setpoint move: /diagnostics ERROR after {latency:.3f} s")
+    assert between <= 3, f"{between} worker cycles from the stall to the ERROR"
+    print(f"\nstall during a setpoint move: /diagnostics ERROR {between} cycles after it, "
+          f"{(errors.stamps[0] - stalled) * 1e-9:.3f} s by the node's stamps")
