@@ -19,7 +19,6 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.optimize import brentq, minimize_scalar
 
 from .compliance import compliance
 from .forward_model import ForwardResult, TDCTModel
@@ -544,6 +543,8 @@ def optimal_depth(model: TDCTModel, tension: float | ArrayLike, tip_mass: float,
     if n == 1:  # no sliding backbone (max_depth 0): d = 0 is the only depth
         return OptimalDepth(tau, float(tip_mass), best_d, best_y, grid.y_tip0, grid, n)
     lo, hi = float(depths[max(k - 1, 0)]), float(depths[min(k + 1, n - 1)])
+    from scipy.optimize import minimize_scalar  # noqa: PLC0415 - (start-up: stiffness.py)
+
     opt = minimize_scalar(neg_y, bounds=(lo, hi), method="bounded",
                           options={"xatol": xatol})
     evals = len(depths) + int(opt.nfev)
@@ -618,6 +619,8 @@ def load_capacity(model: TDCTModel, tension: float | ArrayLike, depth: float, te
                    f"y = {t} m (tensions={tau.tolist()}, depth={d})")
             raise AnalysisError(msg)
         fhi = f(hi)
+    from scipy.optimize import brentq  # noqa: PLC0415 - (start-up: stiffness.py)
+
     mass = float(brentq(f, lo, hi, xtol=xtol, rtol=4 * np.finfo(float).eps, maxiter=200))
     y = f(mass) + t
     return LoadCapacity(tau, d, t, mass, y, y_unloaded, True, "converged", evals)

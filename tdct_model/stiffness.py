@@ -10,7 +10,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike
-from scipy.optimize import brentq
 
 from .compliance import compliance
 from .forward_model import TDCTModel
@@ -65,6 +64,8 @@ def depth_for_compliance(model: TDCTModel, tensions: ArrayLike, target_major: fl
         if values[-1] <= target_major:
             if i == 0:
                 return DepthForCompliance(float(d), values[-1], True, "ok")
+            from scipy.optimize import brentq  # noqa: PLC0415 - scipy's import: 0.14 s of a
+            # node's start-up that only a compliance goal needs
             root = brentq(lambda x: major(x) - target_major, depths[i - 1], d, xtol=xtol)
             return DepthForCompliance(float(root), float(major(root)), True, "ok")
     best = int(np.argmin(values))
