@@ -145,10 +145,14 @@ def one_run(args, domain: int) -> dict:
         cmd += ["--experiment", "none", "--duration",
                 str(args.startup_timeout + args.settle + 2 * args.window + 30)]
     os.environ["ROS_DOMAIN_ID"] = str(domain)
-    watcher = Watcher(domain)
     t0 = time.monotonic()
     proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                             text=True)
+    # the watcher joins once bringup has found the domain empty (its first line): one
+    # already there would make bringup look at the graph for its 5 s window
+    proc.stdout.readline()
+    threading.Thread(target=proc.stdout.read, daemon=True).start()  # (drain: table3 prints)
+    watcher = Watcher(domain)
     result: dict = {"domain": domain}
     try:
         deadline = t0 + args.startup_timeout
