@@ -66,7 +66,7 @@ def foreign_nodes(domain_id: int, window: float = 5.0) -> list[str]:
     return found
 
 
-# RTPS default port mapping (DDSI-RTPS 2.x, section 9.6.1.1): port base PB, domain gain DG;
+# RTPS default port mapping (DDSI-RTPS 2.x, "Default Port Numbers"): port base PB, domain gain DG;
 # a participant's discovery (d1 + PG * id) and user (d3 + PG * id) unicast ports, and the
 # multicast ones (d0, d2), all lie in PB + DG * domain + [0, DG)
 RTPS_PORT_BASE = 7400

@@ -52,7 +52,7 @@ def test_a_domain_with_no_bound_port_is_free_and_one_bound_port_is_not(local_dis
 
 
 @pytest.mark.parametrize(("var", "value"), [("ROS_AUTOMATIC_DISCOVERY_RANGE", "SUBNET"),
-                                            ("ROS_STATIC_PEERS", "192.0.2.7"),
+                                            ("ROS_STATIC_PEERS", "127.0.0.1"),
                                             ("ROS_DISCOVERY_SERVER", "127.0.0.1:11811")])
 def test_discovery_beyond_this_machine_always_looks_at_the_graph(local_discovery,
                                                                  monkeypatch, var, value):
