@@ -136,6 +136,7 @@
     mass_hysteresis: 0.002     # kg
     tension_hysteresis: 0.2    # N
     depth_hysteresis: 0.001    # m
+    diagnostics_period: 1.0    # s
 
 # Tip controller (tdct_ros/tip_controller_node.py): MoveTip action and tip/target stream,
 # feed-forward from the inverse model, feedback on shape/measured.

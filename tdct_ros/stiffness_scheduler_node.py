@@ -15,7 +15,9 @@ Planning (model solves) runs on the node's own planner thread, never in an execu
 callback; the executor only stores inputs and, at ``rate``, publishes the setpoint slewed
 towards the goal (``max_speed``), clamped to [d_min, d_max] within [0, L]. Re-planning is gated
 by hysteresis bands (mass, tension, depth) so estimate noise does not make the axis chatter.
-Policy: :mod:`tdct_model.scheduling`. ``/diagnostics`` says what it plans and why.
+Policy: :mod:`tdct_model.scheduling`. ``/diagnostics`` says what it plans and why, and what
+it reads: ``measured_depth`` and ``measured_tensions`` (the last readable inputs, as used) and
+``insertion_rejected`` / ``tensions_rejected`` (messages ignored for a missing joint).
 """
 
 from __future__ import annotations
@@ -97,6 +99,8 @@ class StiffnessSchedulerNode(Node):
             "...or a tension by more than this [N]", fmin=0.0, fmax=100.0))
         self.declare_parameter("depth_hysteresis", 0.001, descriptor(
             "Take a new goal only when it differs by more than this [m]", fmin=0.0, fmax=0.1))
+        self.declare_parameter("diagnostics_period", 1.0, descriptor(
+            "Period of /diagnostics [s]", fmin=0.05, fmax=60.0, read_only=True))
         path = self.get_parameter("robot_params_file").value or str(DEFAULT_PARAMS_FILE)
         self.params = load_params(path)
         self.model = TDCTModel(self.params)
@@ -120,8 +124,10 @@ class StiffnessSchedulerNode(Node):
         self._last_tick = time.monotonic()
         self._pub = self.create_publisher(Float64, "insertion/setpoint", 10)
         self._halt = subscribe_halt(self)
-        self._diag = DiagnosticsUpdater(self, "tdct/stiffness_scheduler")
-        self._diag.update(OK, f"mode {self.get_parameter('mode').value}")
+        self._diag = DiagnosticsUpdater(self, "tdct/stiffness_scheduler",
+                                        period=float(self._p("diagnostics_period")))
+        self._diag.update(OK, f"mode {self.get_parameter('mode').value}",
+                          insertion_rejected=0, tensions_rejected=0)
         # the inputs on a thread of their own (thread_served.InputThread): ~150 messages/s
         # through the executor cost 0.1 core; the callbacks only store under self._cond
         self._inputs = InputThread(self, "scheduler-in", on_error=lambda exc: self.get_logger()
@@ -201,12 +207,15 @@ class StiffnessSchedulerNode(Node):
             why = f"tendons/joint_states has no finite effort for {missing}: ignored"
             self._diag.set_values(tensions_rejected=self._tensions_rejected)
             self._diag.set_condition("tendons", WARN, why)  # until a readable message
-            self.get_logger().warning(why, throttle_duration_sec=5.0)
+            self.get_logger().warning(f"{why} ({self._tensions_rejected} ignored so far)",
+                                      throttle_duration_sec=5.0)
             return
-        self._diag.clear_condition("tendons")
+        tensions = np.maximum(np.array(efforts, dtype=float), 0.0)
         with self._cond:
-            self._tensions = np.maximum(np.array(efforts, dtype=float), 0.0)
+            self._tensions = tensions
             self._cond.notify_all()
+        self._diag.set_values(measured_tensions=tensions.tolist())
+        self._diag.clear_condition("tendons")
 
     def _on_insertion(self, msg: JointState) -> None:
         """The measured depth, by joint name (tdct_ros/joint_states.py); a message without
@@ -218,12 +227,14 @@ class StiffnessSchedulerNode(Node):
                    f"{self._insertion_joint!r} (joints {list(msg.name)}): ignored")
             self._diag.set_values(insertion_rejected=self._insertion_rejected)
             self._diag.set_condition("insertion", WARN, why)  # until a readable message
-            self.get_logger().warning(why, throttle_duration_sec=5.0)
+            self.get_logger().warning(f"{why} ({self._insertion_rejected} ignored so far)",
+                                      throttle_duration_sec=5.0)
             return
-        self._diag.clear_condition("insertion")
         with self._cond:
             self._measured = depth
             self._cond.notify_all()
+        self._diag.set_values(measured_depth=depth)
+        self._diag.clear_condition("insertion")
 
     def _on_estimate(self, msg: WrenchStamped) -> None:
         f = msg.wrench.force
