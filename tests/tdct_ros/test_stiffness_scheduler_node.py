@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import itertools
+import json
 import threading
 import time
 
@@ -23,6 +24,8 @@ from tdct_model.stiffness import depth_for_compliance  # noqa: E402
 from tdct_ros.stiffness_scheduler_node import StiffnessSchedulerNode  # noqa: E402
 
 from .ros_helpers import Collector, Spinner  # noqa: E402
+
+SCHEDULER = "tdct/stiffness_scheduler"
 
 
 class Feeder:
@@ -114,7 +117,28 @@ def _stamp_ns(msg: DiagnosticArray) -> int:
 
 
 def _scheduler_status(msg: DiagnosticArray) -> bool:
-    return any(s.name == "tdct/stiffness_scheduler" for s in msg.status)
+    return any(s.name == SCHEDULER for s in msg.status)
+
+
+def _statuses(msgs: list[DiagnosticArray]) -> list[DiagnosticStatus]:
+    """The scheduler's statuses among the collected /diagnostics, in arrival order."""
+    return [st for m in list(msgs) for st in m.status if st.name == SCHEDULER]
+
+
+def _value(status: DiagnosticStatus, key: str) -> str | None:
+    return next((kv.value for kv in status.values if kv.key == key), None)
+
+
+def _depth(status: DiagnosticStatus) -> float | None:
+    """``measured_depth`` on a status (the last readable insertion/joint_states), or None."""
+    v = _value(status, "measured_depth")
+    return None if v is None else float(v)
+
+
+def _tensions(status: DiagnosticStatus) -> list[float] | None:
+    """``measured_tensions`` on a status (tendon 1 first), or None."""
+    v = _value(status, "measured_tensions")
+    return None if v is None else json.loads(v)
 
 
 def test_profile_mode_starts_at_the_measured_depth_and_is_slew_limited(ros_context):
@@ -123,9 +147,12 @@ def test_profile_mode_starts_at_the_measured_depth_and_is_slew_limited(ros_conte
     node = StiffnessSchedulerNode(context=ros_context, parameter_overrides=[
         Parameter("mode", value="off"), Parameter("profile_times", value=[0.0, 1.0]),
         Parameter("profile_depths", value=[0.10, 0.16]), Parameter("profile_loop", value=False),
-        Parameter("max_speed", value=0.05), Parameter("rate", value=50.0)])
+        Parameter("max_speed", value=0.05), Parameter("rate", value=50.0),
+        Parameter("diagnostics_period", value=0.1)])
     client = Node("listener", context=ros_context)
     setpoints = Collector()
+    diags = Collector()
+    client.create_subscription(DiagnosticArray, "/diagnostics", diags, 50)
     stamps: list[float] = []
 
     def on_setpoint(msg):
@@ -134,9 +161,8 @@ def test_profile_mode_starts_at_the_measured_depth_and_is_slew_limited(ros_conte
 
     client.create_subscription(Float64, "/tdct/insertion/setpoint", on_setpoint, 10)
     with Spinner(ros_context, node, client), Feeder(client, [0.0] * 4, depth=0.03):
-        # the node knows the measured depth before the profile starts
-        with node._cond:
-            assert node._cond.wait_for(lambda: node._measured is not None, 10.0)
+        # the node knows the measured depth before the profile starts (its /diagnostics say)
+        diags.wait_for(lambda m: any(_depth(st) is not None for st in _statuses(m)))
         assert node.set_parameters([Parameter("mode", value="profile")])[0].successful
         msgs = setpoints.wait_for(lambda m: len(m) >= 40)
         values = [m.data for m in msgs]
@@ -197,43 +223,57 @@ def publish_until(pub, msg: JointState, done, timeout: float = 20.0) -> bool:
     return done()
 
 
+def publish_until_counted(pub, msg: JointState, diags: Collector, said: str,
+                          key: str) -> DiagnosticStatus | None:
+    """Publish ``msg`` until the scheduler's count ``key`` rises between two of its WARN
+    statuses whose message says ``said`` (the reason naming ``msg``'s joints: the node has
+    read ``msg``, and the earlier messages of this one publisher, in order): the rise is
+    ``msg``'s alone. Returns the later status, or None."""
+    def counted() -> DiagnosticStatus | None:
+        sts = [st for st in _statuses(diags.messages)
+               if st.level == DiagnosticStatus.WARN and said in st.message]
+        if len(sts) >= 2 and int(_value(sts[-1], key)) > int(_value(sts[0], key)):
+            return sts[-1]
+        return None
+
+    return counted() if publish_until(pub, msg, lambda: counted() is not None) else None
+
+
 def test_insertion_depth_is_read_by_joint_name(ros_context):
     """insertion/joint_states is read by the joint's name (parameter insertion_joint), not
     by index: the depth of 'insertion' among other joints is taken, a message without it is
-    not used and is a WARN on /diagnostics, a one-joint message is that joint whatever its
-    name."""
-    node = StiffnessSchedulerNode(context=ros_context)  # mode off: only the inputs
+    not used, counted and is a WARN on /diagnostics, a one-joint message is that joint
+    whatever its name. All seen on /diagnostics (``measured_depth``, ``insertion_rejected``)."""
+    node = StiffnessSchedulerNode(context=ros_context, parameter_overrides=[
+        Parameter("diagnostics_period", value=0.1)])  # mode off: only the inputs
     assert node.get_parameter("insertion_joint").value == "insertion"
     client = Node("feeder", context=ros_context)
     pub = client.create_publisher(JointState, "/tdct/insertion/joint_states", 10)
     diags = Collector()
     client.create_subscription(DiagnosticArray, "/diagnostics", diags, 50)
 
-    def measured() -> float | None:
-        with node._cond:
-            return node._measured
-
-    def warned(msgs) -> bool:
-        return any(st.name == "tdct/stiffness_scheduler" and st.level == DiagnosticStatus.WARN
-                   and "'insertion'" in st.message for m in msgs for st in m.status)
+    def depths() -> list[float]:
+        return [d for d in map(_depth, _statuses(diags.messages)) if d is not None]
 
     with Spinner(ros_context, node, client):
         # 'insertion' second: the old position[0] read took the gripper's 0.5
         assert publish_until(pub, JointState(name=["gripper", "insertion"], position=[0.5, 0.04]),
-                             lambda: measured() is not None)
-        assert measured() == pytest.approx(0.04)
-        # no 'insertion' among several joints: ignored, WARN, no crash
-        assert publish_until(pub, JointState(name=["gripper", "wrist"], position=[0.5, 0.6]),
-                             lambda: warned(diags.messages))
-        assert measured() == pytest.approx(0.04)
+                             lambda: bool(depths()))
+        assert depths()[0] == pytest.approx(0.04)
+        # no 'insertion' among several joints: ignored, counted, WARN, no crash
+        st = publish_until_counted(
+            pub, JointState(name=["gripper", "wrist"], position=[0.5, 0.6]), diags,
+            "'insertion' (joints ['gripper', 'wrist'])", "insertion_rejected")
+        assert st is not None, "no WARN with a rising insertion_rejected"
+        assert _depth(st) == pytest.approx(0.04)
         # 'insertion' present but without a position: the same
-        seen = node._insertion_rejected
-        assert publish_until(pub, JointState(name=["insertion"]),
-                             lambda: node._insertion_rejected > seen)
-        assert measured() == pytest.approx(0.04)
+        st = publish_until_counted(pub, JointState(name=["insertion"]), diags,
+                                   "'insertion' (joints ['insertion'])", "insertion_rejected")
+        assert st is not None, "no WARN with a rising insertion_rejected"
+        assert _depth(st) == pytest.approx(0.04)
         # one joint under another name (a single axis): that joint
         assert publish_until(pub, JointState(name=["axis"], position=[0.07]),
-                             lambda: measured() == pytest.approx(0.07))
+                             lambda: depths()[-1] == pytest.approx(0.07))
     node.destroy_node()
     client.destroy_node()
 
@@ -259,37 +299,38 @@ def test_config_section_is_the_node_s_parameters(ros_context, config):
 def test_tensions_are_read_by_joint_name(ros_context):
     """tendons/joint_states is read by the tendons' names (parameter tendon_joints), not by
     position in the message: reordered joints give the right tensions, a message missing a
-    tendon (or with its NaN effort) is not used and is a WARN on /diagnostics."""
-    node = StiffnessSchedulerNode(context=ros_context)  # mode off: only the inputs
+    tendon (or with its NaN effort) is not used, counted and is a WARN on /diagnostics. All
+    seen on /diagnostics (``measured_tensions``, ``tensions_rejected``)."""
+    node = StiffnessSchedulerNode(context=ros_context, parameter_overrides=[
+        Parameter("diagnostics_period", value=0.1)])  # mode off: only the inputs
     client = Node("feeder", context=ros_context)
     pub = client.create_publisher(JointState, "/tdct/tendons/joint_states", 10)
     diags = Collector()
     client.create_subscription(DiagnosticArray, "/diagnostics", diags, 50)
 
-    def tensions():
-        with node._cond:
-            return None if node._tensions is None else node._tensions.tolist()
+    def tensions() -> list[list[float]]:
+        return [t for t in map(_tensions, _statuses(diags.messages)) if t is not None]
 
     names = ["tendon_4", "tendon_3", "tendon_2", "tendon_1"]
     with Spinner(ros_context, node, client):
         assert publish_until(pub, JointState(name=names, effort=[4.0, 3.0, 2.0, 1.0]),
-                             lambda: tensions() is not None)
-        assert tensions() == [1.0, 2.0, 3.0, 4.0]
-        seen = node._tensions_rejected
-        assert publish_until(pub, JointState(name=names, effort=[4.0, 3.0, float("nan"), 9.0]),
-                             lambda: node._tensions_rejected > seen)
-        assert publish_until(pub, JointState(name=names[:3], effort=[4.0, 3.0, 2.0]),
-                             lambda: node._tensions_rejected > seen + 1)
-        assert tensions() == [1.0, 2.0, 3.0, 4.0]
-        assert diags.wait_for(lambda msgs: any(
-            st.name == "tdct/stiffness_scheduler" and st.level == DiagnosticStatus.WARN
-            and "no finite effort" in st.message for m in msgs for st in m.status))
+                             lambda: bool(tensions()))
+        assert tensions()[0] == [1.0, 2.0, 3.0, 4.0]
+        st = publish_until_counted(
+            pub, JointState(name=names, effort=[4.0, 3.0, float("nan"), 9.0]), diags,
+            "no finite effort for ['tendon_2']", "tensions_rejected")
+        assert st is not None, "no WARN with a rising tensions_rejected (NaN effort)"
+        assert _tensions(st) == [1.0, 2.0, 3.0, 4.0]
+        st = publish_until_counted(pub, JointState(name=names[:3], effort=[4.0, 3.0, 2.0]),
+                                   diags, "no finite effort for ['tendon_1']",
+                                   "tensions_rejected")
+        assert st is not None, "no WARN with a rising tensions_rejected (a tendon missing)"
+        assert _tensions(st) == [1.0, 2.0, 3.0, 4.0]
         # readable again: the WARN clears on its own (mode off too: it stayed WARN before)
         n = len(diags.messages)
 
         def ok_since(msgs) -> bool:
-            return any(st.name == "tdct/stiffness_scheduler" and st.level == DiagnosticStatus.OK
-                       for m in msgs[n:] for st in m.status)
+            return any(st.level == DiagnosticStatus.OK for st in _statuses(msgs[n:]))
 
         assert publish_until(pub, JointState(name=names, effort=[4.0, 3.0, 2.0, 1.0]),
                              lambda: ok_since(diags.messages))
