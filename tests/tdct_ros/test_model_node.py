@@ -7,6 +7,7 @@ import signal
 import subprocess
 import sys
 import threading
+import time
 from pathlib import Path
 
 import numpy as np
@@ -209,27 +210,44 @@ def test_stream_publishes_shape_path_markers_and_diagnostics(graph):
 
 
 def test_bad_stream_input_is_rejected_without_publishing(graph):
-    node, client, _ = graph
-    diags = Collector()
+    """A negative tension beyond the noise floor is rejected (a WARN naming it, counted) and
+    nothing is predicted from it: no shape or tip on the streams, whose subscriptions were
+    matched before the first bad input, over two of the node's statuses saying so."""
+    _, client, _ = graph
+    diags, shapes, tips = Collector(), Collector(), Collector()
     client.create_subscription(DiagnosticArray, "/diagnostics", diags, 10)
+    subs = [client.create_subscription(RobotShape, "/tdct/shape/predicted", shapes, 10),
+            client.create_subscription(PoseStamped, "/tdct/shape/predicted_tip", tips, 10)]
     pub = client.create_publisher(Actuation, "/tdct/actuation",
                                   QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE))
     bad = Actuation(tendon_tensions=[-1.0, 0.0, 0.0, 0.0], insertion_depth=0.05)
     stop = threading.Event()
+    deadline = time.monotonic() + 20.0
+    while not all(sub.get_publisher_count() for sub in subs):  # a prediction would arrive
+        assert not stop.wait(0.05) and time.monotonic() < deadline, "streams never matched"
 
     def spam():
         while not stop.is_set():
             pub.publish(bad)
             stop.wait(0.05)
 
+    def rejections(msgs) -> list[DiagnosticStatus]:
+        return [s for a in msgs for s in a.status
+                if s.name == "tdct/model" and "rejected" in s.message]
+
     t = threading.Thread(target=spam, daemon=True)
     t.start()
     try:
-        diags.wait_for(lambda m: any("rejected" in s.message for a in m for s in a.status))
+        # the second status comes a period after the first: a shape or tip published from
+        # the bad input would have arrived by then
+        diags.wait_for(lambda m: len(rejections(m)) >= 2)
     finally:
         stop.set()
         t.join()
-    assert node._last is None  # nothing was predicted from the bad input
+    seen = rejections(diags.messages)
+    assert all(s.level == DiagnosticStatus.WARN for s in seen)
+    assert int({kv.key: kv.value for kv in seen[-1].values}["rejected"]) >= 1
+    assert not shapes.messages and not tips.messages  # nothing was predicted from the bad input
 
 
 def test_console_script_serves_streams_and_exits_cleanly_on_sigint(ros_env, ros_context):
