@@ -179,6 +179,7 @@ class ExperimentRunner(Node):
         # condition its requests are sent from: no response is taken during a send
         self._move = ActionCaller(self, MoveAxis, "insertion_driver/move")
         self._diag = DiagnosticsUpdater(self, "tdct/experiment_runner")
+        self._diag.set_values(driver_errors=0)  # driver ERROR statuses seen (the run's)
         self._worker = threading.Thread(target=self._run, name="experiment", daemon=True)
         self._worker.start()
 
@@ -303,6 +304,8 @@ class ExperimentRunner(Node):
         if bad:
             with self._cond:
                 self._driver_errors.extend(bad)
+                count = len(self._driver_errors)
+            self._diag.set_values(driver_errors=count)  # (a user sees them counted, too)
 
     def checked(self, run_case, *args):
         """``run_case(*args)``, failed if a driver reported ERROR on /diagnostics meanwhile."""
