@@ -22,13 +22,19 @@ from rclpy.node import Node  # noqa: E402
 from tdct_ros.experiment_runner import ExperimentRunner  # noqa: E402
 from tdct_ros.experiments.table3 import CaseResult, table3_cases  # noqa: E402
 
-from .ros_helpers import Spinner  # noqa: E402
+from .ros_helpers import Collector, Spinner  # noqa: E402
+
+
+def _value(status: DiagnosticStatus, key: str) -> str | None:
+    return next((kv.value for kv in status.values if kv.key == key), None)
 
 
 def test_driver_error_during_a_case_fails_it(ros_context):
     runner = ExperimentRunner(context=ros_context)  # waits for a recorder: runs no case
     driver = Node("tendon_driver", namespace="/tdct", context=ros_context)
     pub = driver.create_publisher(DiagnosticArray, "/diagnostics", 10)
+    runner_diags = Collector()
+    driver.create_subscription(DiagnosticArray, "/diagnostics", runner_diags, 50)
     idle = threading.Event()  # never set: bounded waits
     case = table3_cases()[0]
 
@@ -37,15 +43,16 @@ def test_driver_error_during_a_case_fails_it(ros_context):
                                 level=DiagnosticStatus.ERROR,
                                 message="tension 12.11 N >= cut-off 12 N; axis stopped")
         pub.publish(DiagnosticArray(status=[trip]))  # ... but the cut-off tripped
-        for _ in range(200):  # until the runner's /diagnostics subscription has it
-            if runner._driver_errors or idle.wait(0.05):
-                break
+        # until the runner has it: its own status counts it (a value: within its 1 s period)
+        assert runner_diags.holds_within(lambda m: any(
+            _value(st, "driver_errors") not in (None, "0") for a in m for st in a.status
+            if st.name == "tdct/experiment_runner"), 10.0), "the runner never counted it"
         return CaseResult(c.case_id, 10.0, c.depth, c.tip_mass, 1e-3, 1e-3, 2e-3, 5, True, "ok")
 
     try:
         with Spinner(ros_context, runner, driver):
-            for _ in range(200):  # discovery: the runner's subscription matched
-                if pub.get_subscription_count() > 0 or idle.wait(0.05):
+            for _ in range(200):  # discovery: the runner's subscription matched (and ours)
+                if pub.get_subscription_count() >= 2 or idle.wait(0.05):
                     break
             res = runner.checked(steps, case)
             clean = runner.checked(lambda c: CaseResult(c.case_id, 0.0, c.depth, c.tip_mass,
