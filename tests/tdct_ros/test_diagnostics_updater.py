@@ -1,6 +1,7 @@
 """The /diagnostics helper every node uses: the first status goes out on the first executor
 turn and a change of level at once, not a period later (each wait was ~1 s of the suite's
-start-up), at a bounded rate when the level flaps. Truth: the messages' own stamps against a period far longer than the test."""
+start-up), at a bounded rate when the level flaps. Truth: the messages' own stamps against a
+period far longer than the test."""
 
 from __future__ import annotations
 
