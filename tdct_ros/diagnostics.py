@@ -7,8 +7,9 @@ says so without waiting up to a period: each such wait was ~1 s of the suite's s
 On top of the status a node can hold *conditions* (a problem with a key, e.g. an input it
 cannot read: WARN until cleared) and *rate watches* (:class:`~tdct_ros.rate_watch.RateWatch`:
 WARN while a stream is below its minimum); the published level is the worst of them, the
-message names each. A publish that comes late (the node itself stalled: descheduled, stopped, blocked) says so for
-one period: the node cannot report while stalled, but it reports that it was.
+message names each. A publish that comes late (the node itself stalled: descheduled, stopped,
+blocked) says so for one period: the node cannot report while stalled, but it reports that it
+was.
 """
 
 from __future__ import annotations
