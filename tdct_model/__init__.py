@@ -11,14 +11,14 @@ import importlib
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
-    from .compliance import Compliance, compliance, compliance_fd, ellipsoid
+    from .tip_compliance import Compliance, compliance, compliance_fd, ellipsoid
     from .forward_model import ForwardResult, TDCTModel
     from .params import DEFAULT_PARAMS_FILE, RobotParams, load_params
 
 # name -> submodule it lives in
 _WHERE = {
-    "Compliance": "compliance", "compliance": "compliance", "compliance_fd": "compliance",
-    "ellipsoid": "compliance",
+    "Compliance": "tip_compliance", "compliance": "tip_compliance", "compliance_fd": "tip_compliance",
+    "ellipsoid": "tip_compliance",
     "DEFAULT_PARAMS_FILE": "params", "RobotParams": "params", "load_params": "params",
     "ForwardResult": "forward_model", "TDCTModel": "forward_model",
 }

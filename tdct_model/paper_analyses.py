@@ -20,7 +20,7 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .compliance import compliance
+from .tip_compliance import compliance
 from .forward_model import ForwardResult, TDCTModel
 from .number_checks import finite_float
 

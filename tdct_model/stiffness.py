@@ -11,7 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike
 
-from .compliance import compliance
+from .tip_compliance import compliance
 from .forward_model import TDCTModel
 
 __all__ = ["DepthForCompliance", "DepthProfile", "depth_for_compliance"]

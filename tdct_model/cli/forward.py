@@ -73,7 +73,7 @@ def cmd_solve(args: argparse.Namespace, out: io.TextIOBase) -> int:
 
 
 def cmd_compliance(args: argparse.Namespace, out: io.TextIOBase) -> int:
-    from ..compliance import compliance, compliance_fd
+    from ..tip_compliance import compliance, compliance_fd
 
     model, res = _solve(args, out)
     if not res.converged:

@@ -16,7 +16,7 @@ from typing import Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ..compliance import ellipsoid
+from ..tip_compliance import ellipsoid
 from ..forward_model import ForwardResult, TDCTModel
 from ..number_checks import finite_float
 from ..params import RobotParams

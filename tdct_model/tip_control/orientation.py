@@ -20,7 +20,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.optimize import brentq, least_squares, minimize_scalar
 
-from ..compliance import compliance
+from ..tip_compliance import compliance
 from .goal import Inputs, TipGoal, Unreachable, angle_between
 
 if TYPE_CHECKING:
