@@ -118,6 +118,9 @@ def run_node(factory: Callable[[], Node], args: list[str] | None = None, *,
     delivered 84 of 2000 best-effort messages where the single-threaded one delivered 2041,
     so nodes keep callbacks short and do slow work on their own threads; only a node whose
     callbacks must block (an action execute loop) asks for more threads."""
+    if _asks_for_help(sys.argv[1:] if args is None else list(args)):
+        print(_usage(factory, name))
+        return
     stop = stop_signals.install()
     stop.imports_done()  # from here on a signal is recorded and the node stopped in order
     thread_names.install()  # per-thread CPU in /proc (bench/bench_suite.py)
@@ -222,6 +225,31 @@ def _build(factory: Callable[[], Node], stop: stop_signals.StopRequest, name: st
     _say_stopped(name, stop, "while building (abandoned)")
     sys.stdout.flush()
     os._exit(0)
+
+
+def _asks_for_help(argv: list[str]) -> bool:
+    """``-h``/``--help`` before any ``--ros-args``: the user asks what the node is, and must
+    not get it started instead (a driver would open its device on its default, real, port)."""
+    own = argv[:argv.index("--ros-args")] if "--ros-args" in argv else argv
+    return "-h" in own or "--help" in own
+
+
+def _usage(factory: Callable[[], Node], name: str) -> str:
+    """What ``<node> --help`` prints: how to run it, what it is (its class docstring), where
+    its parameters are described. Nothing is built: listing the parameters would mean
+    building the node, and a driver's build opens its device."""
+    doc = (getattr(factory, "__doc__", None) or "").strip()
+    return "\n".join([
+        f"usage: {name} [--ros-args [-p NAME:=VALUE ...] [--params-file FILE] "
+        "[-r FROM:=TO ...]]",
+        "       (ros2 run tdct_ros " + name + " ...; Ctrl-C or SIGTERM stops it cleanly)",
+        "",
+        doc or f"{name}: a tdct node.",
+        "",
+        "Parameters are declared with descriptions and ranges: on a running node,",
+        "  ros2 param list / ros2 param describe <node> <name>; the suite's values are in",
+        "  share/tdct_ros/config/sim.yaml (simulated rig) and rig.yaml (the lab rig).",
+    ])
 
 
 def _say_stopped(name: str, stop: stop_signals.StopRequest, when: str) -> None:
