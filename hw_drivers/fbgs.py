@@ -20,6 +20,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from hw_drivers.backoff import check_backoff, retry_with_backoff
+from hw_drivers.device_link import DeviceLink
 from hw_drivers.errors import ConfigError, DeviceDisconnected, DriverTimeout, ProtocolError
 from hw_drivers.fbgs_codec import (
     CURVATURE_LABEL,
@@ -62,7 +63,7 @@ __all__ = [
 DEFAULT_PORT = 5001
 
 
-class FbgsShapeSensor:
+class FbgsShapeSensor(DeviceLink):
     """Client of the FBGS Shape Sensing TCP stream (implements ``ShapeSensor``).
 
     Args:
@@ -146,12 +147,6 @@ class FbgsShapeSensor:
         self.last_frame: FbgsFrame | None = None
         self.protocol_errors = 0
 
-    def __enter__(self) -> FbgsShapeSensor:
-        self.connect()
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
 
     @property
     def connected(self) -> bool:

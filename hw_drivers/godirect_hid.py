@@ -26,6 +26,7 @@ from collections.abc import Callable
 from typing import Any
 
 from hw_drivers.backoff import check_backoff, retry_with_backoff
+from hw_drivers.device_link import DeviceLink
 from hw_drivers.errors import (
     CommandRejected,
     ConfigError,
@@ -73,7 +74,7 @@ def _default_factory() -> Any:
     return hid.device()
 
 
-class GdxForceSensor:
+class GdxForceSensor(DeviceLink):
     """Vernier GDX-FOR force sensor over USB HID (implements ``ForceSensor``).
 
     Args:
@@ -150,12 +151,6 @@ class GdxForceSensor:
         self.protocol_errors = 0
 
     # ------------------------------------------------------------------ lifecycle
-    def __enter__(self) -> GdxForceSensor:
-        self.connect()
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
 
     @property
     def connected(self) -> bool:

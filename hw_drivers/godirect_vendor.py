@@ -19,6 +19,7 @@ import time
 from collections import deque
 from typing import Any
 
+from hw_drivers.device_link import DeviceLink
 from hw_drivers.errors import (
     CommandRejected,
     ConfigError,
@@ -43,7 +44,7 @@ def _import_godirect() -> Any:
     return godirect
 
 
-class GodirectForceSensor:
+class GodirectForceSensor(DeviceLink):
     """GDX-FOR through the vendor library (implements ``ForceSensor``).
 
     Args:
@@ -86,12 +87,6 @@ class GodirectForceSensor:
         self._streaming = False
         self._offset = 0.0
 
-    def __enter__(self) -> GodirectForceSensor:
-        self.connect()
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
 
     @property
     def offset(self) -> float:

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 from typing import Any, TypeVar
 
 from hw_drivers.axes.motion import move_time
+from hw_drivers.device_link import DeviceLink
 from hw_drivers.errors import (
     ConfigError,
     DeviceDisconnected,
@@ -283,7 +284,7 @@ class SerialLink:
         return bytes(buf)
 
 
-class AxisBase:
+class AxisBase(DeviceLink):
     """Common behaviour of the axis drivers: limits, context manager, the wait loop.
 
     Subclasses implement ``_open``, ``_close``, ``_enable``, ``_send_target(counts)``,
@@ -299,13 +300,7 @@ class AxisBase:
         self._connected = False
         self._closing = threading.Event()
 
-    # -- context manager ------------------------------------------------------------------
-    def __enter__(self) -> AxisBase:
-        self.connect()
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
+    # -- link ------------------------------------------------------------------------------
 
     @property
     def connected(self) -> bool:
