@@ -109,7 +109,8 @@ class Suite:
         self.logs.mkdir(parents=True, exist_ok=True)
 
     def start(self, bag_name: str) -> None:
-        nodes = list(NODES) + ([(n, False) for n in SIM_NODES] if self.simulate else [])
+        # the simulated rig first: every driver waits for its devices (it heads the chain)
+        nodes = ([(n, False) for n in SIM_NODES] if self.simulate else []) + list(NODES)
         exes = {name: _exe(name) for name, _ in nodes}  # all found before any starts
         for name, takes_sim in nodes:
             # this interpreter, whatever the script's shebang (colcon writes the one it ran
