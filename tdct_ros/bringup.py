@@ -39,14 +39,14 @@ def _default_params() -> Path:
 
 DEFAULT_PARAMS = _default_params()
 # (executable, takes simulate)
-NODES: tuple[tuple[str, bool], ...] = (
-    ("model_node", False),
+NODES: tuple[tuple[str, bool], ...] = (  # (in start order: the drivers head the data chain)
     ("tendon_driver_node", True),
     ("insertion_driver_node", True),
     ("force_sensor_node", True),
     ("fbgs_node", True),
-    ("stiffness_scheduler_node", False),
+    ("model_node", False),
     ("tip_controller_node", False),
+    ("stiffness_scheduler_node", False),
     ("recorder_node", False),
 )
 # started only when simulating: the simulated rig that owns the truth the drivers measure

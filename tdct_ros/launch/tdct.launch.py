@@ -28,18 +28,18 @@ NAMESPACE = "tdct"
 # The suite, one row per node: (executable, node name, takes the `simulate` parameter, launch
 # argument that must be true for it to start, "" = always). A new node is one row here (its
 # executable in setup.py's NODES, its parameters in config/sim.yaml and rig.yaml).
-NODES = (
-    ("model_node", "model", False, ""),
+NODES = (  # in start order: what the others wait for first (bringup starts them the same way)
+    # the simulated rig owns the truth the simulated drivers measure (only when simulating)
+    ("sim_rig_node", "sim_rig", False, "simulate"),
     ("tendon_driver_node", "tendon_driver", True, ""),
     ("insertion_driver_node", "insertion_driver", True, ""),
     ("force_sensor_node", "force_sensor", True, ""),
     ("fbgs_node", "fbgs", True, ""),
-    # the simulated rig owns the truth the simulated drivers measure (only when simulating)
-    ("sim_rig_node", "sim_rig", False, "simulate"),
-    # the stiffness scheduler (mode off until asked: it must not fight other insertion moves)
-    ("stiffness_scheduler_node", "stiffness_scheduler", False, ""),
+    ("model_node", "model", False, ""),
     # the tip controller (sends setpoints only while a MoveTip goal or tip/target is active)
     ("tip_controller_node", "tip_controller", False, ""),
+    # the stiffness scheduler (mode off until asked: it must not fight other insertion moves)
+    ("stiffness_scheduler_node", "stiffness_scheduler", False, ""),
     ("recorder_node", "recorder", False, "record"),
 )
 
