@@ -197,7 +197,18 @@ def test_subscribes_with_the_qos_its_publishers_offer(ros_context, tmp_path):
 def test_default_output_is_ros_home_tdct_bags_never_the_cwd(ros_context, tmp_path,
                                                              monkeypatch):
     """Unless told (output_dir), bags go to $ROS_HOME/tdct_bags/tdct_<UTC time>, ROS_HOME
-    defaulting to ~/.ros; two recorders started in the same second get two bags."""
+    defaulting to ~/.ros; two recorders started in the same second get two bags (the clock
+    held at one second: two real starts could straddle a second's boundary, as in CI)."""
+    import datetime as dt  # noqa: PLC0415
+
+    from tdct_ros import recorder_node  # noqa: PLC0415
+
+    class OneSecond(dt.datetime):
+        @classmethod
+        def now(cls, tz=None):
+            return dt.datetime(2026, 12, 24, 8, 17, 19, tzinfo=tz)
+
+    monkeypatch.setattr(recorder_node, "datetime", OneSecond)
     monkeypatch.chdir(tmp_path)
     monkeypatch.setenv("ROS_HOME", str(tmp_path / "ros_home"))
     nodes = [RecorderNode(context=ros_context, parameter_overrides=[
@@ -211,7 +222,8 @@ def test_default_output_is_ros_home_tdct_bags_never_the_cwd(ros_context, tmp_pat
     a, b, c = (n.bag_path for n in nodes)
     assert a.parent == b.parent == tmp_path / "ros_home" / "tdct_bags"
     assert c.parent == tmp_path / "home" / ".ros" / "tdct_bags"
-    assert a != b and a.name.startswith("tdct_") and b.name.startswith(a.name)
+    assert a.name == "tdct_20261224T081719"
+    assert a != b and b.name.startswith(a.name)
     assert all((p / "metadata.yaml").is_file() for p in (a, b, c))
     assert not (tmp_path / "bags").exists()
 
