@@ -359,10 +359,11 @@ def test_diagnostics_report_the_stream_rate_and_latency(graph):
     predictions published, and the worst input-stamp-to-publish latency of the last window,
     which cannot exceed the input-stamp-to-receipt latency seen here.
 
-    The published rate is bounded by two independent counts: it cannot exceed the rate of
-    inputs this test sent, and cannot fall below the rate this subscriber received (a
-    keep-last writer may overwrite what a starved reader has not acknowledged, so beside a
-    second suite the subscriber can see fewer than were published, never more)."""
+    The published rate is bounded by two independent counts over the same 1 s windows: it
+    cannot exceed the rate of inputs this test sent, and cannot fall below the rate this
+    subscriber received (a keep-last writer may overwrite what a starved reader has not
+    acknowledged, so beside a second suite the subscriber can see fewer than were
+    published, never more)."""
     _, client, _ = graph
     diags = Collector()
     client.create_subscription(DiagnosticArray, "/diagnostics", diags, 50)
@@ -399,17 +400,22 @@ def test_diagnostics_report_the_stream_rate_and_latency(graph):
         st = _model_status(after(diags.wait_for(after, 10.0)))
     finally:
         client.destroy_timer(timer)
-    def rate_before_report(times: list[int]) -> float:
-        """Messages per second over the last 2 s before the report."""
-        recent = [t for t in times if t_report - 2e9 <= t <= t_report]
-        return (len(recent) - 1) / ((recent[-1] - recent[0]) * 1e-9)
+    def window_rates(times: list[int]) -> tuple[float, float]:
+        """(min, max) of the 1 s window rates ending within the 3 s before the report: the
+        node's last ~1 s window lies among them (it closed up to a period before the
+        report), and under load the rate differs from one window to the next."""
+        t = np.asarray(times, dtype=np.int64)
+        ends = t[(t >= t_report - 3e9) & (t <= t_report) & (t >= t[0] + 1e9)]
+        counts = np.searchsorted(t, ends, side="right") - np.searchsorted(t, ends - 1e9,
+                                                                         side="right")
+        return float(counts.min()), float(counts.max())
 
-    sent_rate = rate_before_report(sent)
-    received_rate = rate_before_report([t for t, _ in received])
+    _, sent_max = window_rates(sent)
+    received_min, received_max = window_rates([t for t, _ in received])
     reported = float(st["predictions_per_s"])
-    print(f"\nmodel stream: sent {sent_rate:.1f} /s, reported {reported} /s, received "
-          f"{received_rate:.1f} /s; max_latency {st['max_latency']} s")
-    assert received_rate * 0.8 <= reported <= sent_rate * 1.2
+    print(f"\nmodel stream: sent <= {sent_max:.0f} /s, reported {reported} /s, received "
+          f"{received_min:.0f}-{received_max:.0f} /s; max_latency {st['max_latency']} s")
+    assert received_min * 0.8 <= reported <= sent_max * 1.2
     worst_received = max(t - s for t, s in received) * 1e-9
     assert 0.0 <= float(st["max_latency"]) <= worst_received
 

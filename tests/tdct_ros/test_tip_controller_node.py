@@ -66,6 +66,7 @@ class Probe(Node):
         self.client = ActionCaller(self, MoveTip, "tip_controller/move_tip")
         self.controller_ready = False
         self.drivers: dict[str, tuple[bytes, float]] = {}  # status name -> level, receipt
+        self.tendon_errors: list[tuple[float, float]] = []  # receipt, stamp of ERRORs
         self.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, 50)
 
     def _on_diag(self, msg) -> None:
@@ -74,6 +75,9 @@ class Probe(Node):
             if st.name.startswith(DRIVER_PREFIXES):
                 with self.cond:
                     self.drivers[st.name] = (st.level, now)
+                    if (st.name.startswith("tdct/tendon_driver")
+                            and st.level == DiagnosticStatus.ERROR):
+                        self.tendon_errors.append((now, conv.stamp_seconds(msg.header.stamp)))
                     self.cond.notify_all()
             if st.name == "tdct/tip_controller" and "waiting for" not in st.message:
                 with self.cond:
@@ -515,20 +519,30 @@ def test_driver_fault_aborts_the_goal(rig):
     suite, probe = rig
     probe.fresh_shapes(10, timeout=30)
 
-    nans: list[float] = []  # the tendon driver's stamp of its first NaN tension
+    faults: list[float] = []  # the tendon driver's stamp of its first sign of the fault
 
-    def first_nan(t_stop: float) -> float:
-        with probe.cond:
-            bad = [(t, st) for t, e, st in probe.tendons
+    def first_fault(t_stop: float) -> float:
+        """Receipt of the first NaN tension or tendon-driver ERROR after ``t_stop`` (either
+        may reach the controller first, and this probe later than the controller: waited
+        for); its driver stamp goes to ``faults``."""
+        def signs() -> list[tuple[float, float]]:
+            nan = [(t, st) for t, e, st in probe.tendons
                    if t > t_stop and not np.all(np.isfinite(e))]
-        nans.extend(st for _, st in bad[:1])
-        return bad[0][0] if bad else math.inf
+            err = [(t, st) for t, st in probe.tendon_errors if t > t_stop]
+            return nan[:1] + err[:1]
+        probe.wait(lambda: bool(signs()), 20.0)
+        with probe.cond:
+            got = signs()
+        if not got:
+            return math.inf
+        faults.append(min(st for _, st in got))
+        return min(t for t, _ in got)
 
     res, latency = _stop_and_time(probe, suite, "force_sensor_node", angle_goal(45.0, 0.0),
-                                  first_nan)
+                                  first_fault)
     assert not res.success
     assert "driver fault" in res.reason
-    print(f"driver fault: goal aborted {latency:.3f} s after the first NaN tension")
+    print(f"driver fault: goal aborted {latency:.3f} s after the probe saw the fault")
     # the tendon driver's force timeout (0.5 s) makes both its joint states' effort NaN and
     # its status ERROR ("force watchdog"), from the same axis thread; whichever reaches the
     # controller first aborts the goal at a control tick (20 ms), before the state_timeout
@@ -536,11 +550,11 @@ def test_driver_fault_aborts_the_goal(rig):
     assert "no tension reading" in res.reason or "force watchdog" in res.reason, res.reason
     # counted at the sources, by stamps (the probe's receipts are late alike under load):
     # the controller sent at most 0.4 s (state_timeout) of 50 Hz setpoints stamped after
-    # the tendon driver stamped its first NaN
-    assert nans, "no NaN tension seen"
+    # the tendon driver stamped the fault's first sign (a NaN tension or its ERROR status)
+    assert faults, "neither a NaN tension nor a tendon-driver ERROR seen"
     with probe.cond:
-        late = [st for _, st, _ in probe.setpoints if st > nans[0]]
-    print(f"driver fault: {len(late)} setpoints sent after the first NaN tension's stamp")
+        late = [st for _, st, _ in probe.setpoints if st > faults[0]]
+    print(f"driver fault: {len(late)} setpoints sent after the fault's first stamp")
     assert len(late) <= 0.4 * 50, f"{len(late)} setpoints after the fault"
     # the force sensor is back: once no driver reports an ERROR, goals succeed again (the
     # tendon driver's watchdog leaves a WARN until the controller's setpoints re-arm it)
