@@ -45,18 +45,17 @@ import statistics
 import subprocess
 import sys
 import tempfile
-import threading
 import time
 from collections import Counter
 from pathlib import Path
 
-from suite_tools import STATUS_PREFIX, SUITE, DiagWatcher, stop
+from suite_tools import STATUS_PREFIX, SUITE, DiagWatcher, start_bringup, stop
 
-from tdct_ros import installed
+from tdct_ros import bringup, installed
 
 BIN = Path(sys.executable).parent
-# executables that take `simulate` (the drivers)
-SIMULATED = {"tendon_driver_node", "insertion_driver_node", "force_sensor_node", "fbgs_node"}
+# executables that take `simulate` (the drivers), as bringup starts them
+SIMULATED = {name for name, takes_sim in bringup.NODES if takes_sim}
 
 # Runs a node's main() with run_node's factory timed (--phases); prints PHASE lines.
 PHASE_WRAPPER = r"""
@@ -165,17 +164,11 @@ def bench_suite(args) -> None:
         out = Path(tempfile.mkdtemp(prefix="bench_startup_suite_"))
         watcher = DiagWatcher(domain, "_bench_startup") if args.watch_first else None
         t0 = time.monotonic()
-        proc = subprocess.Popen([str(BIN / "tdct-bringup"), "--experiment", "none",
-                                 "--domain-id", str(domain), "--out", str(out)],
-                                env=_env(domain), stdout=subprocess.PIPE,
-                                stderr=subprocess.DEVNULL, text=True)
+        proc, line = start_bringup([str(BIN / "tdct-bringup"), "--experiment", "none",
+                                    "--domain-id", str(domain), "--out", str(out)],
+                                   _env(domain))
         try:
-            # bringup's first line names the domain once it has found it empty; a watcher
-            # already on the domain would make it look at the graph for its 5 s window
-            # (--watch-first measures that path)
-            line = proc.stdout.readline()
-            threading.Thread(target=proc.stdout.read, daemon=True).start()  # (drain)
-            if watcher is None:
+            if watcher is None:  # (--watch-first: the watcher was there before: the window)
                 watcher = DiagWatcher(domain, "_bench_startup")
             if "domain" not in line:
                 print(f"  tdct-bringup said {line!r}", flush=True)

@@ -27,7 +27,6 @@ import json
 import os
 import random
 import statistics
-import subprocess
 import sys
 import tempfile
 import threading
@@ -36,7 +35,7 @@ from pathlib import Path
 
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
-from suite_tools import STATUS_PREFIX, SUITE, DiagWatcher, stop
+from suite_tools import STATUS_PREFIX, SUITE, DiagWatcher, start_bringup, stop
 
 ROOT = Path(__file__).resolve().parent.parent
 BIN = Path(sys.executable).parent
@@ -146,12 +145,7 @@ def one_run(args, domain: int) -> dict:
                 str(args.startup_timeout + args.settle + 2 * args.window + 30)]
     os.environ["ROS_DOMAIN_ID"] = str(domain)
     t0 = time.monotonic()
-    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                            text=True)
-    # the watcher joins once bringup has found the domain empty (its first line): one
-    # already there would make bringup look at the graph for its 5 s window
-    proc.stdout.readline()
-    threading.Thread(target=proc.stdout.read, daemon=True).start()  # (drain: table3 prints)
+    proc, _ = start_bringup(cmd, env)
     watcher = Watcher(domain)
     result: dict = {"domain": domain}
     try:

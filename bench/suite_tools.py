@@ -110,3 +110,15 @@ def stop(proc: subprocess.Popen, timeout: float = 20.0) -> tuple[float, int]:
         proc.kill()
         proc.wait()
     return time.monotonic() - t, proc.returncode
+
+
+def start_bringup(cmd: list[str], env: dict[str, str]) -> tuple[subprocess.Popen, str]:
+    """Start ``tdct-bringup`` and return once it has printed its first line (the domain it
+    found empty), its output drained from then on. A watcher should join the domain only
+    after that: one already there makes bringup look at the graph for its 5 s window."""
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            text=True)
+    line = proc.stdout.readline()
+    threading.Thread(target=proc.stdout.read, daemon=True).start()  # (table3 prints a lot)
+    return proc, line
+

@@ -180,19 +180,18 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
-def _quick_discovery(env: dict[str, str]) -> None:
+def _quick_discovery() -> None:
     """Point Fast DDS at config/fastdds_startup.xml (announce every 0.2 s for a participant's
-    first 6 s: the file says why) for bringup and its nodes, unless ``env`` names a profile
-    file already (a lab's own Fast DDS profile wins)."""
-    if env.get("FASTDDS_DEFAULT_PROFILES_FILE"):
+    first 6 s: the file says why) for bringup's own nodes and, through the environment they
+    inherit, its children, unless a profile file is named already (a lab's own wins)."""
+    if os.environ.get("FASTDDS_DEFAULT_PROFILES_FILE"):
         return
     try:
         path = installed.config_file("fastdds_startup.xml")
     except FileNotFoundError:
         return
     if path.is_file():
-        env["FASTDDS_DEFAULT_PROFILES_FILE"] = str(path)
-        os.environ["FASTDDS_DEFAULT_PROFILES_FILE"] = str(path)  # (bringup's own nodes)
+        os.environ["FASTDDS_DEFAULT_PROFILES_FILE"] = str(path)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -203,9 +202,9 @@ def main(argv: list[str] | None = None) -> int:
     stamp = datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%S")  # noqa: UP017
     out = (args.out or Path("out") / stamp).resolve()
     out.mkdir(parents=True, exist_ok=True)
+    _quick_discovery()
     env = dict(os.environ)
     env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    _quick_discovery(env)
     if (domain := choose_domain(args.domain_id)) is None:  # refuses a domain in use
         return 2
     env["ROS_DOMAIN_ID"] = str(domain)

@@ -66,15 +66,16 @@ def foreign_nodes(domain_id: int, window: float = 5.0) -> list[str]:
     return found
 
 
-# RTPS default port mapping (DDSI-RTPS 2.x, "Default Port Numbers"): port base PB, domain gain DG;
-# a participant's discovery (d1 + PG * id) and user (d3 + PG * id) unicast ports, and the
-# multicast ones (d0, d2), all lie in PB + DG * domain + [0, DG)
+# RTPS default port mapping (DDSI-RTPS 2.x, "Default Port Numbers"): port base PB, domain
+# gain DG; a participant's discovery (d1 + PG * id) and user (d3 + PG * id) unicast ports,
+# and the multicast ones (d0, d2), all lie in PB + DG * domain + [0, DG)
 RTPS_PORT_BASE = 7400
 RTPS_DOMAIN_GAIN = 250
 
 
-def _bound_udp_ports() -> set[int]:
-    """Local UDP ports bound on this machine (IPv4 and IPv6), from /proc/net."""
+def _bound_udp_ports() -> set[int] | None:
+    """Local UDP ports bound on this machine (IPv4 and IPv6), from /proc/net; None where
+    the IPv4 table cannot be read (no /proc: nothing can be concluded)."""
     ports: set[int] = set()
     for table in ("/proc/net/udp", "/proc/net/udp6"):
         try:
@@ -85,7 +86,8 @@ def _bound_udp_ports() -> set[int]:
                     if len(fields) > 1:
                         ports.add(int(fields[1].rsplit(":", 1)[1], 16))
         except OSError:
-            continue
+            if table == "/proc/net/udp":
+                return None
     return ports
 
 
@@ -96,14 +98,17 @@ def discovery_is_local() -> bool:
             and not os.environ.get("ROS_DISCOVERY_SERVER", "").strip())
 
 
-def domain_unused_here(domain_id: int) -> bool:
+def domain_unused_here(domain_id: int, bound: set[int] | None = None) -> bool:
     """True when no UDP port of ``domain_id``'s RTPS block is bound on this machine (with
     local discovery: no participant can be on the domain); False when one is, or the ports
-    cannot be read: the graph has to be looked at."""
-    if not discovery_is_local() or not os.path.exists("/proc/net/udp"):
+    cannot be read: the graph has to be looked at. ``bound``: the ports, read once by a
+    caller that checks many domains."""
+    if not discovery_is_local():
+        return False
+    if bound is None and (bound := _bound_udp_ports()) is None:
         return False
     lo = RTPS_PORT_BASE + RTPS_DOMAIN_GAIN * domain_id
-    return not any(lo <= p < lo + RTPS_DOMAIN_GAIN for p in _bound_udp_ports())
+    return not any(lo <= p < lo + RTPS_DOMAIN_GAIN for p in bound)
 
 
 def choose_domain(requested: int | None, *, window: float = 5.0) -> int | None:
@@ -116,8 +121,9 @@ def choose_domain(requested: int | None, *, window: float = 5.0) -> int | None:
         tries = [requested]
     else:  # (a random order: two bringups started together rarely pick the same)
         tries = random.sample(BRINGUP_DOMAINS, len(BRINGUP_DOMAINS))
+    bound = _bound_udp_ports()  # (once for every domain tried)
     for domain in tries:
-        if domain_unused_here(domain):
+        if bound is not None and domain_unused_here(domain, bound):
             return domain
     for domain in tries[:3]:
         found = foreign_nodes(domain, window)

@@ -22,6 +22,8 @@ def _block(domain: int) -> range:
 def _free_domain() -> int:
     """A domain of the manual runs' range whose block no socket holds now."""
     bound = graph_check._bound_udp_ports()
+    if bound is None:
+        pytest.skip("no /proc/net/udp here")
     for domain in range(231, 150, -1):
         if not bound & set(_block(domain)):
             return domain
