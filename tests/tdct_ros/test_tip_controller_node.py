@@ -313,6 +313,13 @@ def test_closed_loop_reaches_the_angle_the_model_alone_misses(rig):
     model = TDCTModel(load_params())
     want = 35.0
     res = probe.move(angle_goal(want, 0.03))
+    if not res.success and res.reason.startswith("measurement stale"):
+        # right, not wrong: on a starved machine (CI beside a second suite) the shape stream
+        # once paused 0.35 s and the controller refused to steer on it (stale_timeout 0.3 s,
+        # test_stale_measurement_aborts_the_goal); this test's claim is judged on a goal that
+        # ran on fresh shapes, so the goal is sent again once the stream is back
+        probe.fresh_shapes(10, timeout=30)
+        res = probe.move(angle_goal(want, 0.03))
     assert res.success, res.reason
     assert res.reason == "settled"
     assert res.corrections >= 1
