@@ -2,8 +2,9 @@
 
 Each node keeps one status (level, message, key values) current and this helper publishes it
 on ``/diagnostics`` at a fixed period, as diagnostic_aggregator expects, and at once on the
-node's first executor turn and whenever the level changes (a node that comes up or recovers
-says so without waiting up to a period: each such wait was ~1 s of the suite's start-up).
+node's first executor turn, whenever the level changes (a node that comes up or recovers
+says so without waiting up to a period: each such wait was ~1 s of the suite's start-up) and
+when a new subscriber matches (it hears the current status at once, not a period later).
 On top of the status a node can hold *conditions* (a problem with a key, e.g. an input it
 cannot read: WARN until cleared) and *rate watches* (:class:`~tdct_ros.rate_watch.RateWatch`:
 WARN while a stream is below its minimum); the published level is the worst of them, the
@@ -19,6 +20,7 @@ import threading
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from rclpy.event_handler import PublisherEventCallbacks, QoSPublisherMatchedInfo
 from rclpy.node import Node
 
 from .conversions import diagnostic_status
@@ -53,7 +55,13 @@ class DiagnosticsUpdater:
         self._watches: list[RateWatch] = []
         self._period = period
         self._last_publish: float | None = None
-        self._pub = node.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        # a subscriber that matches (a monitor, or a node, started later than this one) gets
+        # the current status at once: one published before the match was not for it (volatile),
+        # and the next period is up to a second away (measured: 1 s of a node's first status
+        # seen from outside, discovery still under way when it published)
+        self._pub = node.create_publisher(
+            DiagnosticArray, "/diagnostics", 10, callback_group=callback_group,
+            event_callbacks=PublisherEventCallbacks(matched=self._on_matched))
         self._timer = node.create_timer(period, self.publish, callback_group=callback_group)
         # publish_soon(): another thread asks, the executor publishes (no publishing from
         # worker threads while the node may be shutting down)
@@ -85,6 +93,18 @@ class DiagnosticsUpdater:
                 self._catch_up.reset()
         elif changed:
             self.publish_soon()
+
+    def _on_matched(self, info: QoSPublisherMatchedInfo) -> None:
+        if info.current_count_change <= 0:  # (a subscriber went away)
+            return
+        with self._lock:
+            last = self._last_publish
+            held = last is not None and time.monotonic() - last < MIN_CHANGE_INTERVAL
+        if held:  # (many matched at once: one publish after the interval serves them all)
+            with contextlib.suppress(Exception):
+                self._catch_up.reset()
+        else:
+            self.publish()
 
     def _publish_held(self) -> None:
         self._catch_up.cancel()

@@ -1,7 +1,7 @@
 """The /diagnostics helper every node uses: the first status goes out on the first executor
-turn and a change of level at once, not a period later (each wait was ~1 s of the suite's
-start-up), at a bounded rate when the level flaps. Truth: the messages' own stamps against a
-period far longer than the test."""
+turn, a change of level at once and the current status to a subscriber that matches later,
+not a period later (each wait was ~1 s of the suite's start-up), at a bounded rate when the
+level flaps. Truth: the messages' own stamps against a period far longer than the test."""
 
 from __future__ import annotations
 
@@ -55,7 +55,33 @@ def test_first_status_and_level_changes_go_out_at_once(ros_context):
     last = msgs[-1]
     assert last.status[0].level == WARN
     assert _stamp(last) - created < PERIOD / 2
-    assert len(msgs) == 2, texts  # the first and the change
+    # the first, the change, and at most one repeat of the first for the watcher's match
+    # (processed on the same executor turn as the first publish: it may have been before)
+    assert texts[-1].startswith("degraded") and texts[:-1] in (["up"], ["up", "up"]), texts
+
+
+def test_a_subscriber_that_matches_later_hears_the_current_status_at_once(ros_context):
+    probe = Node("diag_probe3", context=ros_context)
+    early = Node("_diag_early", context=ros_context)
+    seen_early = Collector()
+    early.create_subscription(DiagnosticArray, "/diagnostics", seen_early, 100)
+    diag = DiagnosticsUpdater(probe, "test/probe", period=PERIOD)
+    diag.update(OK, "up")
+    late = Node("_diag_late", context=ros_context)
+    seen_late = Collector()
+    try:
+        with Spinner(ros_context, early, probe, late) as spinner:
+            seen_early.wait_for(lambda m: len(_mine(m)) >= 1, timeout=60)  # published once
+            subscribed = probe.get_clock().now().nanoseconds * 1e-9
+            late.create_subscription(DiagnosticArray, "/diagnostics", seen_late, 100)
+            spinner.executor.wake()  # (the new subscription joins the executor's wait set)
+            msgs = _mine(seen_late.wait_for(lambda m: len(_mine(m)) >= 1, timeout=60))
+    finally:
+        for n in (probe, early, late):
+            n.destroy_node()
+    assert msgs[0].status[0].message == "up"
+    # sent for the new subscriber (after it existed), not the next period's (120 s away)
+    assert subscribed <= _stamp(msgs[0]) < subscribed + PERIOD / 2
 
 
 def test_a_status_flapping_at_a_stream_rate_is_published_at_a_bounded_rate(ros_context):
