@@ -137,8 +137,7 @@ class TipControllerNode(Node):
             max_depth=min(p["max_depth"], params.depth_limit), tension_rate=p["tension_rate"],
             depth_rate=p["depth_rate"])
         self.law = TipControlLaw(TDCTModel(params), self.limits, feedback=p["feedback"],
-                                 gain=p["gain"])
-        self.law.warm_up()
+                                 gain=p["gain"])  # (warmed up by the control thread: _run)
         self.p = p
         self._lock = threading.Lock()
         # the targets' state machine (pending, running, their ends): tdct_model.tip_control
@@ -472,6 +471,14 @@ class TipControllerNode(Node):
         return ""
 
     def _run(self) -> None:
+        # warm-up here, not while building: the node's topics are matched (discovery runs)
+        # and its first status is out meanwhile; inputs and goals queue until it is done
+        # (measured in the suite: its joint states reached it 1.1 s after a warm-up done
+        # before its subscriptions existed)
+        try:
+            self.law.warm_up()
+        except Exception as exc:  # (the first goal then pays for it)
+            self.get_logger().warning(f"warm-up failed: {exc!r}")
         period = 1.0 / self.p["rate"]
         next_tick = time.monotonic()
         runner = self._runner
