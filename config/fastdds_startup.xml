@@ -9,12 +9,22 @@
   1.1-2.9 s, about half each), and the suite's start-up is a chain of such waits (simulated
   rig -> drivers -> FBGS -> model). Announcing every 0.2 s for the first 6 s of each
   participant's life makes every such wait <= 0.2 s (8 of 8 tries: 0.13-0.14 s); after that
-  the default 3 s period holds. Only the discovery announcements change; the rmw's other
-  settings (ROS_AUTOMATIC_DISCOVERY_RANGE, transports, QoS) stay its own.
+  the default 3 s period holds.
+
+  listenSocketBufferSize: ten participants starting at once on 2 cores send discovery in
+  bursts while their receive threads wait for CPU; at the system's default receive buffer
+  (net.core.rmem_default, 208 KiB here: about 100 datagrams) the kernel dropped 329 UDP
+  datagrams during one suite start-up (/proc/net/snmp RcvbufErrors), and a reliable
+  discovery message that is lost waits for the sender's next heartbeat. 2 MiB: 0-53 drops
+  (the kernel caps it at net.core.rmem_max; memory is only used as data queues).
+
+  Only these change; the rmw's other settings (ROS_AUTOMATIC_DISCOVERY_RANGE, transports,
+  QoS) stay its own.
 -->
 <profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <participant profile_name="tdct_startup_discovery" is_default_profile="true">
     <rtps>
+      <listenSocketBufferSize>2097152</listenSocketBufferSize>
       <builtin>
         <discovery_config>
           <initialAnnouncements>
