@@ -25,6 +25,7 @@ from pathlib import Path
 from . import experiments, installed
 from .child_diagnostics import ChildDiagnostics
 from .graph_check import choose_domain, twin_nodes
+from .stop_signals import PARENT_ENV
 
 __all__ = ["NODES", "main"]
 
@@ -208,6 +209,7 @@ def main(argv: list[str] | None = None) -> int:
     if (domain := choose_domain(args.domain_id)) is None:  # refuses a domain in use
         return 2
     env["ROS_DOMAIN_ID"] = str(domain)
+    env[PARENT_ENV] = str(os.getpid())  # the nodes stop if this process dies (stop_signals)
     os.environ.update({"ROS_DOMAIN_ID": env["ROS_DOMAIN_ID"],
                        "ROS_AUTOMATIC_DISCOVERY_RANGE": env["ROS_AUTOMATIC_DISCOVERY_RANGE"]})
     run_id = uuid.uuid4().hex[:8]

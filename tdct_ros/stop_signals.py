@@ -40,8 +40,8 @@ import threading
 from collections.abc import Callable
 from pathlib import Path
 
-__all__ = ["BLOCK_PTH", "STOP_SIGNALS", "BuildAbandoned", "StopRequest", "install",
-           "install_for_node_executable", "stop"]
+__all__ = ["BLOCK_PTH", "PARENT_ENV", "STOP_SIGNALS", "BuildAbandoned", "StopRequest",
+           "install", "install_for_node_executable", "stop", "stop_with_parent"]
 
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
@@ -214,6 +214,34 @@ def install() -> StopRequest:
     return stop.install()
 
 
+# tdct-bringup names itself here for the nodes it starts (its pid): a node whose parent dies
+# without stopping it (SIGKILL, the OOM killer, a CI job's timeout) gets SIGTERM from the
+# kernel and stops as on any SIGTERM (bag finalized, exit 0). Left running, such orphans held
+# the domain and published into the next run on it (found: a killed bringup's nine nodes still
+# running 7 minutes later, loading the machine and every benchmark after).
+PARENT_ENV = "TDCT_STOP_WITH_PARENT"
+_PR_SET_PDEATHSIG = 1  # <linux/prctl.h>
+
+
+def stop_with_parent() -> bool:
+    """Ask the kernel for SIGTERM when the process named by PARENT_ENV ends; returns whether
+    it was asked. Linux only (elsewhere, or unset, nothing changes)."""
+    pid = os.environ.get(PARENT_ENV, "")
+    if not pid.isdigit() or not sys.platform.startswith("linux"):
+        return False
+    try:
+        import ctypes  # noqa: PLC0415 - (only here, and light)
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        if libc.prctl(_PR_SET_PDEATHSIG, int(signal.SIGTERM), 0, 0, 0) != 0:
+            return False
+    except (OSError, AttributeError):
+        return False
+    if os.getppid() != int(pid):  # it died before the request: the signal it would have sent
+        os.kill(os.getpid(), signal.SIGTERM)
+    return True
+
+
 def install_for_node_executable() -> None:
     """Install when this process is one of the package's node executables.
 
@@ -227,3 +255,5 @@ def install_for_node_executable() -> None:
             and (Path(__file__).parent / f"{prog}.py").is_file():
         stop.exit_while_importing(prog)
         stop.install()
+        if prog not in LAUNCHERS:
+            stop_with_parent()

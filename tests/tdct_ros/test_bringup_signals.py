@@ -102,3 +102,57 @@ def test_ctrl_c_twice_at_any_moment_of_bringup(delay, ros_env, ros_domain_id, tm
     bag = out / "bag"
     if bag.exists() and list(bag.glob("*.mcap")):
         _check_bag(bag)
+
+
+def _children(pid: int) -> list[int]:
+    with contextlib.suppress(OSError):
+        return [int(c) for c in Path(f"/proc/{pid}/task/{pid}/children").read_text().split()]
+    return []
+
+
+def _running(pid: int) -> bool:
+    """Alive and not a zombie (an orphan's parent is now init, which may not reap it)."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except (OSError, IndexError):
+        return False
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="PR_SET_PDEATHSIG: Linux")
+def test_the_nodes_stop_when_bringup_is_killed(ros_env, ros_domain_id, tmp_path):
+    """SIGKILL to tdct-bringup alone (the OOM killer, a CI job's timeout): it cannot stop its
+    nodes, so the kernel tells each (SIGTERM, stop_signals.stop_with_parent); every one ends
+    and the recorder finalizes its bag. Left running, they held the domain for the next run.
+    Truth: the processes themselves (/proc) and the bag's footer."""
+    exe = Path(sys.executable).parent / "tdct-bringup"
+    out = tmp_path / "run"
+    proc = subprocess.Popen(
+        [str(exe), "--experiment", "none", "--out", str(out), "--domain-id", str(ros_domain_id)],
+        env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        process_group=0)
+    nodes: list[int] = []
+    try:
+        first = proc.stdout.readline() if proc.stdout else ""
+        assert first.startswith("tdct-bringup: domain"), first
+        deadline = time.monotonic() + 120.0  # (a hang bound)
+        # every node started, the recorder's bag written to (each node then has its handlers)
+        while time.monotonic() < deadline and not (
+                len(nodes := _children(proc.pid)) >= 9
+                and any(p.stat().st_size > 0 for p in (out / "bag").glob("*.mcap"))):
+            time.sleep(0.1)
+        assert len(nodes) >= 9, nodes
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.communicate(timeout=30.0)
+        while time.monotonic() < deadline and any(_running(p) for p in nodes):
+            time.sleep(0.1)
+        left = [p for p in nodes if _running(p)]
+    finally:
+        for p in nodes:  # (never leave them to the next test)
+            with contextlib.suppress(ProcessLookupError):
+                if _running(p):
+                    os.kill(p, signal.SIGKILL)
+    logs = "\n".join(f"--- {p.name}\n{p.read_text()[-800:]}"
+                     for p in sorted((out / "logs").glob("*")))
+    assert not left, f"still running after bringup died: {left}\n{logs}"
+    assert "Traceback" not in logs, logs
+    _check_bag(out / "bag")
