@@ -476,7 +476,7 @@ class TipControllerNode(Node):
         # (measured in the suite: its joint states reached it 1.1 s after a warm-up done
         # before its subscriptions existed)
         try:
-            self.law.warm_up()
+            self.law.warm_up(stop=self.stopping.is_set)  # (a stop ends it between paths)
         except Exception as exc:  # (the first goal then pays for it)
             self.get_logger().warning(f"warm-up failed: {exc!r}")
         period = 1.0 / self.p["rate"]

@@ -9,6 +9,7 @@ the commanded inputs, a damped least-norm step in the inverse's scaled unknowns)
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import replace
 from typing import Literal
 
@@ -63,10 +64,11 @@ class TipControlLaw:
                                      angle_tol=1e-5)
         self._last: ForwardResult | None = None
 
-    def warm_up(self) -> None:
+    def warm_up(self, stop: Callable[[], bool] | None = None) -> None:
         """Run every path once (feed-forward, tip estimate, one correction) so that the
         first goal does not pay for compiling and caching (measured: 2 s on the first goal
-        of a fresh node)."""
+        of a fresh node). ``stop``: asked before each path; True ends the warm-up there (a
+        node shutting down does not wait for the rest)."""
         start = Inputs(np.zeros(self.map.n), self.limits.min_depth)
         d0 = self.limits.min_depth
         reach = self.predict(Inputs(self.map.tensions(np.array([0.0, 0.3]), 0.0), d0),
@@ -74,6 +76,8 @@ class TipControlLaw:
         for goal in (TipGoal(angle=0.2, mode="fixed", depth=d0),
                      TipGoal(direction=[0.1, 0.1, 1.0], mode="fixed", depth=d0),
                      TipGoal(position=reach.tip_position, mode="free")):
+            if stop is not None and stop():
+                break
             try:
                 u = self.feed_forward(goal, start)
                 fr = self.predict(u, goal)

@@ -313,3 +313,19 @@ def test_edge_inputs_of_goals_and_limits(model):
     assert not servo.settled
     servo.measurement(fr.s, fr.positions, 2.0)
     assert servo.settled
+
+
+def test_a_warm_up_asked_to_stop_ends_before_the_next_path(model, monkeypatch):
+    """A node shutting down during its warm-up (tip_controller_node's control thread) must
+    not wait for every path: ``stop`` is asked before each and ends it there."""
+    law = TipControlLaw(model, ControlLimits())
+    solves: list[float] = []
+    real = model.solve
+    monkeypatch.setattr(model, "solve", lambda *a, **k: solves.append(1) or real(*a, **k))
+    law.warm_up()
+    every = len(solves)
+    solves.clear()
+    asked: list[int] = []
+    law.warm_up(stop=lambda: asked.append(1) or len(asked) > 1)  # stop after the first path
+    assert 0 < len(solves) < every, (len(solves), every)
+    assert len(asked) == 2  # asked before the first path and before the second
