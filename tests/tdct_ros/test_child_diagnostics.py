@@ -23,8 +23,11 @@ def test_a_child_dead_before_the_stop_is_early_the_others_stopped(ros_context):
     watcher = Node("_child_watcher", context=ros_context)
     diags = Collector()
     watcher.create_subscription(DiagnosticArray, "/diagnostics", diags, 100)
-    dead = subprocess.Popen(["sleep", "30"])
-    alive = subprocess.Popen(["sleep", "30"])
+    # children that never end by themselves (killed in the finally): with "sleep 30" the
+    # survivor once ended on its own first (exit 0, not the SIGINT's -2) when this test's
+    # first status took ~30 s to arrive in a full run
+    dead = subprocess.Popen(["sleep", "600"])
+    alive = subprocess.Popen(["sleep", "600"])
     procs = {"victim": dead, "other": alive}
     children = None
     try:
