@@ -147,7 +147,6 @@ class FbgsShapeSensor(DeviceLink):
         self.last_frame: FbgsFrame | None = None
         self.protocol_errors = 0
 
-
     @property
     def connected(self) -> bool:
         return self._sock is not None

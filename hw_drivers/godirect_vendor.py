@@ -87,7 +87,6 @@ class GodirectForceSensor(DeviceLink):
         self._streaming = False
         self._offset = 0.0
 
-
     @property
     def offset(self) -> float:
         return self._offset

@@ -85,12 +85,9 @@ class DiagnosticsUpdater:
             self._message = message
             self._values.update(values)
             changed = self._published_level is not None and level != self._published_level
-            last = self._last_publish
-            held = (changed and last is not None
-                    and time.monotonic() - last < MIN_CHANGE_INTERVAL)
+            held = changed and self._published_recently()
         if held:
-            with contextlib.suppress(Exception):  # (destroyed at shutdown)
-                self._catch_up.reset()
+            self._publish_later()
         elif changed:
             self.publish_soon()
 
@@ -98,13 +95,21 @@ class DiagnosticsUpdater:
         if info.current_count_change <= 0:  # (a subscriber went away)
             return
         with self._lock:
-            last = self._last_publish
-            held = last is not None and time.monotonic() - last < MIN_CHANGE_INTERVAL
+            held = self._published_recently()
         if held:  # (many matched at once: one publish after the interval serves them all)
-            with contextlib.suppress(Exception):
-                self._catch_up.reset()
+            self._publish_later()
         else:
             self.publish()
+
+    def _published_recently(self) -> bool:
+        """The last publish is less than MIN_CHANGE_INTERVAL ago (caller holds the lock)."""
+        last = self._last_publish
+        return last is not None and time.monotonic() - last < MIN_CHANGE_INTERVAL
+
+    def _publish_later(self) -> None:
+        """Publish once MIN_CHANGE_INTERVAL is over (the catch-up one-shot timer)."""
+        with contextlib.suppress(Exception):  # (destroyed at shutdown)
+            self._catch_up.reset()
 
     def _publish_held(self) -> None:
         self._catch_up.cancel()
