@@ -23,13 +23,19 @@ from .test_signals import _check_bag  # noqa: E402
 pytestmark = [pytest.mark.ros, pytest.mark.timeout(240)]
 
 
-def test_ctrl_c_stops_bringup_cleanly(ros_env, ros_domain_id, ros_context, tmp_path):
+def _start_bringup(out: Path, env: dict[str, str], domain: int,
+                   popen=subprocess.Popen) -> subprocess.Popen:
+    """``tdct-bringup --experiment none`` on the test's domain, in a process group of its
+    own, its output piped."""
     exe = Path(sys.executable).parent / "tdct-bringup"
+    return popen([str(exe), "--experiment", "none", "--out", str(out), "--domain-id",
+                  str(domain)], env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                 text=True, process_group=0)
+
+
+def test_ctrl_c_stops_bringup_cleanly(ros_env, ros_domain_id, ros_context, tmp_path):
     out = tmp_path / "run"
-    proc = subprocess.Popen(
-        [str(exe), "--experiment", "none", "--out", str(out), "--domain-id", str(ros_domain_id)],
-        env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-        process_group=0)
+    proc = _start_bringup(out, ros_env, ros_domain_id)
     # the probe joins the domain only once bringup has checked it for nodes it did not start
     # (it refuses a domain in use, and the probe would be one of those)
     first = proc.stdout.readline() if proc.stdout else ""
@@ -68,13 +74,9 @@ def test_ctrl_c_twice_at_any_moment_of_bringup(delay, ros_env, ros_domain_id, tm
     with the signals held, as bringup starts its nodes: popen_signals_held.)"""
     from tdct_ros.bringup import popen_signals_held
 
-    exe = Path(sys.executable).parent / "tdct-bringup"
     out = tmp_path / "run"
     t0 = time.monotonic()
-    proc = popen_signals_held(
-        [str(exe), "--experiment", "none", "--out", str(out), "--domain-id", str(ros_domain_id)],
-        env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-        process_group=0)
+    proc = _start_bringup(out, ros_env, ros_domain_id, popen=popen_signals_held)
     try:
         time.sleep(max(0.0, delay - (time.monotonic() - t0)))
         os.killpg(proc.pid, signal.SIGINT)
@@ -124,12 +126,8 @@ def test_the_nodes_stop_when_bringup_is_killed(ros_env, ros_domain_id, tmp_path)
     nodes, so the kernel tells each (SIGTERM, stop_signals.stop_with_parent); every one ends
     and the recorder finalizes its bag. Left running, they held the domain for the next run.
     Truth: the processes themselves (/proc) and the bag's footer."""
-    exe = Path(sys.executable).parent / "tdct-bringup"
     out = tmp_path / "run"
-    proc = subprocess.Popen(
-        [str(exe), "--experiment", "none", "--out", str(out), "--domain-id", str(ros_domain_id)],
-        env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-        process_group=0)
+    proc = _start_bringup(out, ros_env, ros_domain_id)
     nodes: list[int] = []
     try:
         first = proc.stdout.readline() if proc.stdout else ""
