@@ -66,6 +66,26 @@ class BuildAbandoned(BaseException):  # noqa: N818 - not an error: the stop aske
     build did not finish within its grace (:meth:`StopRequest.abandon_build_after`)."""
 
 
+# Python code a C library calls back (llvmlite's object-cache hooks, run by ctypes while numba
+# loads its kernel cache): an exception raised there cannot unwind the C caller. ctypes prints
+# it ("Exception ignored on calling ctypes callback function ... Traceback") and the C code
+# carries on, so a BuildAbandoned raised there is lost and the build goes on. The handler puts
+# it off until the main thread is back in our own Python code.
+_C_CALLBACK_PACKAGES = ("llvmlite",)
+_RETRY_ABANDON = 0.05  # s between the grace timer's interrupts while the raise is put off
+
+
+def _in_c_callback(frame: object) -> bool:
+    """Whether a frame on the main thread's stack belongs to a _C_CALLBACK_PACKAGES module."""
+    roots = tuple(os.path.dirname(m.__file__) + os.sep for name in _C_CALLBACK_PACKAGES
+                  if (m := sys.modules.get(name)) is not None and getattr(m, "__file__", None))
+    while roots and frame is not None:
+        if frame.f_code.co_filename.startswith(roots):
+            return True
+        frame = frame.f_back
+    return False
+
+
 class StopRequest:
     """The stop signals this process received (set from the signal handler), in the order
     Python ran the handler: signals pending together run lowest number first.
@@ -85,6 +105,7 @@ class StopRequest:
         self._building = False  # abandon_build_after(): the main thread is building a node
         self._abandon = False   # ... and is to raise BuildAbandoned at its next bytecode
         self._grace_timer: threading.Thread | None = None
+        self.deferred = 0  # BuildAbandoned raises put off: the main thread was in a C callback
 
     @property
     def requested(self) -> bool:
@@ -94,10 +115,14 @@ class StopRequest:
         names = [signal.Signals(s).name for s in self.received]
         return names[0] if len(names) == 1 else f"{names[0]} (+{len(names) - 1} more)"
 
-    def _handler(self, signum: int, _frame: object) -> None:
+    def _handler(self, signum: int, frame: object) -> None:
         if self._abandon:  # (the grace timer's interrupt_main, not a signal of its own)
-            self._abandon = False
-            if self._building:
+            if not self._building:
+                self._abandon = False
+            elif _in_c_callback(frame):
+                self.deferred += 1  # stays set: the grace timer interrupts again soon
+            else:
+                self._abandon = False
                 raise BuildAbandoned
             return
         self.received.append(signum)
@@ -147,9 +172,15 @@ class StopRequest:
         done = threading.Event()
 
         def expire() -> None:
-            if not done.wait(grace) and self._building:
-                self._abandon = True
-                _thread.interrupt_main(signal.SIGINT)  # runs _handler on the main thread
+            if done.wait(grace) or not self._building:
+                return
+            self._abandon = True
+            # runs _handler on the main thread; again while it puts the raise off (it was in
+            # a C library's callback) until the build is abandoned or finishes
+            while self._abandon and self._building:
+                _thread.interrupt_main(signal.SIGINT)
+                if done.wait(_RETRY_ABANDON):
+                    return
 
         def started() -> None:
             with self._lock:

@@ -121,23 +121,36 @@ def _running(pid: int) -> bool:
 
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="PR_SET_PDEATHSIG: Linux")
-def test_the_nodes_stop_when_bringup_is_killed(ros_env, ros_domain_id, tmp_path):
+def test_the_nodes_stop_when_bringup_is_killed(ros_env, ros_domain_id, ros_context,
+                                              tmp_path):
     """SIGKILL to tdct-bringup alone (the OOM killer, a CI job's timeout): it cannot stop its
     nodes, so the kernel tells each (SIGTERM, stop_signals.stop_with_parent); every one ends
     and the recorder finalizes its bag. Left running, they held the domain for the next run.
     Truth: the processes themselves (/proc) and the bag's footer."""
+    from diagnostic_msgs.msg import DiagnosticArray  # noqa: PLC0415
+
+    from .test_idle_diagnostics import EXPECTED  # noqa: PLC0415
+
     out = tmp_path / "run"
     proc = _start_bringup(out, ros_env, ros_domain_id)
     nodes: list[int] = []
     try:
         first = proc.stdout.readline() if proc.stdout else ""
         assert first.startswith("tdct-bringup: domain"), first
+        # joins once bringup has checked the domain; hidden, so bringup does not count it
+        watcher = rclpy.create_node("_killed_bringup_watch", context=ros_context)
+        statuses = Collector()
+        watcher.create_subscription(DiagnosticArray, "/diagnostics", statuses, 100)
+        with Spinner(ros_context, watcher):
+            # every node built and running (its first status), the bag written to
+            statuses.wait_for(lambda ms: set(EXPECTED) <= {s.name for m in ms for s in m.status},
+                              timeout=150.0)
+        watcher.destroy_node()
         deadline = time.monotonic() + 120.0  # (a hang bound)
-        # every node started, the recorder's bag written to (each node then has its handlers)
-        while time.monotonic() < deadline and not (
-                len(nodes := _children(proc.pid)) >= 9
-                and any(p.stat().st_size > 0 for p in (out / "bag").glob("*.mcap"))):
+        while time.monotonic() < deadline and not any(
+                p.stat().st_size > 0 for p in (out / "bag").glob("*.mcap")):
             time.sleep(0.1)
+        nodes = _children(proc.pid)
         assert len(nodes) >= 9, nodes
         os.kill(proc.pid, signal.SIGKILL)
         proc.communicate(timeout=30.0)
@@ -145,6 +158,9 @@ def test_the_nodes_stop_when_bringup_is_killed(ros_env, ros_domain_id, tmp_path)
             time.sleep(0.1)
         left = [p for p in nodes if _running(p)]
     finally:
+        if proc.poll() is None:  # (failed before the kill: its nodes stop with it)
+            proc.kill()
+            proc.communicate()
         for p in nodes:  # (never leave them to the next test)
             with contextlib.suppress(ProcessLookupError):
                 if _running(p):

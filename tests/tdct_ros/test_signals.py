@@ -424,3 +424,67 @@ def test_a_build_that_does_not_end_is_abandoned(tmp_path, ros_env):
     assert "DESTROYED" in out and "NOT REACHED" not in out, out
     assert "never_built: stopped by SIGINT while building (abandoned); exiting" in out, out
     assert "Traceback" not in out, out
+
+
+C_CALLBACK_BUILD = '''\
+import time
+import llvmlite.binding as llvm
+from rclpy.node import Node
+from tdct_ros.node_support import run_node
+from tdct_ros.stop_signals import stop
+
+def in_the_callback(_module, _buf):  # llvmlite calls it from C (ctypes), as numba's cache load
+    print("IN CALLBACK", flush=True)
+    end = time.monotonic() + 30.0
+    while not getattr(stop, "deferred", 0) and time.monotonic() < end:  # grace runs out here
+        pass
+    print("DEFERRED" if getattr(stop, "deferred", 0) else "NOT DEFERRED", flush=True)
+
+class BuiltThroughACallback(Node):
+    def __init__(self):
+        super().__init__("c_callback_build", namespace="/tdct_test")
+        llvm.initialize_native_target()
+        llvm.initialize_native_asmprinter()
+        mod = llvm.parse_assembly("define i32 @f() {\\n ret i32 1\\n}")
+        tm = llvm.Target.from_default_triple().create_target_machine()
+        self.engine = llvm.create_mcjit_compiler(mod, tm)
+        self.engine.set_object_cache(notify_func=in_the_callback)
+        self.engine.finalize_object()
+        print("BACK FROM C", flush=True)
+        end = time.monotonic() + 20.0
+        while time.monotonic() < end:  # and the build goes on (a device that never answers)
+            time.sleep(0.01)
+
+    def destroy_node(self):
+        print("DESTROYED", flush=True)
+        super().destroy_node()
+
+run_node(BuiltThroughACallback, name="c_callback_build")
+print("NOT REACHED", flush=True)
+'''
+
+
+def test_a_build_abandoned_inside_a_c_callback_waits_until_it_returns(tmp_path, ros_env):
+    """The grace runs out while the main thread is in Python code that a C library calls
+    back (llvmlite's object-cache hook, as during numba's cache load): an exception there
+    would be printed and dropped by ctypes, and the build would go on. The abandon waits until
+    the callback has returned, then ends the build as usual: exit 0, one line, no traceback."""
+    import sys
+
+    script = tmp_path / "c_callback_build.py"
+    script.write_text(C_CALLBACK_BUILD)
+    proc = subprocess.Popen([sys.executable, str(script)], env=ros_env, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True)
+    try:
+        assert proc.stdout.readline().strip() == "IN CALLBACK"
+        proc.send_signal(signal.SIGINT)
+        out, _ = proc.communicate(timeout=60.0)  # a hang bound
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    assert "DEFERRED" in out and "NOT DEFERRED" not in out, out
+    assert "BACK FROM C" in out and "DESTROYED" in out and "NOT REACHED" not in out, out
+    assert "c_callback_build: stopped by SIGINT while building (abandoned); exiting" in out, out
+    assert "Traceback" not in out and "Exception ignored" not in out, out
+    assert proc.returncode == 0, out
