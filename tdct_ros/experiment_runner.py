@@ -339,6 +339,12 @@ class ExperimentRunner(Node):
             if self.stopping:
                 break
             res = self.checked(run_case, *args)
+        if not res.ok and self.stopping and self._stop_reason \
+                and self._stop_reason not in res.message:
+            # a node died while the failed case waited for its retry: that death is what a
+            # user must read first (the failure it saw, e.g. an axis refusing, came of it)
+            res = dataclasses.replace(res, message=f"{self._stop_reason}; the case had "
+                                                   f"failed: {res.message}")
         self._record(res)
         return res
 

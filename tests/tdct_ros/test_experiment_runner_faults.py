@@ -147,3 +147,42 @@ def test_a_case_s_window_counts_only_if_its_data_are_sound(ros_context, period, 
         assert errs is not None and len(errs) == 8 and why == "", why
     else:
         assert errs is None and why.startswith(expect), why
+
+
+class _DiesDuringTheRetryWait(threading.Event):
+    """The runner's stop event; the first wait (the retry wait) is where bringup tells it a
+    node died, as it does when its poll sees the death after the case had already failed."""
+
+    def __init__(self, runner: ExperimentRunner, reason: str) -> None:
+        super().__init__()
+        self.runner, self.reason = runner, reason
+
+    def wait(self, timeout=None) -> bool:
+        if self.reason:
+            reason, self.reason = self.reason, ""
+            self.runner.stop(reason)
+        return super().wait(timeout)
+
+
+def test_a_node_death_seen_during_the_retry_wait_names_the_case_s_failure(ros_context):
+    """A case fails (an axis refused: the killed node's doing) and the node's death reaches
+    the runner only in the retry wait: the recorded case names the death first, and keeps
+    what it saw; no retry runs."""
+    runner = ExperimentRunner(context=ros_context)
+    runner._stop = _DiesDuringTheRetryWait(runner, "model_node died (exit code -9)")
+    case = table3_cases()[0]
+    runs: list[str] = []
+
+    def steps(c) -> CaseResult:
+        runs.append(c.case_id)
+        return CaseResult(c.case_id, 10.0, c.depth, c.tip_mass, 0.0, 0.0, 0.0, 0, False,
+                          "insertion: refused: axis not ready")
+
+    try:
+        res = runner.with_retries(steps, case)
+    finally:
+        runner.destroy_node()
+    assert len(runs) == 1
+    assert not res.ok
+    assert res.message.startswith("model_node died (exit code -9)"), res.message
+    assert "insertion: refused: axis not ready" in res.message
