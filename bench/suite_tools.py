@@ -18,13 +18,12 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
-from tdct_ros import installed
+from tdct_ros.bringup import quick_discovery_env
 
 OK = int.from_bytes(DiagnosticStatus.OK, "little")
 # the watchers announce themselves as tdct-bringup's nodes do (config/fastdds_startup.xml):
 # a watcher that waited for a node's 3 s announcement would time its own discovery
-os.environ.setdefault("FASTDDS_DEFAULT_PROFILES_FILE",
-                      str(installed.config_file("fastdds_startup.xml")))
+quick_discovery_env(os.environ)
 
 # executable: the prefix of its status names on /diagnostics (a node is up when every status
 # under it has been seen; ready when each was OK once)

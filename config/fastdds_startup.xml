@@ -1,30 +1,25 @@
 <?xml version="1.0" encoding="UTF-8" ?>
 <!--
-  Fast DDS default participant profile for the tdct suite (tdct-bringup sets
-  FASTDDS_DEFAULT_PROFILES_FILE to this file unless the environment names one already).
+  Fast DDS default participant profile for the tdct suite (tdct-bringup names this file in
+  FASTRTPS_DEFAULT_PROFILES_FILE, the variable Jazzy's Fast DDS 2.14 reads, and in
+  FASTDDS_DEFAULT_PROFILES_FILE, Fast DDS 3's, unless the environment names a file already).
 
   Why: a participant started after another one learns of it from the other's announcements.
-  Fast DDS announces 5 times at 0.1 s when a participant starts, then every 3 s; a node that
-  came up more than 0.5 s after another waited up to 3 s to see it (measured here: 0.13 s or
-  1.1-2.9 s, about half each), and the suite's start-up is a chain of such waits (simulated
-  rig -> drivers -> FBGS -> model). Announcing every 0.2 s for the first 6 s of each
-  participant's life makes every such wait <= 0.2 s (8 of 8 tries: 0.13-0.14 s); after that
-  the default 3 s period holds.
+  Fast DDS announces 5 times at 0.1 s when a participant starts, then every 3 s. The running
+  one answers a new one at once, but (captured on loopback) that answer can come before the
+  new one listens; the new one then waits for the running one's next announcement. Measured
+  here, a fresh node subscribing to a publisher started 1 s before it: matched after 0.07 s,
+  or after ~2.4 s in 4 of 10 tries, and the suite's start-up is a chain of such waits
+  (simulated rig -> drivers -> FBGS -> model). Announcing every 0.2 s for the first 6 s of
+  each participant's life: 0.07 s, or 0.33 s in 3 of 12 tries. After that the default 3 s
+  period holds (an idle suite announces no more often than Fast DDS's default).
 
-  listenSocketBufferSize: ten participants starting at once on 2 cores send discovery in
-  bursts while their receive threads wait for CPU; at the system's default receive buffer
-  (net.core.rmem_default, 208 KiB here: about 100 datagrams) the kernel dropped 329 UDP
-  datagrams during one suite start-up (/proc/net/snmp RcvbufErrors), and a reliable
-  discovery message that is lost waits for the sender's next heartbeat. 2 MiB: 0-53 drops
-  (the kernel caps it at net.core.rmem_max; memory is only used as data queues).
-
-  Only these change; the rmw's other settings (ROS_AUTOMATIC_DISCOVERY_RANGE, transports,
+  Only this changes; the rmw's other settings (ROS_AUTOMATIC_DISCOVERY_RANGE, transports,
   QoS) stay its own.
 -->
 <profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <participant profile_name="tdct_startup_discovery" is_default_profile="true">
     <rtps>
-      <listenSocketBufferSize>2097152</listenSocketBufferSize>
       <builtin>
         <discovery_config>
           <initialAnnouncements>

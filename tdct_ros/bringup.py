@@ -181,18 +181,34 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
-def _quick_discovery() -> None:
+# The variable Fast DDS reads its XML profiles file from: FASTRTPS_DEFAULT_PROFILES_FILE in
+# Fast DDS 2.x (Jazzy's rmw_fastrtps ships 2.14), FASTDDS_DEFAULT_PROFILES_FILE from 3.0 on.
+# Setting only the 3.x name (as bringup did) left Jazzy's participants on the defaults: a new
+# node then saw a running one after 0.07 s or ~2.4 s (4 of 10 tries, the second case the
+# running one's next announcement), and the rig's FBGS endpoint reached the FBGS node ~2 s
+# after it was sent. Both are set, so the file holds for either.
+PROFILE_FILE_ENVS = ("FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE")
+
+
+def quick_discovery_env(environ: dict[str, str] | os._Environ = os.environ) -> None:
     """Point Fast DDS at config/fastdds_startup.xml (announce every 0.2 s for a participant's
-    first 6 s: the file says why) for bringup's own nodes and, through the environment they
-    inherit, its children, unless a profile file is named already (a lab's own wins)."""
-    if os.environ.get("FASTDDS_DEFAULT_PROFILES_FILE"):
+    first 6 s, larger receive buffers: the file says why) in ``environ``, unless it names a
+    profile file already (a lab's own wins)."""
+    if any(environ.get(name) for name in PROFILE_FILE_ENVS):
         return
     try:
         path = installed.config_file("fastdds_startup.xml")
     except FileNotFoundError:
         return
     if path.is_file():
-        os.environ["FASTDDS_DEFAULT_PROFILES_FILE"] = str(path)
+        for name in PROFILE_FILE_ENVS:
+            environ[name] = str(path)
+
+
+def _quick_discovery() -> None:
+    """The profile for bringup's own nodes and, through the environment they inherit, its
+    children."""
+    quick_discovery_env(os.environ)
 
 
 def main(argv: list[str] | None = None) -> int:
