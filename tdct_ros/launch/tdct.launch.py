@@ -9,6 +9,10 @@ Arguments:
   rviz         true = start RViz2 with share/tdct_ros/rviz/tdct.rviz (predicted and measured
                shape, body and compliance ellipsoid markers, tip target; frame tdct_base)
 
+Like tdct-bringup, it names share/tdct_ros/config/fastdds_startup.xml as the nodes' Fast DDS
+profile (a participant announces itself every 0.2 s for its first 6 s: the file says why)
+unless the environment names a profile file already.
+
 Ctrl-C stops every node cleanly (exit 0; the recorder finalizes its bag), however many
 SIGINT/SIGTERM arrive: tdct_ros/stop_signals.py.
 """
@@ -17,7 +21,7 @@ import os
 
 from ament_index_python.packages import get_package_share_directory
 from launch import LaunchDescription
-from launch.actions import DeclareLaunchArgument
+from launch.actions import DeclareLaunchArgument, SetEnvironmentVariable
 from launch.conditions import IfCondition
 from launch.substitutions import IfElseSubstitution, LaunchConfiguration
 from launch_ros.actions import Node
@@ -43,6 +47,10 @@ NODES = (  # in start order: what the others wait for first (bringup starts them
     ("recorder_node", "recorder", False, "record"),
 )
 
+# the variables Fast DDS reads its profile file from: 2.x (Jazzy's), 3.x (the same tuple as
+# tdct_ros.bringup.PROFILE_FILE_ENVS; this file imports no tdct_ros module)
+PROFILE_FILE_ENVS = ("FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE")
+
 # (name, default, description); every one is "true" or "false" except params_file
 SWITCHES = (
     ("simulate", "false", "run every driver against its simulator (config/sim.yaml)"),
@@ -66,6 +74,10 @@ def generate_launch_description():
         default_value=IfElseSubstitution(simulate, os.path.join(config, "sim.yaml"),
                                          os.path.join(config, "rig.yaml")),
         description="node parameters (default: config/sim.yaml if simulate, else rig.yaml)"))
+    profile = os.path.join(config, "fastdds_startup.xml")
+    own_profile = any(os.environ.get(name) for name in PROFILE_FILE_ENVS)
+    environment = [] if own_profile or not os.path.isfile(profile) else [
+        SetEnvironmentVariable(name, profile) for name in PROFILE_FILE_ENVS]
     nodes = [
         Node(package=PACKAGE, executable=executable, name=name, namespace=NAMESPACE,
              parameters=[params, {"simulate": simulate}] if takes_simulate else [params],
@@ -76,4 +88,4 @@ def generate_launch_description():
     nodes.append(Node(package="rviz2", executable="rviz2", name="rviz2", output="screen",
                       arguments=["-d", os.path.join(share, "rviz", "tdct.rviz")],
                       condition=IfCondition(LaunchConfiguration("rviz"))))
-    return LaunchDescription([*arguments, *nodes])
+    return LaunchDescription([*arguments, *environment, *nodes])

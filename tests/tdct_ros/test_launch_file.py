@@ -73,6 +73,11 @@ class DeclareLaunchArgument:
         self.name, self.default_value, self.choices = name, default_value, choices
 
 
+class SetEnvironmentVariable:
+    def __init__(self, name, value) -> None:
+        self.name, self.value = name, value
+
+
 class Node:
     def __init__(self, *, package, executable, name=None, namespace=None, parameters=(),
                  arguments=(), output="log", condition=None) -> None:
@@ -88,9 +93,19 @@ class LaunchDescription:
 
 def launch(**cli: str) -> list[dict]:
     """The processes `ros2 launch tdct_ros tdct.launch.py k:=v ...` would start."""
+    return _launch(cli)[0]
+
+
+def launch_environment(**cli: str) -> dict[str, str]:
+    """The environment variables it sets for them (SetEnvironmentVariable, before any node)."""
+    return _launch(cli)[1]
+
+
+def _launch(cli: dict[str, str]) -> tuple[list[dict], dict[str, str]]:
     fakes = {
         "launch": {"LaunchDescription": LaunchDescription},
-        "launch.actions": {"DeclareLaunchArgument": DeclareLaunchArgument},
+        "launch.actions": {"DeclareLaunchArgument": DeclareLaunchArgument,
+                           "SetEnvironmentVariable": SetEnvironmentVariable},
         "launch.conditions": {"IfCondition": IfCondition},
         "launch.substitutions": {"LaunchConfiguration": LaunchConfiguration,
                                  "IfElseSubstitution": IfElseSubstitution},
@@ -118,8 +133,11 @@ def launch(**cli: str) -> list[dict]:
         if d.choices is not None:
             assert value in d.choices, f"{d.name}:={value} not in {d.choices}"
         args[d.name] = value
-    started = []
+    started, environment = [], {}
     for e in desc.entities:
+        if isinstance(e, SetEnvironmentVariable):
+            assert not started, "an environment variable set after a node started"
+            environment[_value(e.name, args)] = _value(e.value, args)
         if not isinstance(e, Node) or (e.condition and not e.condition.evaluate(args)):
             continue
         params = [_value(p, args) if not isinstance(p, dict)
@@ -127,7 +145,7 @@ def launch(**cli: str) -> list[dict]:
         started.append({"package": e.package, "executable": e.executable, "name": e.name,
                         "namespace": e.namespace, "params": params,
                         "arguments": [_value(a, args) for a in e.arguments]})
-    return started
+    return started, environment
 
 
 def _suite(started: list[dict]) -> list[dict]:
@@ -204,3 +222,16 @@ def test_rviz_true_starts_rviz2_with_the_installed_config():
 def test_a_bad_switch_is_refused():
     with pytest.raises(AssertionError, match="not in"):
         launch(simulate="yes")
+
+
+def test_the_nodes_get_bringup_s_dds_profile_unless_the_lab_names_its_own(monkeypatch):
+    from tdct_ros import bringup
+
+    for name in bringup.PROFILE_FILE_ENVS:
+        monkeypatch.delenv(name, raising=False)
+    profile = SHARE / "config" / "fastdds_startup.xml"
+    assert launch_environment(simulate="true") == {
+        name: str(profile) for name in bringup.PROFILE_FILE_ENVS}
+    assert profile.is_file() and "share/tdct_ros/config/fastdds_startup.xml" in data_files()
+    monkeypatch.setenv(bringup.PROFILE_FILE_ENVS[0], "/lab/own.xml")
+    assert launch_environment(simulate="true") == {}
