@@ -25,6 +25,7 @@ closed on every clean exit path (Ctrl-C, SIGTERM, ``~/close``).
 from __future__ import annotations
 
 import collections
+import math
 import os
 import threading
 import time
@@ -76,6 +77,11 @@ DEFAULT_TOPICS: dict[str, type] = {
 }
 
 # the live shape comparison (not the recording): predictions kept to pair frames by stamp
+# The writer thread wakes at most this often: the messages that arrived meanwhile are taken
+# in one wait-set round instead of one round each (~650 messages/s from 13 unsynchronised
+# publishers in the idle suite). The readers hold RECORD_DEPTH messages, 0.1 s at 1 kHz.
+WAKE_INTERVAL = 0.01  # s
+
 COMPARE_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.BEST_EFFORT)
 PREDICTIONS_KEPT = 64  # ~1 s of predictions at the FBGS rate
 DISCOVERY_PERIOD = 0.1  # s, how often topics not yet published are looked for (as rosbag2)
@@ -166,6 +172,8 @@ class RecorderNode(Node):
         self._group = ThreadServedGroup(self.context)  # served by the writer thread
         self._taken: list[tuple[str, int, bytes]] = []  # (writer thread only)
         self._closing = False
+        self._coalesce = threading.Event()  # set on close: the writer waits no more
+        self._woke = -math.inf
         self._counts: dict[str, int] = {}
         # (stamp ns, s, positions) of recent predictions; frames waiting for their pair
         self._predictions: collections.deque = collections.deque(maxlen=PREDICTIONS_KEPT)
@@ -243,6 +251,8 @@ class RecorderNode(Node):
         writer = self._writer
         while True:
             closing = self._closing  # (once set: one more round takes what is queued)
+            self._coalesce.wait(max(0.0, self._woke + WAKE_INTERVAL - time.monotonic()))
+            self._woke = time.monotonic()
             due = writer.seconds_to_flush()
             try:
                 self._group.spin_once(0.0 if closing else 0.5 if due is None
@@ -435,6 +445,7 @@ class RecorderNode(Node):
     def close(self) -> None:
         """Write what is queued, then finish the bag (summary, footer, metadata.yaml)."""
         self._closing = True
+        self._coalesce.set()
         self._group.wake()
         if threading.current_thread() is not self._thread:
             self._thread.join(timeout=10.0)
