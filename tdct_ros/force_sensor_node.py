@@ -52,6 +52,7 @@ from .diagnostics import ERROR, OK, WARN, DiagnosticsUpdater
 from .joint_states import joint_values
 from .managed_driver import ManagedDriver, TransitionQueue
 from .node_support import Backoff, call_from_thread, descriptor, run_node
+from .thread_served import InputThread
 from .retry_notice import RetryNotice
 
 __all__ = ["BACKENDS", "ForceSensorNode", "main"]
@@ -355,9 +356,17 @@ class ForceSensorNode(ManagedDriver):
         self.stopping = threading.Event()
         self.diag_group = MutuallyExclusiveCallbackGroup()
         self.workers = [_SensorWorker(self, i, d, serials[i]) for i, d in enumerate(drivers)]
+        self._inputs: InputThread | None = None
         if self.simulators:
-            self.create_subscription(JointState, "sim/tendon_forces", self._on_sim_forces,
-                                     INPUT_QOS)
+            # the simulation's input on a thread of its own (thread_served.InputThread): in
+            # the executor, its 50 messages/s cost this node's main thread 0.045 cores
+            # (py-spy --gil: rclpy's wait-set rebuild and Task per message)
+            self._inputs = InputThread(self, "force-sim-in", on_error=lambda exc: self
+                                       .get_logger().error(f"sim/tendon_forces: {exc!r}",
+                                                           throttle_duration_sec=2.0))
+            self._inputs.subscribe(JointState, "sim/tendon_forces", self._on_sim_forces,
+                                   INPUT_QOS)
+            self._inputs.start()
         self.create_service(Trigger, "~/tare", self._srv_tare,
                             callback_group=MutuallyExclusiveCallbackGroup())
         for w in self.workers:
@@ -510,6 +519,9 @@ class ForceSensorNode(ManagedDriver):
         for w in self.workers:
             if w.thread.is_alive():
                 w.thread.join(self.stale_timeout + 3.0)
+        inputs, self._inputs = getattr(self, "_inputs", None), None
+        if inputs is not None:
+            inputs.stop()
         self._close_simulators()
         super().destroy_node()
 
