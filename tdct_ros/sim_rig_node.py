@@ -43,6 +43,7 @@ from . import conversions as conv
 from .diagnostics import OK, WARN, DiagnosticsUpdater
 from .joint_states import joint_values, single_joint, tendon_joint_names
 from .node_support import LATCHED_QOS, descriptor, run_node
+from .thread_served import InputThread
 
 __all__ = ["DEFAULT_OVERRIDES", "SimRigNode", "main"]
 
@@ -86,10 +87,16 @@ class SimRigNode(Node):
         self._pub_forces = self.create_publisher(JointState, "sim/tendon_forces", FORCE_QOS)
         self._pub_endpoint = self.create_publisher(String, "sim/fbgs_endpoint", LATCHED_QOS)
         self._pub_tip = self.create_publisher(PoseStamped, "sim/true_tip", 10)
-        self.create_subscription(JointState, "tendons/joint_states", self._on_tendons,
-                                 INPUT_QOS, callback_group=group)
-        self.create_subscription(JointState, "insertion/joint_states", self._on_insertion,
-                                 INPUT_QOS, callback_group=group)
+        self._couple_lock = threading.Lock()  # (coupled from the inputs or the timeout)
+        # the two 50 Hz actuation streams on a thread of their own (thread_served.InputThread):
+        # in the executor they cost its main thread ~0.07 cores (rclpy's wait-set rebuild
+        # and Task per message); the rig and its FBGS server take their own lock
+        self._inputs = InputThread(self, "rig-inputs", on_error=lambda exc: self.get_logger()
+                                   .error(f"actuation input: {exc!r}",
+                                          throttle_duration_sec=2.0))
+        self._inputs.subscribe(JointState, "tendons/joint_states", self._on_tendons, INPUT_QOS)
+        self._inputs.subscribe(JointState, "insertion/joint_states", self._on_insertion,
+                               INPUT_QOS)
         self.create_subscription(WrenchStamped, "sim/payload", self._on_payload, LATCHED_QOS,
                                  callback_group=group)
         self.add_on_set_parameters_callback(self._validate_parameters)
@@ -100,6 +107,7 @@ class SimRigNode(Node):
         self._diag.update(WARN, "waiting for tendons/joint_states", **self._values())
         self._couple_timer = self.create_timer(float(p("couple_timeout")), self._couple_timeout,
                                                callback_group=group)
+        self._inputs.start()
         self.get_logger().info(
             f"simulated rig: {n} tendons, overrides {list(p('sim_param_overrides'))}, "
             f"payload {float(p('payload_mass')):g} kg, FBGS server on port {self.simulator.port}")
@@ -216,7 +224,10 @@ class SimRigNode(Node):
 
     # ------------------------------------------------------------------ outputs
     def _couple(self, why: str) -> None:
-        self.coupled.set()
+        with self._couple_lock:
+            if self.coupled.is_set():
+                return
+            self.coupled.set()
         self._couple_timer.cancel()
         self._pub_endpoint.publish(String(data=f"{self.simulator.host}:{self.simulator.port}"))
         self._diag.update(OK, f"simulating ({why})", **self._values())
@@ -259,6 +270,9 @@ class SimRigNode(Node):
                 "fbgs_port": self.simulator.port}
 
     def destroy_node(self) -> None:
+        inputs, self._inputs = getattr(self, "_inputs", None), None
+        if inputs is not None:
+            inputs.stop()
         self.simulator.stop()
         super().destroy_node()
 
