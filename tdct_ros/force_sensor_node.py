@@ -363,7 +363,8 @@ class ForceSensorNode(ManagedDriver):
             # (py-spy --gil: rclpy's wait-set rebuild and Task per message)
             self._inputs = InputThread(self, "force-sim-in", on_error=lambda exc: self
                                        .get_logger().error(f"sim/tendon_forces: {exc!r}",
-                                                           throttle_duration_sec=2.0))
+                                                           throttle_duration_sec=2.0),
+                                       min_wake_interval=0.01)
             self._inputs.subscribe(JointState, "sim/tendon_forces", self._on_sim_forces,
                                    INPUT_QOS)
             self._inputs.start()

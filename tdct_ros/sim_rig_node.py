@@ -93,7 +93,8 @@ class SimRigNode(Node):
         # and Task per message); the rig and its FBGS server take their own lock
         self._inputs = InputThread(self, "rig-inputs", on_error=lambda exc: self.get_logger()
                                    .error(f"actuation input: {exc!r}",
-                                          throttle_duration_sec=2.0))
+                                          throttle_duration_sec=2.0),
+                                   min_wake_interval=0.01)
         self._inputs.subscribe(JointState, "tendons/joint_states", self._on_tendons, INPUT_QOS)
         self._inputs.subscribe(JointState, "insertion/joint_states", self._on_insertion,
                                INPUT_QOS)

@@ -25,6 +25,7 @@ wait set on one subscription); rclpy offers no public wait-set class in Jazzy, a
 from __future__ import annotations
 
 import contextlib
+import math
 import threading
 import time
 from collections.abc import Callable
@@ -292,10 +293,16 @@ class InputThread:
     """
 
     def __init__(self, node: Node, name: str, *, on_error: Callable[[Exception], None]
-                 | None = None) -> None:
+                 | None = None, min_wake_interval: float = 0.0) -> None:
+        """``min_wake_interval`` (s): wake at most this often and take everything that
+        arrived meanwhile in one wait-set round, for inputs whose reader can wait that long
+        (a wake per message of several unsynchronised 50 Hz streams was most of such a
+        thread's CPU); 0 = on every message. The subscriptions' queues must hold what comes
+        in that time."""
         self.group = ThreadServedGroup(node.context)
         self._node = node
         self._stopping = threading.Event()
+        self._min_wake_interval = max(0.0, float(min_wake_interval))
         self._on_error = on_error
         self._thread = threading.Thread(target=self._run, name=name, daemon=True)
 
@@ -309,7 +316,12 @@ class InputThread:
         self._thread.start()
 
     def _run(self) -> None:
+        woke = -math.inf
         while not self._stopping.is_set():
+            if self._min_wake_interval:
+                # (stop() sets the event: the wait ends at once)
+                self._stopping.wait(max(0.0, woke + self._min_wake_interval - time.monotonic()))
+                woke = time.monotonic()
             try:
                 self.group.spin_once(0.5)
             except Exception as exc:  # a callback's error must not end the inputs
