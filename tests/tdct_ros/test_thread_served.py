@@ -198,3 +198,51 @@ def test_a_deep_service_qos_answers_every_request_in_flight(node, ros_context):
         client.destroy_node()
         group.destroy()
     assert sorted(int(f.result().message) for f in futures) == list(range(1, n + 1))
+
+
+def test_an_input_thread_with_a_wake_interval_takes_a_burst_in_few_rounds_and_stops_at_once(
+        node):
+    """min_wake_interval: a burst of 20 messages 1 ms apart is taken in at most 3 wait-set
+    rounds (on every message: ~20), in order, none lost; stop() ends the interval's wait at
+    once (a sleep there would keep the thread alive past stop's join)."""
+    from tdct_ros.thread_served import InputThread  # noqa: PLC0415
+
+    rounds: list[int] = []
+    first = threading.Event()
+    got: list[float] = []
+    done = threading.Event()
+
+    def on_msg(msg: Float64) -> None:
+        got.append(msg.data)
+        if len(got) == 20:
+            done.set()
+
+    inputs = InputThread(node, "burst-in", min_wake_interval=0.3)
+    spin = inputs.group.spin_once
+
+    def counted(timeout: float) -> int:
+        n = spin(timeout)
+        rounds.append(n)
+        first.set()
+        return n
+
+    inputs.group.spin_once = counted
+    inputs.subscribe(Float64, "burst", on_msg, QoSProfile(depth=50))
+    pub = node.create_publisher(Float64, "burst", QoSProfile(depth=50))
+    wait_matched(pub)
+    inputs.start()
+    try:
+        assert first.wait(10.0)
+        pace = threading.Event()  # never set: 1 ms between messages
+        for i in range(20):
+            pub.publish(Float64(data=float(i)))
+            pace.wait(0.001)
+        assert done.wait(10.0), got
+    finally:
+        slow = InputThread(node, "slow-in", min_wake_interval=30.0)
+        slow.start()
+        slow.stop()
+        inputs.stop()
+    assert not slow._thread.is_alive(), "stop() did not end a 30 s wake interval"
+    assert got == [float(i) for i in range(20)]
+    assert len([n for n in rounds if n]) <= 3, rounds
