@@ -26,6 +26,7 @@ from . import experiments, installed
 from .child_diagnostics import ChildDiagnostics
 from .graph_check import choose_domain, twin_nodes
 from .stop_signals import PARENT_ENV
+from .stop_signals import stop as stop_request
 
 __all__ = ["NODES", "main"]
 
@@ -231,11 +232,13 @@ def main(argv: list[str] | None = None) -> int:
     run_id = uuid.uuid4().hex[:8]
     suite = Suite(args.params, out, not args.no_simulate, env, run_id=run_id)
     interrupted = threading.Event()
-
-    def on_signal(_sig, _frm) -> None:
-        interrupted.set()
-
-    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    # Ctrl-C/SIGTERM from now on set `interrupted` from stop_signals' relay thread, never from
+    # the handler: Event.set() there takes the Event's lock, and a second Ctrl-C landing while
+    # the main thread held that lock (in interrupted.wait(), just woken by the first) hung
+    # bringup for good (seen once in a loaded CI run: two SIGINTs 20 ms apart at 0.3 s)
+    stop_request.install()  # (done already when run as tdct-bringup: stop_signals.LAUNCHERS)
+    stop_request.imports_done()  # a signal is recorded from here on, no longer an exit
+    stop_request.on_stop(interrupted.set)
     print(f"tdct-bringup: domain {domain}, run {run_id}, output {out}", flush=True)
     suite.start(bag_name="bag")
     children = ChildDiagnostics(lambda: dict(suite.procs))  # a status per child process
@@ -262,8 +265,6 @@ def main(argv: list[str] | None = None) -> int:
         children.begin_stopping()
         codes = suite.stop()
         children.close()
-        for s, h in old.items():
-            signal.signal(s, h)
     bad = {n: c for n, c in codes.items() if c not in (0, -signal.SIGINT)}
     if bad:
         print(f"tdct-bringup: nodes exited with errors: {bad} (logs in {suite.logs})",

@@ -488,3 +488,32 @@ def test_a_build_abandoned_inside_a_c_callback_waits_until_it_returns(tmp_path, 
     assert "c_callback_build: stopped by SIGINT while building (abandoned); exiting" in out, out
     assert "Traceback" not in out and "Exception ignored" not in out, out
     assert proc.returncode == 0, out
+
+
+LOCK_HELD_PROBE = '''\
+import os, signal, threading
+from tdct_ros.stop_signals import stop
+stop.install()
+stop.imports_done()
+interrupted = threading.Event()
+stop.on_stop(interrupted.set)  # as tdct-bringup sets its `interrupted`
+with interrupted._cond:  # the main thread holds the Event's lock (as in interrupted.wait())
+    os.kill(os.getpid(), signal.SIGINT)  # the handler runs here, at the next bytecode
+    x = sum(range(1000))  # (bytecodes for it to land on)
+print("SET" if interrupted.wait(30.0) else "NOT SET", flush=True)
+'''
+
+
+def test_a_stop_signal_while_the_main_thread_holds_the_lock_of_what_it_sets_is_heard(tmp_path):
+    """tdct-bringup's Ctrl-C sets a threading.Event. Set from the signal handler (as it
+    was), a second Ctrl-C landing while the main thread held that Event's lock (just woken
+    from interrupted.wait() by the first) deadlocked bringup for good. stop_signals runs the
+    callbacks from its relay thread: the signal is heard once the lock is free."""
+    import sys
+
+    script = tmp_path / "lock_held.py"
+    script.write_text(LOCK_HELD_PROBE)
+    res = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
+                         timeout=60)
+    assert res.returncode == 0 and "SET" in res.stdout and "NOT SET" not in res.stdout, \
+        res.stdout + res.stderr
