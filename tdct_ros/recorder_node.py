@@ -25,7 +25,6 @@ closed on every clean exit path (Ctrl-C, SIGTERM, ``~/close``).
 from __future__ import annotations
 
 import collections
-import math
 import os
 import threading
 import time
@@ -169,11 +168,10 @@ class RecorderNode(Node):
         self._qos_problems: dict[str, str] = {}
         self._lost: dict[str, int] = {}
         self._types: dict[str, type] = {}
-        self._group = ThreadServedGroup(self.context)  # served by the writer thread
+        # served by the writer thread
+        self._group = ThreadServedGroup(self.context, min_wake_interval=WAKE_INTERVAL)
         self._taken: list[tuple[str, int, bytes]] = []  # (writer thread only)
         self._closing = False
-        self._coalesce = threading.Event()  # set on close: the writer waits no more
-        self._woke = -math.inf
         self._counts: dict[str, int] = {}
         # (stamp ns, s, positions) of recent predictions; frames waiting for their pair
         self._predictions: collections.deque = collections.deque(maxlen=PREDICTIONS_KEPT)
@@ -251,8 +249,6 @@ class RecorderNode(Node):
         writer = self._writer
         while True:
             closing = self._closing  # (once set: one more round takes what is queued)
-            self._coalesce.wait(max(0.0, self._woke + WAKE_INTERVAL - time.monotonic()))
-            self._woke = time.monotonic()
             due = writer.seconds_to_flush()
             try:
                 self._group.spin_once(0.0 if closing else 0.5 if due is None
@@ -445,7 +441,6 @@ class RecorderNode(Node):
     def close(self) -> None:
         """Write what is queued, then finish the bag (summary, footer, metadata.yaml)."""
         self._closing = True
-        self._coalesce.set()
         self._group.wake()
         if threading.current_thread() is not self._thread:
             self._thread.join(timeout=10.0)

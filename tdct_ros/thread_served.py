@@ -52,12 +52,20 @@ class ThreadServedGroup(CallbackGroup):
     """
 
     def __init__(self, context: Context, *, event_period: float = 0.5,
-                 max_batch: int = 64) -> None:
+                 max_batch: int = 64, min_wake_interval: float = 0.0) -> None:
         """``max_batch``: see below. ``event_period``: the subscriptions' QoS events (incompatible QoS, messages
         lost: status changes a person reads) are looked at this often, not on every wake:
         adding 2 event handlers per subscription to each wait cost the recorder (18
-        topics) more than taking its 600 messages/s (py-spy --gil). 0: on every wake."""
+        topics) more than taking its 600 messages/s (py-spy --gil). 0: on every wake.
+        ``min_wake_interval`` (s): a blocking :meth:`spin_once` waits until this long after
+        the previous one began and then takes everything that arrived meanwhile in one
+        wait-set round, for inputs whose reader can wait that long (a wake per message of
+        several unsynchronised 50 Hz streams was most of such a thread's CPU); 0 = on every
+        message. The subscriptions' queues must hold what comes in that time."""
         super().__init__()
+        self._min_wake_interval = max(0.0, float(min_wake_interval))
+        self._last_wake = -math.inf
+        self._woken = threading.Event()  # wake(): the interval's wait ends at once
         # messages taken per subscription per wake: a burst costs one wait-set round; 1 for a
         # worker that must act on each message before the next (the model's stream)
         self.max_batch = max(1, int(max_batch))
@@ -117,6 +125,11 @@ class ThreadServedGroup(CallbackGroup):
         Every item taken is handled even if another one fails; the first error is raised
         after all of them, and a request whose callback failed is answered with the failure.
         """
+        if self._min_wake_interval and timeout_sec > 0:  # (a poll, timeout 0, never waits)
+            self._woken.wait(max(0.0, self._last_wake + self._min_wake_interval
+                                 - time.monotonic()))
+            self._woken.clear()  # (a wake() since is still seen: the guard condition holds it)
+            self._last_wake = time.monotonic()
         errors = _Errors()
         events, taken, requests = self._take(timeout_sec, errors)
         taken_at = time.time()  # (system clock, as the middleware's receipt stamps)
@@ -203,6 +216,7 @@ class ThreadServedGroup(CallbackGroup):
 
     def wake(self) -> None:
         """Make a :meth:`spin_once` in progress return now."""
+        self._woken.set()
         with contextlib.suppress(Exception):
             self._guard.trigger_guard_condition()
 
@@ -294,15 +308,10 @@ class InputThread:
 
     def __init__(self, node: Node, name: str, *, on_error: Callable[[Exception], None]
                  | None = None, min_wake_interval: float = 0.0) -> None:
-        """``min_wake_interval`` (s): wake at most this often and take everything that
-        arrived meanwhile in one wait-set round, for inputs whose reader can wait that long
-        (a wake per message of several unsynchronised 50 Hz streams was most of such a
-        thread's CPU); 0 = on every message. The subscriptions' queues must hold what comes
-        in that time."""
-        self.group = ThreadServedGroup(node.context)
+        """``min_wake_interval``: the group's (:class:`ThreadServedGroup`)."""
+        self.group = ThreadServedGroup(node.context, min_wake_interval=min_wake_interval)
         self._node = node
         self._stopping = threading.Event()
-        self._min_wake_interval = max(0.0, float(min_wake_interval))
         self._on_error = on_error
         self._thread = threading.Thread(target=self._run, name=name, daemon=True)
 
@@ -316,12 +325,7 @@ class InputThread:
         self._thread.start()
 
     def _run(self) -> None:
-        woke = -math.inf
         while not self._stopping.is_set():
-            if self._min_wake_interval:
-                # (stop() sets the event: the wait ends at once)
-                self._stopping.wait(max(0.0, woke + self._min_wake_interval - time.monotonic()))
-                woke = time.monotonic()
             try:
                 self.group.spin_once(0.5)
             except Exception as exc:  # a callback's error must not end the inputs
