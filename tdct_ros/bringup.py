@@ -193,8 +193,8 @@ PROFILE_FILE_ENVS = ("FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES
 
 def quick_discovery_env(environ: dict[str, str] | os._Environ = os.environ) -> None:
     """Point Fast DDS at config/fastdds_startup.xml (announce every 0.2 s for a participant's
-    first 6 s, larger receive buffers: the file says why) in ``environ``, unless it names a
-    profile file already (a lab's own wins)."""
+    first 6 s: the file says why) in ``environ``, unless it names a profile file already (a
+    lab's own wins). Bringup's own environment: its nodes inherit it."""
     if any(environ.get(name) for name in PROFILE_FILE_ENVS):
         return
     try:
@@ -206,12 +206,6 @@ def quick_discovery_env(environ: dict[str, str] | os._Environ = os.environ) -> N
             environ[name] = str(path)
 
 
-def _quick_discovery() -> None:
-    """The profile for bringup's own nodes and, through the environment they inherit, its
-    children."""
-    quick_discovery_env(os.environ)
-
-
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     if not args.params.exists():
@@ -220,7 +214,7 @@ def main(argv: list[str] | None = None) -> int:
     stamp = datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%S")  # noqa: UP017
     out = (args.out or Path("out") / stamp).resolve()
     out.mkdir(parents=True, exist_ok=True)
-    _quick_discovery()
+    quick_discovery_env()
     env = dict(os.environ)
     env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     if (domain := choose_domain(args.domain_id)) is None:  # refuses a domain in use
