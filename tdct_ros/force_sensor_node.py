@@ -52,8 +52,8 @@ from .diagnostics import ERROR, OK, WARN, DiagnosticsUpdater
 from .joint_states import joint_values
 from .managed_driver import ManagedDriver, TransitionQueue
 from .node_support import Backoff, call_from_thread, descriptor, run_node
-from .thread_served import InputThread
 from .retry_notice import RetryNotice
+from .thread_served import InputThread
 
 __all__ = ["BACKENDS", "ForceSensorNode", "main"]
 
