@@ -379,6 +379,28 @@ def test_a_signal_before_tdct_ros_waits_for_its_handler(tmp_path, ros_env):
     assert "Traceback" not in out, out
 
 
+def _sigint_at_first_line(script: Path, text: str, first: str,
+                          env: dict[str, str]) -> tuple[int, str]:
+    """Run ``text`` as ``script``; SIGINT once it has printed ``first`` (its first line);
+    (exit code, everything it printed). The time from the signal to the exit is printed."""
+    import sys
+
+    script.write_text(text)
+    proc = subprocess.Popen([sys.executable, str(script)], env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True)
+    try:
+        assert proc.stdout.readline().strip() == first
+        t = time.monotonic()
+        proc.send_signal(signal.SIGINT)
+        out, _ = proc.communicate(timeout=60.0)  # a hang bound; the time is printed
+        print(f"{script.stem}: exit {proc.returncode} {time.monotonic() - t:.2f} s after SIGINT")
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    return proc.returncode, out
+
+
 SLOW_BUILD = '''\
 import sys, time
 from rclpy.node import Node
@@ -404,23 +426,9 @@ print("NOT REACHED", flush=True)
 def test_a_build_that_does_not_end_is_abandoned(tmp_path, ros_env):
     """A signal while a node is being built: the build gets run_node's grace, then is
     abandoned; what the half-built node holds is destroyed, exit 0, one line."""
-    import sys
-
-    script = tmp_path / "slow_build.py"
-    script.write_text(SLOW_BUILD)
-    proc = subprocess.Popen([sys.executable, str(script)], env=ros_env, stdout=subprocess.PIPE,
-                            stderr=subprocess.STDOUT, text=True)
-    try:
-        assert proc.stdout.readline().strip() == "BUILDING"
-        t = time.monotonic()
-        proc.send_signal(signal.SIGINT)
-        out, _ = proc.communicate(timeout=60.0)  # a hang bound; the time is printed
-        print(f"abandoned build: exit {proc.returncode} {time.monotonic() - t:.2f} s after SIGINT")
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.communicate()
-    assert proc.returncode == 0, out
+    code, out = _sigint_at_first_line(tmp_path / "slow_build.py", SLOW_BUILD, "BUILDING",
+                                      ros_env)
+    assert code == 0, out
     assert "DESTROYED" in out and "NOT REACHED" not in out, out
     assert "never_built: stopped by SIGINT while building (abandoned); exiting" in out, out
     assert "Traceback" not in out, out
@@ -469,25 +477,13 @@ def test_a_build_abandoned_inside_a_c_callback_waits_until_it_returns(tmp_path, 
     back (llvmlite's object-cache hook, as during numba's cache load): an exception there
     would be printed and dropped by ctypes, and the build would go on. The abandon waits until
     the callback has returned, then ends the build as usual: exit 0, one line, no traceback."""
-    import sys
-
-    script = tmp_path / "c_callback_build.py"
-    script.write_text(C_CALLBACK_BUILD)
-    proc = subprocess.Popen([sys.executable, str(script)], env=ros_env, stdout=subprocess.PIPE,
-                            stderr=subprocess.STDOUT, text=True)
-    try:
-        assert proc.stdout.readline().strip() == "IN CALLBACK"
-        proc.send_signal(signal.SIGINT)
-        out, _ = proc.communicate(timeout=60.0)  # a hang bound
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.communicate()
+    code, out = _sigint_at_first_line(tmp_path / "c_callback_build.py", C_CALLBACK_BUILD,
+                                      "IN CALLBACK", ros_env)
     assert "DEFERRED" in out and "NOT DEFERRED" not in out, out
     assert "BACK FROM C" in out and "DESTROYED" in out and "NOT REACHED" not in out, out
     assert "c_callback_build: stopped by SIGINT while building (abandoned); exiting" in out, out
     assert "Traceback" not in out and "Exception ignored" not in out, out
-    assert proc.returncode == 0, out
+    assert code == 0, out
 
 
 LOCK_HELD_PROBE = '''\
