@@ -22,7 +22,7 @@ import uuid
 from datetime import datetime, timezone
 from pathlib import Path
 
-from . import experiments, installed
+from . import experiments, installed, teardown_watchdog
 from .child_diagnostics import ChildDiagnostics
 from .graph_check import choose_domain, twin_nodes
 from .stop_signals import PARENT_ENV
@@ -131,9 +131,14 @@ class Suite:
     def dead(self) -> list[str]:
         return [n for n, p in self.procs.items() if p.poll() is not None]
 
+    def log(self, name: str) -> str:
+        try:
+            return (self.logs / f"{name}.log").read_text(errors="replace")
+        except OSError:
+            return ""
+
     def tail(self, name: str, lines: int = 15) -> str:
-        text = (self.logs / f"{name}.log").read_text(errors="replace").splitlines()
-        return "\n".join(text[-lines:])
+        return "\n".join(self.log(name).splitlines()[-lines:])
 
     def stop(self, timeout: float = 10.0) -> dict[str, int]:
         """SIGINT every node, the recorder last so it records the others' final messages."""
@@ -259,7 +264,13 @@ def main(argv: list[str] | None = None) -> int:
         children.begin_stopping()
         codes = suite.stop()
         children.close()
-    bad = {n: c for n, c in codes.items() if c not in (0, -signal.SIGINT)}
+    cut = {n for n, c in codes.items() if c == 1 and teardown_watchdog.cut_in(suite.log(n))}
+    for name in sorted(cut):  # its own shutdown had finished: not a failure, but said
+        print(f"tdct-bringup: {name}: the middleware's teardown of its DDS participant hung "
+              f"and was cut after {teardown_watchdog.LIMIT:g} s (Fast DDS 2.14 livelock, "
+              "eProsima/Fast-DDS#6513); the node had finished its own shutdown (stacks in "
+              f"{suite.logs / (name + '.log')})", file=sys.stderr, flush=True)
+    bad = {n: c for n, c in codes.items() if c not in (0, -signal.SIGINT) and n not in cut}
     if bad:
         print(f"tdct-bringup: nodes exited with errors: {bad} (logs in {suite.logs})",
               file=sys.stderr)

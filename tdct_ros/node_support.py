@@ -27,7 +27,7 @@ from rclpy.signals import SignalHandlerOptions
 
 from hw_drivers import thread_names
 
-from . import stop_signals
+from . import stop_signals, teardown_watchdog
 
 __all__ = ["LATCHED_QOS", "Backoff", "call_from_thread", "descriptor", "run_node"]
 
@@ -110,7 +110,10 @@ def run_node(factory: Callable[[], Node], args: list[str] | None = None, *,
     the spin loop ends after the callback in progress (a bag record is never cut in two).
     The node is then destroyed exactly once, in full, while its context is still valid
     (drivers stop their axes and close their devices, the recorder finalizes its bag),
-    whatever else arrives meanwhile; then the context is shut down. ``factory`` may build
+    whatever else arrives meanwhile; then the context is shut down. rclpy's part of that
+    (the DDS entities and participant, the context) runs under ``teardown_watchdog``: a
+    middleware livelock there ends the process (exit 1, every stack in the log) after
+    ``teardown_watchdog.LIMIT`` s instead of hanging it. ``factory`` may build
     any rclpy Node subclass (a LifecycleNode too).
 
     ``threads=1`` (the default) spins a SingleThreadedExecutor. Measured here (Jazzy rclpy
@@ -123,6 +126,7 @@ def run_node(factory: Callable[[], Node], args: list[str] | None = None, *,
         return
     stop = stop_signals.install()
     stop.imports_done()  # from here on a signal is recorded and the node stopped in order
+    teardown_watchdog.guard_node_teardown()  # rclpy's part of destroy_node: bounded
     thread_names.install()  # per-thread CPU in /proc (bench/bench_suite.py)
     node = None
     spinning = False
@@ -177,7 +181,8 @@ def run_node(factory: Callable[[], Node], args: list[str] | None = None, *,
                 if node is not None:
                     node.destroy_node()
             finally:
-                rclpy.try_shutdown()
+                with teardown_watchdog.armed():
+                    rclpy.try_shutdown()
                 if stop.requested:
                     _say_stopped(name, stop, "" if spinning else "during start-up")
                     stop.ignore_from_now()
@@ -220,7 +225,7 @@ def _build(factory: Callable[[], Node], stop: stop_signals.StopRequest, name: st
         except Exception:  # noqa: BLE001 - half-built: its own teardown may trip on it
             with contextlib.suppress(Exception):
                 Node.destroy_node(n)
-    with contextlib.suppress(Exception):
+    with contextlib.suppress(Exception), teardown_watchdog.armed():
         rclpy.try_shutdown()
     _say_stopped(name, stop, "while building (abandoned)")
     sys.stdout.flush()

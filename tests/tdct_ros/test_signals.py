@@ -18,6 +18,7 @@ import re
 import signal
 import subprocess
 import time
+import warnings
 from pathlib import Path
 
 import pytest
@@ -28,7 +29,7 @@ from geometry_msgs.msg import WrenchStamped  # noqa: E402
 from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
 from tdct_msgs.msg import ShapeError  # noqa: E402
 
-from tdct_ros import bringup  # noqa: E402
+from tdct_ros import bringup, teardown_watchdog  # noqa: E402
 
 from .ros_helpers import Collector, Spinner  # noqa: E402
 
@@ -133,8 +134,14 @@ def _check_clean_exit(suite: Suite, codes: dict) -> None:
     not checked: signals pending together are handled lowest number first, SIGINT before
     SIGTERM, whatever order they were sent in.)"""
     logs = suite.all_logs()
-    assert codes == {n: 0 for n in suite.procs}, f"exit codes {codes}\n{logs}"
-    for name in suite.procs:
+    # Fast DDS 2.14's participant-deletion livelock (teardown_watchdog.py), bounded: the
+    # node's own shutdown had finished; said, not failed (the bag is checked by the caller)
+    cut = {n for n, c in codes.items() if c == 1 and teardown_watchdog.cut_in(suite.log(n))}
+    for name in sorted(cut):
+        warnings.warn(f"{name}: rclpy's teardown cut by the watchdog (Fast-DDS#6513)",
+                      stacklevel=2)
+    assert codes == {n: 1 if n in cut else 0 for n in suite.procs}, f"exit codes {codes}\n{logs}"
+    for name in set(suite.procs) - cut:
         text = suite.log(name)
         assert "Traceback" not in text and "KeyboardInterrupt" not in text, logs
         assert re.search(rf"^{name}: stopped by SIG(INT|TERM)\b", text, re.M), logs
@@ -436,6 +443,7 @@ def test_a_build_that_does_not_end_is_abandoned(tmp_path, ros_env):
 
 C_CALLBACK_BUILD = '''\
 import time
+import warnings
 import llvmlite.binding as llvm
 from rclpy.node import Node
 from tdct_ros.node_support import run_node
