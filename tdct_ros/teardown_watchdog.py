@@ -30,8 +30,9 @@ from collections.abc import Iterator
 __all__ = ["LIMIT", "armed", "cut_in", "guard_node_teardown"]
 
 # s rclpy's teardown of one node and its context may take before the process is ended: it
-# takes 0.01-0.3 s here (a node with 30 entities), and launch escalates to SIGTERM 5 s after
-# its SIGINT, tdct-bringup kills 10 s after it
+# took 0.03-0.04 s here for a node with 30 entities on a machine loaded by a second suite and
+# two busy loops; launch escalates to SIGTERM 5 s after its SIGINT, tdct-bringup kills 10 s
+# after it
 LIMIT = 5.0
 
 # faulthandler's watchdog header, then every thread's stack (innermost frame first); the
