@@ -16,14 +16,16 @@ of N cases) on a private domain and measures, from outside the suite:
 * message rates of the main topics over a second window (raw subscriptions, so this
   benchmark does not deserialize; the CPU window runs without them).
 
-Figures are medians over ``--runs`` with [min, max]. The machine's load average is printed:
-compare only runs taken side by side.
+Figures are medians over ``--runs`` with [min, max]. The machine's load average is printed,
+and a speed probe (a fixed single-thread workload timed every 2 s during each window): this
+host's CPU speed varies by up to 2.5x within an hour, so compare only runs taken side by side.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import random
 import statistics
@@ -33,6 +35,7 @@ import threading
 import time
 from pathlib import Path
 
+import numpy as np
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
 from suite_tools import STATUS_PREFIX, SUITE, DiagWatcher, start_bringup, stop
@@ -161,8 +164,11 @@ def one_run(args, domain: int) -> dict:
         pids = _children(proc.pid)
         before = {p: _cpu_sample(p) for p in pids}
         t_a = time.monotonic()
+        probe = ProbeDuring()
+        probe.start()
         time.sleep(args.window)
         t_b = time.monotonic()
+        result["probe_ms"] = probe.finish()
         cpu = {}
         for p, name in pids.items():
             try:
@@ -189,6 +195,42 @@ def one_run(args, domain: int) -> dict:
         watcher.close()
     result["exit"] = proc.returncode
     return result
+
+
+def speed_probe(reps: int = 3) -> float:
+    """ms of a fixed single-thread workload like the nodes' (interpreted loops, small numpy
+    arrays), the median of ``reps``: how fast this machine runs right now."""
+    times = []
+    for _ in range(reps):
+        t0 = time.perf_counter()
+        s = 0
+        for i in range(100_000):
+            s += i * i
+        a = np.arange(64.0)
+        for _ in range(500):
+            a = np.sqrt(a * a + 1.0)
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times) * 1e3
+
+
+class ProbeDuring(threading.Thread):
+    """The speed probe every ``period`` s while a window runs (~15 ms of one core each time,
+    in this process): the mean says how fast the machine ran during the window."""
+
+    def __init__(self, period: float = 2.0) -> None:
+        super().__init__(name="speed-probe", daemon=True)
+        self.period = period
+        self.samples: list[float] = []
+        self._done = threading.Event()
+
+    def run(self) -> None:
+        while not self._done.wait(self.period):
+            self.samples.append(speed_probe())
+
+    def finish(self) -> float:
+        self._done.set()
+        self.join()
+        return statistics.fmean(self.samples) if self.samples else math.nan
 
 
 def _med(values: list[float]) -> str:
@@ -218,7 +260,8 @@ def main(argv: list[str] | None = None) -> int:
         total = sum(v["cores"] for v in r["cpu"].values())
         print(f"run {i + 1}/{args.runs}: domain {domain}, suite up "
               f"{r['suite_up'] if r['suite_up'] is None else round(r['suite_up'], 2)} s, "
-              f"total {total:.3f} cores, load average {r['loadavg'][0]:.2f}", flush=True)
+              f"total {total:.3f} cores, load average {r['loadavg'][0]:.2f}, speed probe "
+              f"{r['probe_ms']:.2f} ms", flush=True)
     what = f"Table 3 ({args.table3} cases)" if args.table3 else "idle simulated suite"
     print(f"\n{what}: CPU per node (cores: median [min, max] over {len(runs)} runs, "
           f"{args.window:g} s windows), of it in-process simulators; start-up to first OK")
@@ -235,6 +278,10 @@ def main(argv: list[str] | None = None) -> int:
     sims = [sum(v["sim_cores"] for v in r["cpu"].values()) for r in runs]
     print(f"  {'total':<26s} {_med(totals):<24s} {_med(sims):<24s} "
           f"{_med([r['suite_up'] for r in runs]):<24s}")
+    # (not a normalisation: the suite's figures did not scale with it, 0.118-0.21 cores per
+    # probe ms over one afternoon; a larger probe says the host ran slower)
+    print(f"  speed probe during the windows {_med([r['probe_ms'] for r in runs])} ms "
+          "(a fixed workload; compare only runs with similar probes)")
     if not args.table3:
         print("\n  topic rates (messages/s, median [min, max])")
         for t in TOPICS:
