@@ -197,6 +197,13 @@ def one_run(args, domain: int) -> dict:
     return result
 
 
+# ms the speed probe takes on this host at full speed (the fastest of 12 runs over 2026-12-24,
+# with the suite running). Not a normalisation: the suite's total moved with the probe, but
+# not in proportion (0.09-0.13 cores per probe ms over probes of 3.3-12.3 ms), so only runs
+# with similar probes compare
+PROBE_FULL_SPEED_MS = 3.4
+
+
 def speed_probe(reps: int = 3) -> float:
     """ms of a fixed single-thread workload like the nodes' (interpreted loops, small numpy
     arrays), the median of ``reps``: how fast this machine runs right now."""
@@ -278,10 +285,9 @@ def main(argv: list[str] | None = None) -> int:
     sims = [sum(v["sim_cores"] for v in r["cpu"].values()) for r in runs]
     print(f"  {'total':<26s} {_med(totals):<24s} {_med(sims):<24s} "
           f"{_med([r['suite_up'] for r in runs]):<24s}")
-    # (not a normalisation: the suite's figures did not scale with it, 0.118-0.21 cores per
-    # probe ms over one afternoon; a larger probe says the host ran slower)
-    print(f"  speed probe during the windows {_med([r['probe_ms'] for r in runs])} ms "
-          "(a fixed workload; compare only runs with similar probes)")
+    print(f"  speed probe during the windows {_med([r['probe_ms'] for r in runs])} ms (this "
+          f"host at full speed: {PROBE_FULL_SPEED_MS} ms; a run with a larger probe ran on a "
+          "slower machine)")
     if not args.table3:
         print("\n  topic rates (messages/s, median [min, max])")
         for t in TOPICS:
