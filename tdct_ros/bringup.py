@@ -264,13 +264,7 @@ def main(argv: list[str] | None = None) -> int:
         children.begin_stopping()
         codes = suite.stop()
         children.close()
-    cut = {n for n, c in codes.items() if c == 1 and teardown_watchdog.cut_in(suite.log(n))}
-    for name in sorted(cut):  # its own shutdown had finished: not a failure, but said
-        print(f"tdct-bringup: {name}: the middleware's teardown of its DDS participant hung "
-              f"and was cut after {teardown_watchdog.LIMIT:g} s (Fast DDS 2.14 livelock, "
-              "eProsima/Fast-DDS#6513); the node had finished its own shutdown (stacks in "
-              f"{suite.logs / (name + '.log')})", file=sys.stderr, flush=True)
-    bad = {n: c for n, c in codes.items() if c not in (0, -signal.SIGINT) and n not in cut}
+    bad, cut = _judge_exits(codes, suite)
     if bad:
         print(f"tdct-bringup: nodes exited with errors: {bad} (logs in {suite.logs})",
               file=sys.stderr)
@@ -287,10 +281,28 @@ def main(argv: list[str] | None = None) -> int:
               file=sys.stderr, flush=True)
         return 2
     if interrupted.is_set():  # Ctrl-C/SIGTERM is how a user ends a run: 0 unless a node failed
-        print("tdct-bringup: stopped by signal" + ("" if bad else "; every node exited cleanly"),
-              flush=True)
+        said = "" if bad else "; every node exited cleanly"
+        if cut and not bad:  # (each said above: its own shutdown finished, rclpy's was cut)
+            said = (f"; every node finished its own shutdown ({', '.join(cut)}: the "
+                    "middleware's teardown cut)")
+        print("tdct-bringup: stopped by signal" + said, flush=True)
         return 1 if bad else 0
     return status
+
+
+def _judge_exits(codes: dict[str, int], suite: Suite) -> tuple[dict[str, int], list[str]]:
+    """(the nodes that failed with their exit codes, the nodes whose rclpy teardown the
+    watchdog cut). A cut node had finished its own shutdown (teardown_watchdog.py): said
+    here, with where its stacks are, and not counted as a failure."""
+    cut = sorted(n for n, c in codes.items()
+                 if c == 1 and teardown_watchdog.cut_in(suite.log(n)))
+    for name in cut:
+        print(f"tdct-bringup: {name}: the middleware's teardown of its DDS participant hung "
+              f"and was cut after {teardown_watchdog.LIMIT:g} s (Fast DDS 2.14 livelock, "
+              "eProsima/Fast-DDS#6513); the node had finished its own shutdown (stacks in "
+              f"{suite.logs / (name + '.log')})", file=sys.stderr, flush=True)
+    bad = {n: c for n, c in codes.items() if c not in (0, -signal.SIGINT) and n not in cut}
+    return bad, cut
 
 
 def _watch_for_twins(domain: int, interrupted: threading.Event) -> list[str]:

@@ -5,10 +5,12 @@ from __future__ import annotations
 
 import contextlib
 import os
+import re
 import signal
 import subprocess
 import sys
 import time
+import warnings
 from pathlib import Path
 
 import pytest
@@ -21,6 +23,20 @@ from .ros_helpers import Collector, Spinner  # noqa: E402
 from .test_signals import _check_bag  # noqa: E402
 
 pytestmark = [pytest.mark.ros, pytest.mark.timeout(240)]
+
+
+def _stopped_cleanly(stdout: str) -> bool:
+    """Bringup's last word on a Ctrl-C: every node exited cleanly, or finished its own
+    shutdown with rclpy's teardown cut by the watchdog (Fast DDS 2.14's participant-deletion
+    livelock, teardown_watchdog.py; said, as a warning, not failed)."""
+    if "tdct-bringup: stopped by signal; every node exited cleanly" in stdout:
+        return True
+    cut = re.search(r"^tdct-bringup: stopped by signal; every node finished its own shutdown "
+                    r"\((.+): the middleware's teardown cut\)$", stdout, re.M)
+    if cut:
+        warnings.warn(f"{cut.group(1)}: rclpy's teardown cut by the watchdog (Fast-DDS#6513)",
+                      stacklevel=2)
+    return bool(cut)
 
 
 def _start_bringup(out: Path, env: dict[str, str], domain: int,
@@ -60,7 +76,7 @@ def test_ctrl_c_stops_bringup_cleanly(ros_env, ros_domain_id, ros_context, tmp_p
             proc.communicate()
     logs = "\n".join(f"--- {p.name}\n{p.read_text()[-1500:]}" for p in (out / "logs").glob("*"))
     assert proc.returncode == 0, stdout + stderr + logs
-    assert "tdct-bringup: stopped by signal; every node exited cleanly" in stdout, stdout + stderr
+    assert _stopped_cleanly(stdout), stdout + stderr
     assert "exited early" not in stderr and "exited with errors" not in stderr, stderr
     assert "Traceback" not in logs + stderr, logs + stderr
     _check_bag(out / "bag", ("/tdct/shape/error", "/tdct/shape/measured"))
@@ -97,8 +113,7 @@ def test_ctrl_c_twice_at_any_moment_of_bringup(delay, ros_env, ros_domain_id, tm
     assert "Traceback" not in logs + stderr + stdout, logs + stderr
     assert "exited with errors" not in stderr, stderr + logs
     if "tdct-bringup: domain" in stdout:  # it had started its nodes
-        assert "tdct-bringup: stopped by signal; every node exited cleanly" in stdout, \
-            stdout + stderr + logs
+        assert _stopped_cleanly(stdout), stdout + stderr + logs
     else:
         assert "tdct-bringup: stopped by SIGINT while importing; exiting" in stderr, stderr
     bag = out / "bag"

@@ -103,3 +103,25 @@ def test_cut_in_tells_the_watchdog_from_other_exits_with_code_1():
            '  File "/w/tdct_ros/recorder_node.py", line 456 in destroy_node\n'
            '  File "/w/tdct_ros/node_support.py", line 178 in run_node\n')
     assert teardown_watchdog.cut_in(cut)
+
+
+def test_bringup_says_a_cut_teardown_and_fails_only_a_real_failure(tmp_path, capsys):
+    from tdct_ros.bringup import _judge_exits
+
+    code, _out, err, _ = _run_and_interrupt("hang")  # a real cut, as a node's log holds it
+    assert code == 1, err
+
+    class Logs:
+        logs = tmp_path
+
+        def log(self, name: str) -> str:
+            return {"recorder_node": err, "model_node": "Traceback (most recent call last):\n"
+                    "RuntimeError: boom\n"}.get(name, "")
+
+    bad, cut = _judge_exits({"recorder_node": 1, "model_node": 1, "fbgs_node": 0,
+                             "sim_rig_node": -signal.SIGINT}, Logs())
+    assert cut == ["recorder_node"]
+    assert bad == {"model_node": 1}
+    said = capsys.readouterr().err
+    assert "recorder_node: the middleware's teardown of its DDS participant hung" in said, said
+    assert "model_node" not in said
