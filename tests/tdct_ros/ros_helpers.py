@@ -3,12 +3,17 @@ harness of the axis driver tests (``DriverGraph``, ``AXIS_TEST_PARAMS``)."""
 
 from __future__ import annotations
 
+import contextlib
 import threading
 import time
 from collections.abc import Callable
 
 from diagnostic_msgs.msg import DiagnosticArray
-from rclpy.executors import MultiThreadedExecutor, SingleThreadedExecutor
+from rclpy.executors import (
+    ExternalShutdownException,
+    MultiThreadedExecutor,
+    SingleThreadedExecutor,
+)
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
@@ -24,15 +29,26 @@ class Spinner:
                          else MultiThreadedExecutor(num_threads=threads, context=context))
         for n in nodes:
             self.executor.add_node(n)
-        self._thread = threading.Thread(target=self.executor.spin, daemon=True)
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._spin, daemon=True)
         self._thread.start()
+
+    def _spin(self) -> None:
+        # (its own loop, not Executor.spin: close() ends it before the executor is shut down;
+        # rclpy's shutdown() under a spin in progress let an action client's result callback
+        # schedule a task on the destroyed guard condition, AttributeError in the thread)
+        with contextlib.suppress(ExternalShutdownException):
+            while not self._stop.is_set() and self.executor.context.ok():
+                self.executor.spin_once(timeout_sec=0.1)
 
     def add(self, node: Node) -> None:
         self.executor.add_node(node)
 
     def close(self) -> None:
-        self.executor.shutdown(timeout_sec=5.0)
+        self._stop.set()
+        self.executor.wake()
         self._thread.join(timeout=5.0)
+        self.executor.shutdown(timeout_sec=5.0)
 
     def __enter__(self) -> Spinner:
         return self
