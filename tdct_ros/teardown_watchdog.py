@@ -6,9 +6,10 @@ Why: Jazzy's Fast DDS 2.14 can livelock deleting a participant. ``rmw_destroy_no
 build's condition variable does not block on, for a discovery callback in flight; it spins
 holding the participant's mutex, and the callback needs that mutex to finish
 (eProsima/Fast-DDS#6513, open). Captured here with gdb in a suite stopped by two Ctrl-C 20 ms
-apart (1 run in 36 beside a second suite): the main thread spinning in ``set_listener`` for
-over 120 s at ~50 % of a core, a receive thread blocked in ``onWriterDiscovery`` on that
-mutex (the other nodes were deleting their endpoints at the same moment). The spinning
+apart (1 run in 36, beside a second suite and two busy loops): the main thread spinning in
+``set_listener`` for over 120 s at ~50 % of a core, a receive thread blocked in
+``onWriterDiscovery`` on that mutex (the other nodes were deleting their endpoints at the
+same moment). The spinning
 thread holds the GIL, so no Python thread can end it.
 
 So the node's own shutdown (its device stopped, its bag closed) runs first, unguarded, and
