@@ -4,7 +4,9 @@
     .venv/bin/python bench/bench_model.py [--repeat N] [--params FILE] [--set KEY=VALUE ...]
 
 Measured: cold forward solve (no guess), warm-started forward solve (guess = the solution
-1 mm of insertion away), both also without the stability verdict (``stability=False``), exact compliance (propagated tangents, given the solved shape) and
+1 mm of insertion away), both also without the stability verdict (``stability=False``), a
+warm solve in a tension stream (0.4 N on from the last solve: 20 N/s at 50 Hz), the shooting
+passes each takes (independent of the machine's speed), exact compliance (propagated tangents, given the solved shape) and
 finite-difference compliance (6 warm re-solves), each at several depths and tensions; the
 paper's 60-case Table 3 grid and the 176-case Fig 9 sweep (warm-started Sweep). The JIT is
 warmed up first. The paper's MATLAB solver took 0.82 +- 0.04 s per solve.
@@ -96,6 +98,7 @@ def main(argv: list[str] | None = None) -> int:
 
     cold, warm, exact, fd, exact_solve = [], [], [], [], []
     cold_nv, warm_nv = [], []
+    ramp, passes = [], {"cold": [], "warm": [], "ramp": []}
     unconverged = 0
     for tension, mass in CASES:
         tau = tendon_tensions(model, tension, 1)
@@ -105,6 +108,19 @@ def main(argv: list[str] | None = None) -> int:
             neighbour = model.solve(tau, nb, tip_force=f)
             res = model.solve(tau, d, tip_force=f)
             unconverged += (not res.converged) + (not neighbour.converged)
+            # passes: Newton's full passes (its iterations + the first), Broyden's residual
+            # passes (its steps + the first); the machine-independent cost of each
+            passes["cold"].append(res.iterations + 1)
+            passes["warm"].append(model.solve(tau, d, tip_force=f, guess=neighbour).iterations
+                                  + 1)
+            # the model node's stream: tension ramping at 20 N/s, states at 50 Hz (0.4 N
+            # apart), each solve warm from the one before
+            prev_ramp = model.solve(tendon_tensions(model, tension + 0.4, 1), d, tip_force=f)
+            tau_ramp = tendon_tensions(model, tension + 0.8, 1)
+            ramp += timed(lambda t=tau_ramp, d=d, f=f, g=prev_ramp:
+                          model.solve(t, d, tip_force=f, guess=g), args.repeat)
+            passes["ramp"].append(model.solve(tau_ramp, d, tip_force=f,
+                                              guess=prev_ramp).iterations + 1)
             cold += timed(lambda tau=tau, d=d, f=f: model.solve(tau, d, tip_force=f),
                           args.repeat)
             warm += timed(lambda tau=tau, d=d, f=f, g=neighbour:
@@ -133,6 +149,12 @@ def main(argv: list[str] | None = None) -> int:
           f"{100 * (statistics.median(cold) / statistics.median(cold_nv) - 1):+.1f} %, warm "
           f"{100 * (statistics.median(warm) / statistics.median(warm_nv) - 1):+.1f} % "
           "(goal <= 20 %)")
+    report("warm, tension stream (0.4 N on)", ramp)
+    print(f"  passes per solve (median [max]): cold {statistics.median(passes['cold']):g} "
+          f"[{max(passes['cold'])}] full, warm {statistics.median(passes['warm']):g} "
+          f"[{max(passes['warm'])}] residual-only, tension stream "
+          f"{statistics.median(passes['ramp']):g} [{max(passes['ramp'])}] residual-only "
+          "(a residual-only pass costs ~55 % of a full one)")
     report("exact compliance (given the shape)", exact, per=None)
     report("exact compliance incl. warm solve", exact_solve)
     report("FD compliance (6 warm re-solves)", fd, per=None)
