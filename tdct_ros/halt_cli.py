@@ -27,8 +27,15 @@ TOPIC = "/tdct/halt"
 DRIVERS = ("/tdct/tendon_driver", "/tdct/insertion_driver")
 # the suite's other commanders: when running (on the graph), the halt is not done until they
 # have it too (the latch dies with this program: a commander discovered late would miss it)
-SETTLE = 1.0  # [s] the graph unchanged this long counts as discovered
 COMMANDERS = ("/tdct/tip_controller", "/tdct/stiffness_scheduler", "/tdct/experiment_runner")
+# [s] the graph unchanged this long counts as discovered. A running participant answers a
+# new one (this program) at once, but that answer can arrive before the new one listens; it
+# is then heard from only at its next periodic announcement, 3 s later in Fast DDS (captured
+# on loopback: config/fastdds_startup.xml). With 1 s, a commander so delayed was not yet on
+# the graph when the drivers had settled, and the halt was counted as delivered without it
+# (stop 28's fresh-clone CI beside a second suite: acknowledged by the 2 drivers only, the
+# tip controller missing). So: longer than one announcement period.
+SETTLE = 3.5
 
 
 def _parser() -> argparse.ArgumentParser:
