@@ -4,8 +4,10 @@ harness of the axis driver tests (``DriverGraph``, ``AXIS_TEST_PARAMS``)."""
 from __future__ import annotations
 
 import contextlib
+import signal
 import threading
 import time
+import warnings
 from collections.abc import Callable
 
 from diagnostic_msgs.msg import DiagnosticArray
@@ -16,6 +18,21 @@ from rclpy.executors import (
 )
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
+
+from tdct_ros import teardown_watchdog
+
+
+def stopped_cleanly(code: int | None, log: str) -> bool:
+    """A node process stopped by a signal ended as it should: exit 0 (or killed by the SIGINT
+    itself, in the first moment of its start), or rclpy's teardown cut by the watchdog after
+    the node's own shutdown (Fast DDS 2.14's participant-deletion livelock,
+    tdct_ros/teardown_watchdog.py; warned, not failed)."""
+    if code in (0, -signal.SIGINT):
+        return True
+    if code == 1 and teardown_watchdog.cut_in(log):
+        warnings.warn("rclpy's teardown cut by the watchdog (Fast-DDS#6513)", stacklevel=2)
+        return True
+    return False
 
 
 class Spinner:

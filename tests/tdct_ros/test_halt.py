@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import math
 import os
-import signal
 import subprocess
 import sys
 import threading
@@ -38,7 +37,7 @@ from hw_drivers.halt import REASON
 from tdct_ros.action_calls import ActionCaller
 from tdct_ros.bringup import DEFAULT_PARAMS, Suite
 
-from .ros_helpers import Spinner
+from .ros_helpers import Spinner, stopped_cleanly
 
 pytestmark = [pytest.mark.ros, pytest.mark.timeout(420)]
 
@@ -141,7 +140,7 @@ def rig(tmp_path, ros_domain_id):
         codes = suite.stop(timeout=30.0)  # generous: the machine is shared
         for name in ("tendon_driver_node", "insertion_driver_node", "tip_controller_node",
                      "stiffness_scheduler_node"):
-            assert codes.get(name) in (0, -signal.SIGINT), suite.tail(name, 40)
+            assert stopped_cleanly(codes.get(name), suite.log(name)), suite.tail(name, 40)
             assert "Traceback" not in (tmp_path / "logs" / f"{name}.log").read_text()
 
 

@@ -9,7 +9,6 @@ input WARN in mode off did) fails this with the names and messages still not OK.
 from __future__ import annotations
 
 import os
-import signal
 import threading
 from pathlib import Path
 
@@ -24,7 +23,7 @@ from rclpy.node import Node
 
 from tdct_ros.bringup import DEFAULT_PARAMS, Suite
 
-from .ros_helpers import Spinner
+from .ros_helpers import Spinner, stopped_cleanly
 
 pytestmark = [pytest.mark.ros, pytest.mark.timeout(300)]
 
@@ -75,4 +74,4 @@ def test_every_status_of_the_idle_suite_is_ok(tmp_path, ros_domain_id):
         watch.destroy_node()
         rclpy.try_shutdown(context=ctx)
         codes = suite.stop(timeout=30.0)
-    assert all(c in (0, -signal.SIGINT) for c in codes.values()), codes
+    assert all(stopped_cleanly(c, suite.log(n)) for n, c in codes.items()), codes

@@ -40,7 +40,7 @@ from tdct_ros.bringup import DEFAULT_PARAMS, Suite
 from tdct_ros.tip_controller_node import DRIVER_PREFIXES, TipControllerNode, goal_from_pose
 
 from .conftest import _reserve_domain
-from .ros_helpers import Spinner
+from .ros_helpers import Spinner, stopped_cleanly
 
 QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.BEST_EFFORT)
 
@@ -214,7 +214,8 @@ def rig(tmp_path_factory):
             rclpy.try_shutdown(context=ctx)
             codes = suite.stop()
             logs = suite.tail("tip_controller_node", 40)
-            assert codes.get("tip_controller_node") in (0, -signal.SIGINT), logs
+            assert stopped_cleanly(codes.get("tip_controller_node"),
+                                   suite.log("tip_controller_node")), logs
             assert "Traceback" not in (out / "logs" / "tip_controller_node.log").read_text()
 
 
