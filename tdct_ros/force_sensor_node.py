@@ -361,9 +361,7 @@ class ForceSensorNode(ManagedDriver):
             # the simulation's input on a thread of its own (thread_served.InputThread): in
             # the executor, its 50 messages/s cost this node's main thread 0.045 cores
             # (py-spy --gil: rclpy's wait-set rebuild and Task per message)
-            self._inputs = InputThread(self, "force-sim-in", on_error=lambda exc: self
-                                       .get_logger().error(f"sim/tendon_forces: {exc!r}",
-                                                           throttle_duration_sec=2.0),
+            self._inputs = InputThread(self, "force-sim-in", error_label="sim/tendon_forces",
                                        min_wake_interval=0.01)
             self._inputs.subscribe(JointState, "sim/tendon_forces", self._on_sim_forces,
                                    INPUT_QOS)

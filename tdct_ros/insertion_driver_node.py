@@ -147,9 +147,7 @@ class InsertionDriverNode(ManagedDriver):
         # 50 Hz setpoint stream kept rclpy's spin loop busy (one core, measured: 0.06 -> 0.99
         # cores), starving the axis worker (joint states at 2 Hz); the executor keeps only
         # the action, the services and the timers
-        self._inputs = InputThread(self, "insertion-inputs", on_error=lambda exc: self
-                                   .get_logger().error(f"input failed: {exc!r}",
-                                                       throttle_duration_sec=2.0))
+        self._inputs = InputThread(self, "insertion-inputs")
         self._inputs.subscribe(Float64, "insertion/setpoint", self._on_setpoint, 10)
         self._inputs.start()
         group = ReentrantCallbackGroup()

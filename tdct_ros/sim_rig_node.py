@@ -91,9 +91,7 @@ class SimRigNode(Node):
         # the two 50 Hz actuation streams on a thread of their own (thread_served.InputThread):
         # in the executor they cost its main thread ~0.07 cores (rclpy's wait-set rebuild
         # and Task per message); the rig and its FBGS server take their own lock
-        self._inputs = InputThread(self, "rig-inputs", on_error=lambda exc: self.get_logger()
-                                   .error(f"actuation input: {exc!r}",
-                                          throttle_duration_sec=2.0),
+        self._inputs = InputThread(self, "rig-inputs", error_label="actuation input",
                                    min_wake_interval=0.01)
         self._inputs.subscribe(JointState, "tendons/joint_states", self._on_tendons, INPUT_QOS)
         self._inputs.subscribe(JointState, "insertion/joint_states", self._on_insertion,

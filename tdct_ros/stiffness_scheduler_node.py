@@ -131,9 +131,7 @@ class StiffnessSchedulerNode(Node):
         # the inputs on a thread of their own (thread_served.InputThread): ~150 messages/s
         # through the executor cost 0.1 core; the callbacks only store under self._cond
         # (woken at most at the inputs' 50 Hz: three streams' messages in one round)
-        self._inputs = InputThread(self, "scheduler-in", on_error=lambda exc: self.get_logger()
-                                   .error(f"input failed: {exc!r}", throttle_duration_sec=2.0),
-                                   min_wake_interval=0.02)
+        self._inputs = InputThread(self, "scheduler-in", min_wake_interval=0.02)
         self._inputs.subscribe(JointState, "tendons/joint_states", self._on_tendons, SENSOR_QOS)
         self._inputs.subscribe(JointState, "insertion/joint_states", self._on_insertion,
                                SENSOR_QOS)

@@ -197,9 +197,7 @@ class TendonDriverNode(ManagedDriver):
         # setpoints and the force stream on a thread of their own (InputThread: through
         # the executor the 4 x 50 Hz force samples cost ~0.1 core); the callbacks only
         # store, under locks
-        self._inputs = InputThread(self, "tendon-inputs", on_error=lambda exc: self
-                                   .get_logger().error(f"input failed: {exc!r}",
-                                                       throttle_duration_sec=2.0))
+        self._inputs = InputThread(self, "tendon-inputs")
         self._inputs.subscribe(TensionSetpoint, "tendons/tension_setpoint", self._on_setpoint,
                                10)
         for i in range(self.count):

@@ -306,13 +306,15 @@ class InputThread:
     thread and releases the group (from ``destroy_node``).
     """
 
-    def __init__(self, node: Node, name: str, *, on_error: Callable[[Exception], None]
-                 | None = None, min_wake_interval: float = 0.0) -> None:
-        """``min_wake_interval``: the group's (:class:`ThreadServedGroup`)."""
+    def __init__(self, node: Node, name: str, *, error_label: str = "input failed",
+                 min_wake_interval: float = 0.0) -> None:
+        """A callback's error goes to the node's log as ``<error_label>: <error>`` (at most
+        every 2 s) and the thread goes on. ``min_wake_interval``: the group's
+        (:class:`ThreadServedGroup`)."""
         self.group = ThreadServedGroup(node.context, min_wake_interval=min_wake_interval)
         self._node = node
         self._stopping = threading.Event()
-        self._on_error = on_error
+        self._error_label = error_label
         self._thread = threading.Thread(target=self._run, name=name, daemon=True)
 
     def subscribe(self, *args, **kwargs) -> Subscription:
@@ -331,8 +333,8 @@ class InputThread:
             except Exception as exc:  # a callback's error must not end the inputs
                 if self._stopping.is_set() or not self._node.context.ok():
                     return
-                if self._on_error is not None:
-                    self._on_error(exc)
+                self._node.get_logger().error(f"{self._error_label}: {exc!r}",
+                                              throttle_duration_sec=2.0)
 
     def stop(self, timeout: float = 5.0) -> None:
         self._stopping.set()

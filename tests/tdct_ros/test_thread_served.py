@@ -246,3 +246,43 @@ def test_an_input_thread_with_a_wake_interval_takes_a_burst_in_few_rounds_and_st
     assert not slow._thread.is_alive(), "stop() did not end a 30 s wake interval"
     assert got == [float(i) for i in range(20)]
     assert len([n for n in rounds if n]) <= 3, rounds
+
+
+def test_an_input_threads_failing_callback_is_logged_with_its_label_and_the_thread_goes_on(
+        node, monkeypatch):
+    """A callback's error reaches the node's log as '<label>: <error>' (never dropped), and
+    the next message is still taken."""
+    from tdct_ros.thread_served import InputThread  # noqa: PLC0415
+
+    logged: list[str] = []
+    said = threading.Event()
+
+    class Logger:
+        def error(self, text: str, **_kw) -> None:
+            logged.append(text)
+            said.set()
+
+    monkeypatch.setattr(node, "get_logger", Logger)
+    got: list[float] = []
+    second = threading.Event()
+
+    def on_msg(msg: Float64) -> None:
+        got.append(msg.data)
+        if msg.data == 0.0:
+            raise RuntimeError("garbled input")
+        second.set()
+
+    inputs = InputThread(node, "failing-in", error_label="probe input")
+    inputs.subscribe(Float64, "failing", on_msg, QoSProfile(depth=10))
+    pub = node.create_publisher(Float64, "failing", QoSProfile(depth=10))
+    wait_matched(pub)
+    inputs.start()
+    try:
+        pub.publish(Float64(data=0.0))
+        assert said.wait(10.0), got
+        pub.publish(Float64(data=1.0))
+        assert second.wait(10.0), got
+    finally:
+        inputs.stop()
+    assert logged == ["probe input: RuntimeError('garbled input')"], logged
+    assert got == [0.0, 1.0]
