@@ -75,12 +75,12 @@ DEFAULT_TOPICS: dict[str, type] = {
     "/diagnostics": DiagnosticArray,
 }
 
-# the live shape comparison (not the recording): predictions kept to pair frames by stamp
 # The writer thread wakes at most this often: the messages that arrived meanwhile are taken
 # in one wait-set round instead of one round each (~650 messages/s from 13 unsynchronised
 # publishers in the idle suite). The readers hold RECORD_DEPTH messages, 0.1 s at 1 kHz.
 WAKE_INTERVAL = 0.01  # s
 
+# the live shape comparison (not the recording): predictions kept to pair frames by stamp
 COMPARE_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.BEST_EFFORT)
 PREDICTIONS_KEPT = 64  # ~1 s of predictions at the FBGS rate
 DISCOVERY_PERIOD = 0.1  # s, how often topics not yet published are looked for (as rosbag2)
