@@ -22,17 +22,20 @@ from sensor_msgs.msg import JointState
 from tdct_ros import teardown_watchdog
 
 
-def stopped_cleanly(code: int | None, log: str) -> bool:
-    """A node process stopped by a signal ended as it should: exit 0 (or killed by the SIGINT
-    itself, in the first moment of its start), or rclpy's teardown cut by the watchdog after
-    the node's own shutdown (Fast DDS 2.14's participant-deletion livelock,
-    tdct_ros/teardown_watchdog.py; warned, not failed)."""
-    if code in (0, -signal.SIGINT):
-        return True
+def cut_by_watchdog(code: int | None, log: str) -> bool:
+    """The node's rclpy teardown was cut by the watchdog after its own shutdown (Fast DDS
+    2.14's participant-deletion livelock, tdct_ros/teardown_watchdog.py): exit 1 and the
+    watchdog's dump in its log. Warned, so a run shows it, not failed."""
     if code == 1 and teardown_watchdog.cut_in(log):
-        warnings.warn("rclpy's teardown cut by the watchdog (Fast-DDS#6513)", stacklevel=2)
+        warnings.warn("rclpy's teardown cut by the watchdog (Fast-DDS#6513)", stacklevel=3)
         return True
     return False
+
+
+def stopped_cleanly(code: int | None, log: str) -> bool:
+    """A node process stopped by a signal ended as it should: exit 0 (or killed by the SIGINT
+    itself, in the first moment of its start), or :func:`cut_by_watchdog`."""
+    return code in (0, -signal.SIGINT) or cut_by_watchdog(code, log)
 
 
 class Spinner:

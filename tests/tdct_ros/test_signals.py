@@ -18,7 +18,6 @@ import re
 import signal
 import subprocess
 import time
-import warnings
 from pathlib import Path
 
 import pytest
@@ -29,9 +28,9 @@ from geometry_msgs.msg import WrenchStamped  # noqa: E402
 from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
 from tdct_msgs.msg import ShapeError  # noqa: E402
 
-from tdct_ros import bringup, teardown_watchdog  # noqa: E402
+from tdct_ros import bringup  # noqa: E402
 
-from .ros_helpers import Collector, Spinner  # noqa: E402
+from .ros_helpers import Collector, Spinner, cut_by_watchdog  # noqa: E402
 
 pytestmark = [pytest.mark.ros, pytest.mark.timeout(300)]
 
@@ -136,10 +135,7 @@ def _check_clean_exit(suite: Suite, codes: dict) -> None:
     logs = suite.all_logs()
     # Fast DDS 2.14's participant-deletion livelock (teardown_watchdog.py), bounded: the
     # node's own shutdown had finished; said, not failed (the bag is checked by the caller)
-    cut = {n for n, c in codes.items() if c == 1 and teardown_watchdog.cut_in(suite.log(n))}
-    for name in sorted(cut):
-        warnings.warn(f"{name}: rclpy's teardown cut by the watchdog (Fast-DDS#6513)",
-                      stacklevel=2)
+    cut = {n for n, c in codes.items() if cut_by_watchdog(c, suite.log(n))}
     assert codes == {n: 1 if n in cut else 0 for n in suite.procs}, f"exit codes {codes}\n{logs}"
     for name in set(suite.procs) - cut:
         text = suite.log(name)
