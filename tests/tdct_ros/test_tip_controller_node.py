@@ -13,6 +13,7 @@ import re
 import signal
 import threading
 import time
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -472,6 +473,14 @@ def _stop_and_time(probe, suite, name: str, goal: MoveTip.Goal, seen) -> tuple:
     return rfut.result().result, t_result - seen(t_stop)
 
 
+def _drivers_back(probe) -> None:
+    """Wait until every driver's status, heard after now, is not an ERROR."""
+    t_back = time.monotonic()
+    assert probe.wait(lambda: probe.drivers and all(
+        level != DiagnosticStatus.ERROR and t > t_back for level, t in probe.drivers.values()),
+        30.0), probe.drivers
+
+
 def _set_rig_parameter(probe, name: str, value) -> None:
     """Set a parameter of the simulated rig node (its fault injection) and wait for the ack."""
     client = probe.create_client(SetParameters, "sim_rig/set_parameters")
@@ -546,8 +555,20 @@ def test_driver_fault_aborts_the_goal(rig):
         faults.append(min(st for _, st in got))
         return min(t for t, _ in got)
 
-    res, latency = _stop_and_time(probe, suite, "force_sensor_node", angle_goal(45.0, 0.0),
-                                  first_fault)
+    for attempt in range(3):
+        faults.clear()
+        res, latency = _stop_and_time(probe, suite, "force_sensor_node",
+                                      angle_goal(45.0, 0.0), first_fault)
+        if res.success or not res.reason.startswith("measurement stale"):
+            break
+        # right, not wrong, and not this test's claim: on a starved machine (CI beside a
+        # second suite) the shape stream paused past stale_timeout (0.3 s) before the force
+        # watchdog (0.5 s) fired, and the controller stopped on the first guard that tripped
+        # (as in test_closed_loop_reaches_the_angle_the_model_alone_misses); the trial is
+        # run again once the force sensor is back and no driver reports an ERROR
+        warnings.warn(f"driver-fault trial {attempt + 1} ended first on {res.reason!r}")
+        _drivers_back(probe)
+        probe.fresh_shapes(10, timeout=30)
     assert not res.success
     assert "driver fault" in res.reason
     print(f"driver fault: goal aborted {latency:.3f} s after the probe saw the fault")
@@ -566,9 +587,6 @@ def test_driver_fault_aborts_the_goal(rig):
     assert len(late) <= 0.4 * 50, f"{len(late)} setpoints after the fault"
     # the force sensor is back: once no driver reports an ERROR, goals succeed again (the
     # tendon driver's watchdog leaves a WARN until the controller's setpoints re-arm it)
-    t_back = time.monotonic()
-    assert probe.wait(lambda: probe.drivers and all(
-        level != DiagnosticStatus.ERROR and t > t_back for level, t in probe.drivers.values()),
-        30.0), probe.drivers
+    _drivers_back(probe)
     res = probe.move(angle_goal(20.0, 0.0))
     assert res.success, res.reason
