@@ -115,7 +115,10 @@ def main(argv: list[str] | None = None) -> int:
                                   + 1)
             # the model node's stream: tension ramping at 20 N/s, states at 50 Hz (0.4 N
             # apart), each solve warm from the one before
-            prev_ramp = model.solve(tendon_tensions(model, tension + 0.4, 1), d, tip_force=f)
+            # (the previous one warm from its own predecessor: a result knows the one it
+            # came from, which the stream's secant predictor uses)
+            prev_ramp = model.solve(tendon_tensions(model, tension + 0.4, 1), d, tip_force=f,
+                                    guess=model.solve(tau, d, tip_force=f))
             tau_ramp = tendon_tensions(model, tension + 0.8, 1)
             ramp += timed(lambda t=tau_ramp, d=d, f=f, g=prev_ramp:
                           model.solve(t, d, tip_force=f, guess=g), args.repeat)

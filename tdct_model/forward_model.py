@@ -181,20 +181,29 @@ class _Derivatives:
     """The derivative data of one result: the exact Jacobian and tip tangents (on demand),
     the Jacobian estimate a warm start reuses, and the full check its verdict rests on."""
 
-    __slots__ = ("_compute", "chord", "jac", "tip", "verdict_ref")
+    __slots__ = ("_compute", "chord", "jac", "origin", "tip", "verdict_ref")
 
     def __init__(self, jac: Array | None, tip: Array | None, chord: Array,
-                 verdict_ref: _VerdictRef | None, compute) -> None:
+                 verdict_ref: _VerdictRef | None, compute,
+                 origin: tuple[Array, Array] | None = None) -> None:
         self.jac = jac
         self.tip = tip
         self.chord = chord
         self.verdict_ref = verdict_ref
         self._compute = compute
+        # (inputs, base wrench) of the converged result this one was warm started from:
+        # the secant predictor's other point (values, not the result: no chain of results)
+        self.origin = origin
 
     def exact(self) -> tuple[Array, Array]:
         if self.jac is None or self.tip is None:
             self.jac, self.tip = self._compute()
         return self.jac, self.tip
+
+
+def _inputs(tau: Array, d: float, f: Array, mt: Array) -> Array:
+    """A solve's inputs as one vector (tensions, depth, tip force, tip moment)."""
+    return np.concatenate((tau, (d,), f, mt))
 
 
 def _vec(name: str, value: ArrayLike | None, size: int | None, default: float = 0.0) -> Array:
@@ -445,11 +454,7 @@ class TDCTModel:
             w0 = self.initial_guess(tau, d, f, mt, g)
             warm = False
         elif prev is not None:
-            # previous base wrench, shifted by the change of the straight-robot equilibrium:
-            # that captures the direct effect of changed tensions, tip wrench and depth.
-            w0 = (prev.base_wrench + self.initial_guess(tau, d, f, mt, g)
-                  - self.initial_guess(prev.tensions, prev.depth, prev.tip_force,
-                                       prev.tip_moment, g))
+            w0 = self._predict(prev, tau, d, f, mt, g)
             warm = True
         else:
             w0 = _vec("guess", guess, 6)
@@ -512,8 +517,40 @@ class TDCTModel:
             msg = f"{msg}; UNSTABLE equilibrium{where}"
         if verdict is not None and ref is None:
             ref = _VerdictRef(bool(verdict.stable), verdict.s, verdict.margin, tau, d, f, mt)
+        origin = None
+        if prev is not None and prev.converged and prev.tensions.shape == tau.shape:
+            origin = (_inputs(prev.tensions, prev.depth, prev.tip_force, prev.tip_moment),
+                      prev.base_wrench)
         return self._result(ok, msg, ev, w, iters, tau, d, f, mt, time.perf_counter() - t0,
-                            verdict, chord, ref)
+                            verdict, chord, ref, origin)
+
+    def _predict(self, prev: ForwardResult, tau: Array, d: float, f: Array, mt: Array,
+                 g: Array) -> Array:
+        """The warm start's base wrench from the previous result ``prev``.
+
+        Inputs moving on along the line of the last change (a tension or depth ramp, as a
+        stream of joint states brings them): the secant through ``prev`` and the result it
+        was itself warm started from, extrapolated by the step ratio (10x closer than the
+        shift below on a 0.4 N ramp: one Broyden step fewer). Otherwise: the previous base
+        wrench shifted by the change of the straight-robot equilibrium, which captures the
+        direct effect of changed tensions, tip wrench and depth."""
+        x1 = _inputs(prev.tensions, prev.depth, prev.tip_force, prev.tip_moment)
+        origin = prev._derivs.origin if prev._derivs is not None else None
+        if origin is not None and origin[0].shape == x1.shape:
+            x0, w_before = origin
+            dx_prev = x1 - x0
+            dx = _inputs(tau, d, f, mt) - x1
+            nn = float(dx_prev @ dx_prev)
+            if nn > 0.0:
+                ratio = float(dx @ dx_prev) / nn
+                # only on the same line (exactly: any other change is the shift's) and not
+                # far past the last step's length
+                if (0.0 < ratio <= 2.0 and float(np.max(np.abs(dx - ratio * dx_prev)))
+                        <= 1e-12 * (1.0 + float(np.max(np.abs(dx))))):
+                    return prev.base_wrench + ratio * (prev.base_wrench - w_before)
+        return (prev.base_wrench + self.initial_guess(tau, d, f, mt, g)
+                - self.initial_guess(prev.tensions, prev.depth, prev.tip_force,
+                                     prev.tip_moment, g))
 
     def _broyden(self, w: Array, J: Array, tau: Array, d: float, f: Array, mt: Array,
                  g: Array, split: tuple[int, int], tol: float,
@@ -602,7 +639,8 @@ class TDCTModel:
 
     def _result(self, ok: bool, msg: str, ev: _Eval, w: Array, iters: int, tau: Array, d: float,
                 f: Array, mt: Array, elapsed: float, verdict=None, chord: Array | None = None,
-                ref: _VerdictRef | None = None) -> ForwardResult:
+                ref: _VerdictRef | None = None,
+                origin: tuple[Array, Array] | None = None) -> ForwardResult:
         split = self.split(d)
         n2, n1 = split
         s = self.s_nodes(d, split)
@@ -626,7 +664,7 @@ class TDCTModel:
         else:
             jac = tip = None
         derivs = _Derivatives(jac, tip, chord if chord is not None else np.eye(6), ref,
-                              lambda: self._exact_derivatives(w, tau, d, f, mt, split))
+                              lambda: self._exact_derivatives(w, tau, d, f, mt, split), origin)
         return ForwardResult(
             converged=bool(ok), message=msg, residual=residual, iterations=int(iters), s=s,
             positions=pos, rotations=rot, internal_force=nf, internal_moment=nm,

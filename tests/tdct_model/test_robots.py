@@ -51,27 +51,35 @@ def _hex(a) -> list[str]:
     return [float(x).hex() for x in np.ravel(a)]
 
 
-def test_tdct_table3_bitwise_as_before():
-    """The paper's file gives bit for bit what main gave before the section keys existed
-    (values recorded at main d6cc4be with the same calls: Table 3, tip x, y, z, angle)."""
+def test_tdct_table3_as_before():
+    """The paper's file gives what main gave before the section keys existed (values
+    recorded at main d6cc4be with the same calls: Table 3, tip x, y, z, angle). Bit for bit
+    until the secant warm start: Table 3 is a warm-started sweep, so its solves now start
+    elsewhere and stop elsewhere inside the solver's tolerance (1e-10 N), in fewer steps."""
     ref = json.loads((DATA / "main_d6cc4be.json").read_text())
     model = TDCTModel(load_params())
     rows = paper_analyses.table3(model)
-    got = [[r.tip_x.hex(), r.tip_y.hex(), r.tip_z.hex(), r.tip_angle.hex()] for r in rows]
-    assert got == ref["table3"]
-    assert [r.iterations for r in rows] == ref["table3_iterations"]
+    got = np.array([[r.tip_x, r.tip_y, r.tip_z, r.tip_angle] for r in rows])
+    before = np.array([[float.fromhex(x) for x in row] for row in ref["table3"]])
+    np.testing.assert_allclose(got, before, rtol=0, atol=1e-9)  # (m, rad; measured 3.6e-10)
+    assert sum(r.iterations for r in rows) <= sum(ref["table3_iterations"])  # (274 vs 288)
 
 
-def test_tdct_solve_compliance_analyses_bitwise_as_before():
+def test_tdct_solve_compliance_analyses_as_before():
     ref = json.loads((DATA / "main_d6cc4be.json").read_text())
     p = load_params()
     model = TDCTModel(p)
     res = model.solve([6, 0, 2, 0], 0.05, tip_force=[0.1, -0.2, 0.05])
     assert _hex(res.positions) == ref["solve_positions"]
     assert _hex(compliance(model, result=res).matrix) == ref["compliance"]
-    assert paper_analyses.load_capacity(model, 8.0, 0.08).mass.hex() == ref["capacity_mass"]
+    # (warm-started searches: within the solver's tolerance since the secant warm start)
+    assert paper_analyses.load_capacity(model, 8.0, 0.08).mass == pytest.approx(
+        float.fromhex(ref["capacity_mass"]), rel=1e-10)
     od = paper_analyses.optimal_depth(model, 8.0, 0.02)
-    assert [od.depth.hex(), od.y_tip.hex()] == ref["optimal_depth"]
+    # the optimum is flat in depth: its height is the figure, the depth within the search's
+    # own tolerance, a few of its xatol 1e-6 m (measured 1.5e-6 m off; the height 1.6e-12 m)
+    assert od.y_tip == pytest.approx(float.fromhex(ref["optimal_depth"][1]), abs=1e-10)
+    assert od.depth == pytest.approx(float.fromhex(ref["optimal_depth"][0]), abs=5e-6)
     kink = TDCTModel(p.with_overrides(["transition_model=tendon_kink"]))
     r2 = kink.solve([10, 0, 0, 0], 0.08, tip_force=[0, -0.2, 0])
     assert _hex(r2.tip_position) == ref["tendon_kink_tip"]

@@ -3,6 +3,8 @@ solver."""
 
 from __future__ import annotations
 
+import copy
+import dataclasses
 import math
 
 import numpy as np
@@ -112,18 +114,26 @@ def test_full_insertion_is_the_papers_tip_condition_for_both_transition_models(m
 def _integration_work(monkeypatch, model, *args, **kwargs):
     """The solve's result and its integration work: shooting passes weighted by their
     measured cost (a pass with the 6 base-wrench tangent columns and the stability
-    Jacobians costs about 2.5 residual-only passes: 170 vs 70 us here)."""
+    Jacobians costs about 2.5 residual-only passes: 170 vs 70 us here). The compiled
+    Broyden loop's passes are residual-only: its first one and one per step."""
     from tdct_model import kernels
 
     calls = []
-    shoot = kernels.shoot
+    shoot, broyden = kernels.shoot, kernels.broyden
 
     def counted(*a):
         calls.append(a[1].shape[1])  # tangent columns
         return shoot(*a)
+
+    def counted_broyden(*a):
+        out = broyden(*a)
+        calls.extend([0] * (out[1] + 1))
+        return out
     monkeypatch.setattr(kernels, "shoot", counted)
+    monkeypatch.setattr(kernels, "broyden", counted_broyden)
     res = model.solve(*args, **kwargs)
     monkeypatch.setattr(kernels, "shoot", shoot)
+    monkeypatch.setattr(kernels, "broyden", broyden)
     return res, sum(1.0 if nc == 0 else 2.5 for nc in calls)
 
 
@@ -143,6 +153,33 @@ def test_warm_start_converges_to_the_cold_solution_with_less_work(model, monkeyp
                                rtol=1e-7, atol=1e-12)
     same = model.solve([6, 0, 0, 0], 0.05, tip_force=(0, -0.3, 0), guess=cold)
     assert same.iterations == 0
+
+
+def test_a_ramp_warm_starts_on_the_secant_with_fewer_passes(model, monkeypatch):
+    """A stream of inputs along one line (tension 1 ramping by 0.4 N, as the model node gets
+    them): the next solve starts from the secant through the last two results, so it needs
+    fewer residual passes than from the shift predictor alone, and lands on the cold
+    solution; a change off that line falls back to the shift."""
+    kw = {"tip_force": (0, -0.2, 0), "stability": False}
+    total = {"secant": 0.0, "shift": 0.0}
+    for d in (0.0, 0.04, 0.08, 0.12):
+        first = model.solve([5.0, 0, 0, 0], d, **kw)
+        last = model.solve([5.4, 0, 0, 0], d, guess=first, **kw)  # knows where it came from
+        # the same result with its predecessor forgotten: only the shift is left to it
+        forgot = copy.copy(last._derivs)
+        forgot.origin = None
+        alone = dataclasses.replace(last, _derivs=forgot)
+        cold = model.solve([5.8, 0, 0, 0], d, **kw)
+        secant, work = _integration_work(monkeypatch, model, [5.8, 0, 0, 0], d, guess=last, **kw)
+        total["secant"] += work
+        _, work = _integration_work(monkeypatch, model, [5.8, 0, 0, 0], d, guess=alone, **kw)
+        total["shift"] += work
+        assert secant.converged
+        np.testing.assert_allclose(secant.positions, cold.positions, atol=1e-9)
+        off = model.solve([5.8, 0.3, 0, 0], d, guess=last, **kw)  # not on the ramp's line
+        np.testing.assert_allclose(off.positions, model.solve([5.8, 0.3, 0, 0], d, **kw)
+                                   .positions, atol=1e-9)
+    assert total["secant"] < total["shift"], total
 
 
 def test_cold_solve_is_deterministic(model):
