@@ -454,7 +454,8 @@ class TDCTModel:
             w0 = self.initial_guess(tau, d, f, mt, g)
             warm = False
         elif prev is not None:
-            w0 = self._predict(prev, tau, d, f, mt, g)
+            x_prev = _inputs(prev.tensions, prev.depth, prev.tip_force, prev.tip_moment)
+            w0 = self._predict(prev, x_prev, tau, d, f, mt, g)
             warm = True
         else:
             w0 = _vec("guess", guess, 6)
@@ -519,13 +520,12 @@ class TDCTModel:
             ref = _VerdictRef(bool(verdict.stable), verdict.s, verdict.margin, tau, d, f, mt)
         origin = None
         if prev is not None and prev.converged and prev.tensions.shape == tau.shape:
-            origin = (_inputs(prev.tensions, prev.depth, prev.tip_force, prev.tip_moment),
-                      prev.base_wrench)
+            origin = (x_prev, prev.base_wrench)
         return self._result(ok, msg, ev, w, iters, tau, d, f, mt, time.perf_counter() - t0,
                             verdict, chord, ref, origin)
 
-    def _predict(self, prev: ForwardResult, tau: Array, d: float, f: Array, mt: Array,
-                 g: Array) -> Array:
+    def _predict(self, prev: ForwardResult, x1: Array, tau: Array, d: float, f: Array,
+                 mt: Array, g: Array) -> Array:
         """The warm start's base wrench from the previous result ``prev``.
 
         Inputs moving on along the line of the last change (a tension or depth ramp, as a
@@ -533,10 +533,10 @@ class TDCTModel:
         was itself warm started from, extrapolated by the step ratio (10x closer than the
         shift below on a 0.4 N ramp: one Broyden step fewer). Otherwise: the previous base
         wrench shifted by the change of the straight-robot equilibrium, which captures the
-        direct effect of changed tensions, tip wrench and depth."""
-        x1 = _inputs(prev.tensions, prev.depth, prev.tip_force, prev.tip_moment)
+        direct effect of changed tensions, tip wrench and depth. ``x1``: ``prev``'s inputs
+        (:func:`_inputs`)."""
         origin = prev._derivs.origin if prev._derivs is not None else None
-        if origin is not None and origin[0].shape == x1.shape:
+        if prev.converged and origin is not None and origin[0].shape == x1.shape:
             x0, w_before = origin
             dx_prev = x1 - x0
             dx = _inputs(tau, d, f, mt) - x1
