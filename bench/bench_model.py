@@ -5,8 +5,9 @@
 
 Measured: cold forward solve (no guess), warm-started forward solve (guess = the solution
 1 mm of insertion away), both also without the stability verdict (``stability=False``), a
-warm solve in a tension stream (0.4 N on from the last solve: 20 N/s at 50 Hz), the shooting
-passes each takes (independent of the machine's speed), exact compliance (propagated tangents, given the solved shape) and
+chain of warm solves along a tension ramp (0.4 N steps: 20 N/s at 50 Hz), with the secant
+predictor and with the shift predictor alone, the shooting passes each takes (independent
+of the machine's speed), exact compliance (propagated tangents, given the solved shape) and
 finite-difference compliance (6 warm re-solves), each at several depths and tensions; the
 paper's 60-case Table 3 grid and the 176-case Fig 9 sweep (warm-started Sweep). The JIT is
 warmed up first. The paper's MATLAB solver took 0.82 +- 0.04 s per solve.
@@ -15,6 +16,8 @@ warmed up first. The paper's MATLAB solver took 0.82 +- 0.04 s per solve.
 from __future__ import annotations
 
 import argparse
+import copy
+import dataclasses
 import os
 import platform
 import statistics
@@ -63,6 +66,14 @@ def report(name: str, samples: list[float], per: int | None = 1) -> None:
     print(line)
 
 
+def forget_predecessor(result):
+    """``result`` without the record of the result it was warm started from: the next warm
+    start from it uses the shift predictor alone (a bench-only A/B of the secant)."""
+    derivs = copy.copy(result._derivs)
+    derivs.origin = None
+    return dataclasses.replace(result, _derivs=derivs)
+
+
 def timed(fn, repeat: int) -> list[float]:
     out = []
     for _ in range(repeat):
@@ -98,7 +109,8 @@ def main(argv: list[str] | None = None) -> int:
 
     cold, warm, exact, fd, exact_solve = [], [], [], [], []
     cold_nv, warm_nv = [], []
-    ramp, passes = [], {"cold": [], "warm": [], "ramp": []}
+    ramp, ramp_shift = [], []
+    passes = {"cold": [], "warm": [], "ramp": [], "ramp_shift": []}
     unconverged = 0
     for tension, mass in CASES:
         tau = tendon_tensions(model, tension, 1)
@@ -114,16 +126,21 @@ def main(argv: list[str] | None = None) -> int:
             passes["warm"].append(model.solve(tau, d, tip_force=f, guess=neighbour).iterations
                                   + 1)
             # the model node's stream: tension ramping at 20 N/s, states at 50 Hz (0.4 N
-            # apart), each solve warm from the one before
-            # (the previous one warm from its own predecessor: a result knows the one it
-            # came from, which the stream's secant predictor uses)
-            prev_ramp = model.solve(tendon_tensions(model, tension + 0.4, 1), d, tip_force=f,
-                                    guess=model.solve(tau, d, tip_force=f))
-            tau_ramp = tendon_tensions(model, tension + 0.8, 1)
-            ramp += timed(lambda t=tau_ramp, d=d, f=f, g=prev_ramp:
-                          model.solve(t, d, tip_force=f, guess=g), args.repeat)
-            passes["ramp"].append(model.solve(tau_ramp, d, tip_force=f,
-                                              guess=prev_ramp).iterations + 1)
+            # apart), each solve warm from the one before (a chain of 5 from the cold solve,
+            # so the verdict is checked anew as often as in the node); and the same chain
+            # with each result's predecessor forgotten (the shift predictor alone)
+            for _ in range(max(1, args.repeat // 5)):
+                for key, out in (("ramp", ramp), ("ramp_shift", ramp_shift)):
+                    prev = res
+                    for k in range(1, 6):
+                        t_k = tendon_tensions(model, tension + 0.4 * k, 1)
+                        if key == "ramp_shift":
+                            prev = forget_predecessor(prev)
+                        t0 = time.perf_counter()
+                        prev = model.solve(t_k, d, tip_force=f, guess=prev)
+                        out.append(time.perf_counter() - t0)
+                        if _ == 0:
+                            passes[key].append(prev.iterations + 1)
             cold += timed(lambda tau=tau, d=d, f=f: model.solve(tau, d, tip_force=f),
                           args.repeat)
             warm += timed(lambda tau=tau, d=d, f=f, g=neighbour:
@@ -152,12 +169,16 @@ def main(argv: list[str] | None = None) -> int:
           f"{100 * (statistics.median(cold) / statistics.median(cold_nv) - 1):+.1f} %, warm "
           f"{100 * (statistics.median(warm) / statistics.median(warm_nv) - 1):+.1f} % "
           "(goal <= 20 %)")
-    report("warm, tension stream (0.4 N on)", ramp)
+    report("warm, tension stream (0.4 N steps)", ramp)
+    report("  the same, shift predictor only", ramp_shift)
     print(f"  passes per solve (median [max]): cold {statistics.median(passes['cold']):g} "
           f"[{max(passes['cold'])}] full, warm {statistics.median(passes['warm']):g} "
           f"[{max(passes['warm'])}] residual-only, tension stream "
-          f"{statistics.median(passes['ramp']):g} [{max(passes['ramp'])}] residual-only "
-          "(a residual-only pass costs ~55 % of a full one)")
+          f"{statistics.median(passes['ramp']):g} [{max(passes['ramp'])}] "
+          f"(shift only {statistics.median(passes['ramp_shift']):g} "
+          f"[{max(passes['ramp_shift'])}]; mean {np.mean(passes['ramp']):.2f} vs "
+          f"{np.mean(passes['ramp_shift']):.2f}) (a residual-only pass costs ~55 % of a "
+          "full one; a stream solve's verdict check is a full pass)")
     report("exact compliance (given the shape)", exact, per=None)
     report("exact compliance incl. warm solve", exact_solve)
     report("FD compliance (6 warm re-solves)", fd, per=None)
