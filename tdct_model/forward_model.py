@@ -526,31 +526,42 @@ class TDCTModel:
 
     def _predict(self, prev: ForwardResult, x1: Array, tau: Array, d: float, f: Array,
                  mt: Array, g: Array) -> Array:
-        """The warm start's base wrench from the previous result ``prev``.
+        """The warm start's base wrench from the previous result ``prev`` (inputs ``x1``,
+        :func:`_inputs`).
 
-        Inputs moving on along the line of the last change (a tension or depth ramp, as a
-        stream of joint states brings them): the secant through ``prev`` and the result it
-        was itself warm started from, extrapolated by the step ratio (10x closer than the
-        shift below on a 0.4 N ramp: one Broyden step fewer). Otherwise: the previous base
-        wrench shifted by the change of the straight-robot equilibrium, which captures the
-        direct effect of changed tensions, tip wrench and depth. ``x1``: ``prev``'s inputs
-        (:func:`_inputs`)."""
+        Along the line of the last change (``prev`` and the result it was itself warm
+        started from): the secant between their base wrenches, taken as far as the new
+        inputs project onto that line (a ramp, or any smooth stream of inputs: 10x closer
+        than the shift alone on a 0.4 N ramp, one Broyden step fewer). What lies off that
+        line, and everything when there is no line: the previous base wrench shifted by
+        the change of the straight-robot equilibrium, the direct effect of changed
+        tensions, tip wrench and depth."""
+        x = _inputs(tau, d, f, mt)
         origin = prev._derivs.origin if prev._derivs is not None else None
         if prev.converged and origin is not None and origin[0].shape == x1.shape:
             x0, w_before = origin
-            dx_prev = x1 - x0
-            dx = _inputs(tau, d, f, mt) - x1
-            nn = float(dx_prev @ dx_prev)
+            scale = self._input_scale(tau.shape[0])
+            line = (x1 - x0) * scale
+            nn = float(line @ line)
             if nn > 0.0:
-                ratio = float(dx @ dx_prev) / nn
-                # only on the same line (exactly: any other change is the shift's) and not
-                # far past the last step's length
-                if (0.0 < ratio <= 2.0 and float(np.max(np.abs(dx - ratio * dx_prev)))
-                        <= 1e-12 * (1.0 + float(np.max(np.abs(dx))))):
-                    return prev.base_wrench + ratio * (prev.base_wrench - w_before)
+                # how far along the line (-1: back to its start; at most twice its length)
+                ratio = min(2.0, max(-1.0, float(((x - x1) * scale) @ line) / nn))
+                on = x1 + ratio * (x1 - x0)
+                nt = tau.shape[0]
+                return (prev.base_wrench + ratio * (prev.base_wrench - w_before)
+                        + self.initial_guess(tau, d, f, mt, g)
+                        - self.initial_guess(on[:nt], float(on[nt]), on[nt + 1:nt + 4],
+                                             on[nt + 4:], g))
         return (prev.base_wrench + self.initial_guess(tau, d, f, mt, g)
                 - self.initial_guess(prev.tensions, prev.depth, prev.tip_force,
                                      prev.tip_moment, g))
+
+    def _input_scale(self, nt: int) -> Array:
+        """Weights that make the inputs' changes comparable for the secant's projection:
+        each by the span of the paper's workspace (10 N of tension, the body's length of
+        depth, 1 N of tip force, 1 N times the length of tip moment)."""
+        L = self.length
+        return np.concatenate((np.full(nt, 0.1), (1.0 / L,), np.ones(3), np.full(3, 1.0 / L)))
 
     def _broyden(self, w: Array, J: Array, tau: Array, d: float, f: Array, mt: Array,
                  g: Array, split: tuple[int, int], tol: float,

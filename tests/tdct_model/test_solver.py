@@ -159,7 +159,7 @@ def test_a_ramp_warm_starts_on_the_secant_with_fewer_passes(model, monkeypatch):
     """A stream of inputs along one line (tension 1 ramping by 0.4 N, as the model node gets
     them): the next solve starts from the secant through the last two results, so it needs
     fewer residual passes than from the shift predictor alone, and lands on the cold
-    solution; a change off that line falls back to the shift."""
+    solution, as a change partly off that line does."""
     kw = {"tip_force": (0, -0.2, 0), "stability": False}
     total = {"secant": 0.0, "shift": 0.0}
     for d in (0.0, 0.04, 0.08, 0.12):
@@ -176,9 +176,11 @@ def test_a_ramp_warm_starts_on_the_secant_with_fewer_passes(model, monkeypatch):
         total["shift"] += work
         assert secant.converged
         np.testing.assert_allclose(secant.positions, cold.positions, atol=1e-9)
-        off = model.solve([5.8, 0.3, 0, 0], d, guess=last, **kw)  # not on the ramp's line
-        np.testing.assert_allclose(off.positions, model.solve([5.8, 0.3, 0, 0], d, **kw)
-                                   .positions, atol=1e-9)
+        # off the ramp's line (tendon 2 too, 2 mm deeper): the secant takes the part
+        # along it, the shift the rest, and the solve lands on the cold solution
+        off = model.solve([5.8, 0.3, 0, 0], d + 0.002, guess=last, **kw)
+        np.testing.assert_allclose(off.positions, model.solve([5.8, 0.3, 0, 0], d + 0.002,
+                                                              **kw).positions, atol=1e-9)
     assert total["secant"] < total["shift"], total
 
 
