@@ -6,7 +6,8 @@
 Measured: cold forward solve (no guess), warm-started forward solve (guess = the solution
 1 mm of insertion away), both also without the stability verdict (``stability=False``), a
 chain of warm solves along a tension ramp (0.4 N steps: 20 N/s at 50 Hz), with the secant
-predictor and with the shift predictor alone, the shooting passes each takes (independent
+predictor and with the shift predictor alone, the same for the smooth actuation stream of
+``bench/bench_ros.py``, the shooting passes each takes (independent
 of the machine's speed), exact compliance (propagated tangents, given the solved shape) and
 finite-difference compliance (6 warm re-solves), each at several depths and tensions; the
 paper's 60-case Table 3 grid and the 176-case Fig 9 sweep (warm-started Sweep). The JIT is
@@ -72,6 +73,22 @@ def forget_predecessor(result):
     derivs = copy.copy(result._derivs)
     derivs.origin = None
     return dataclasses.replace(result, _derivs=derivs)
+
+
+def smooth_stream(model, shift_only: bool, n: int = 600) -> tuple[list[float], float]:
+    """The actuation stream of ``bench/bench_ros.py`` (tendon 1 at 2 + 2 sin, depth
+    50 + 30 sin mm, one sample per ms), each solve warm from the one before: the times
+    and the mean residual passes per solve (the first 10 left out)."""
+    prev, times, passes = None, [], []
+    for k in range(n):
+        tau = [2.0 + 2.0 * np.sin(k * 0.01), 0.5, 0.0, 0.3]
+        depth = 0.05 + 0.03 * np.sin(k * 0.003)
+        guess = forget_predecessor(prev) if shift_only and prev is not None else prev
+        t0 = time.perf_counter()
+        prev = model.solve(tau, depth, guess=guess)
+        times.append(time.perf_counter() - t0)
+        passes.append(prev.iterations + 1)
+    return times[10:], float(np.mean(passes[10:]))
 
 
 def timed(fn, repeat: int) -> list[float]:
@@ -171,6 +188,9 @@ def main(argv: list[str] | None = None) -> int:
           "(goal <= 20 %)")
     report("warm, tension stream (0.4 N steps)", ramp)
     report("  the same, shift predictor only", ramp_shift)
+    sine = {key: smooth_stream(model, key == "shift") for key in ("secant", "shift")}
+    report("warm, smooth stream (bench_ros' sine)", sine["secant"][0])
+    report("  the same, shift predictor only", sine["shift"][0])
     print(f"  passes per solve (median [max]): cold {statistics.median(passes['cold']):g} "
           f"[{max(passes['cold'])}] full, warm {statistics.median(passes['warm']):g} "
           f"[{max(passes['warm'])}] residual-only, tension stream "
@@ -178,7 +198,8 @@ def main(argv: list[str] | None = None) -> int:
           f"(shift only {statistics.median(passes['ramp_shift']):g} "
           f"[{max(passes['ramp_shift'])}]; mean {np.mean(passes['ramp']):.2f} vs "
           f"{np.mean(passes['ramp_shift']):.2f}) (a residual-only pass costs ~55 % of a "
-          "full one; a stream solve's verdict check is a full pass)")
+          "full one; a stream solve's verdict check is a full pass); smooth stream mean "
+          f"{sine['secant'][1]:.2f} vs {sine['shift'][1]:.2f}")
     report("exact compliance (given the shape)", exact, per=None)
     report("exact compliance incl. warm solve", exact_solve)
     report("FD compliance (6 warm re-solves)", fd, per=None)
