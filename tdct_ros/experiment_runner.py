@@ -152,7 +152,9 @@ class ExperimentRunner(Node):
                              if self.simulated else None)
         self.create_subscription(JointState, "tendons/joint_states", self._on_tendons, 10,
                                  callback_group=group)
-        self.create_subscription(ShapeError, "shape/error", self._on_error, 10,
+        # (5 s of 50 Hz frames queued: a runner starved for a moment must not lose the
+        # frames it judges a window's rate by, and refuse a sound case for it)
+        self.create_subscription(ShapeError, "shape/error", self._on_error, 250,
                                  callback_group=group)
         self._predicted_ns = 0
         self.create_subscription(PoseStamped, "shape/predicted_tip", self._on_predicted_tip, 10,
