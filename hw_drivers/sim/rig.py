@@ -126,7 +126,11 @@ class SimRig:
         self.shape_noise = self._noise("shape_noise", shape_noise)
         self.force_noise = self._noise("force_noise", force_noise)
         self._rng = np.random.default_rng(seed)
-        self._lock = threading.Lock()
+        self._lock = threading.Lock()  # the inputs and the last result
+        # one solve at a time, outside ``_lock``: the tendons' tension (the force sensors'
+        # reading, a spring) never waits for the shape's solve, which under load took long
+        # enough (0.7 s) for the tension loop to pull on a stale reading past its cut-off
+        self._solve_lock = threading.Lock()
         n = self.params.n_tendons
         self._positions = np.zeros(n)
         self._depth = 0.0
@@ -138,7 +142,7 @@ class SimRig:
         self.solve_failures = 0
         self.last_failure = ""
         self.set_payload_mass(payload_mass)
-        if self._solve_locked() is None:
+        if self._solve() is None:
             msg = f"the simulated robot does not solve at rest: {self.last_failure}"
             raise ValueError(msg)
 
@@ -224,31 +228,41 @@ class SimRig:
         return t
 
     def result(self) -> ForwardResult:
-        """The true robot's equilibrium for the current inputs (solved if they changed)."""
-        with self._lock:
-            res = self._solve_locked() if self._dirty else self._last
-            assert res is not None or self._last is not None  # solved at construction
-            return res if res is not None else self._last  # type: ignore[return-value]
+        """The true robot's equilibrium for the current inputs (solved if they changed; if
+        that solve fails, the last one)."""
+        with self._solve_lock:
+            res = self._solve()
+            with self._lock:
+                assert res is not None or self._last is not None  # solved at construction
+                return res if res is not None else self._last  # type: ignore[return-value]
 
     def shape(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """True backbone: arc length (N,) and positions (N, 3) in ``tdct_base``, m."""
         res = self.result()
         return np.array(res.s, dtype=float), np.array(res.positions, dtype=float)
 
-    def _solve_locked(self) -> ForwardResult | None:
-        tau = np.array([self.spring.tension(x) for x in self._positions])
-        self._dirty = False
-        self.solves += 1
+    def _solve(self) -> ForwardResult | None:
+        """Solve for the inputs as they are now, if they changed since the last solve (the
+        caller holds ``_solve_lock``; ``_lock`` is taken only to read the inputs and to
+        store the result). None if the solve failed."""
+        with self._lock:
+            if not self._dirty:
+                return self._last
+            self._dirty = False  # (an input set meanwhile makes it dirty again)
+            tau = np.array([self.spring.tension(x) for x in self._positions])
+            depth, force, moment, guess = self._depth, self._force, self._moment, self._last
+            self.solves += 1
         try:
-            res = self.model.solve(tau, self._depth, tip_force=self._force,
-                                   tip_moment=self._moment, guess=self._last)
+            res = self.model.solve(tau, depth, tip_force=force, tip_moment=moment, guess=guess)
         except ValueError as exc:
             why = str(exc)
         else:
             if res.converged:
-                self._last = res
+                with self._lock:
+                    self._last = res
                 return res
             why = res.message
-        self.solve_failures += 1
-        self.last_failure = why
+        with self._lock:
+            self.solve_failures += 1
+            self.last_failure = why
         return None

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import threading
 
 import numpy as np
 import pytest
@@ -105,3 +106,41 @@ def test_a_failed_solve_keeps_the_last_shape_and_is_counted():
     after = rig.shape()[1]
     assert rig.solve_failures == 1 and rig.last_failure == "diverged"
     assert np.array_equal(after, before)
+
+
+def test_the_tensions_never_wait_for_a_shape_solve():
+    """The force sensors' reading (a spring at the axis position) is answered while the
+    shape is being solved: under load a solve held the rig for 0.7 s, and the tendon driver's
+    tension loop pulled on the stale reading past its cut-off. An input set during the solve
+    makes the next shape a new solve."""
+    rig = SimRig(PARAMS, spring=TendonSpring(1500.0, 0.001), force_noise=0.0)
+    solve = rig.model.solve
+    entered, release = threading.Event(), threading.Event()
+
+    def held_solve(*args, **kwargs):
+        entered.set()
+        release.wait(10.0)
+        return solve(*args, **kwargs)
+
+    rig.model.solve = held_solve
+    rig.set_tendon_position(0, 0.003)
+    shaper = threading.Thread(target=rig.result)
+    shaper.start()
+    read: list[float] = []
+    try:
+        assert entered.wait(10.0)  # the solve for 3 N is running (held)
+        reader = threading.Thread(target=lambda: (rig.set_tendon_position(0, 0.004),
+                                                  read.append(rig.measured_tensions()[0])))
+        reader.start()
+        reader.join(5.0)  # (a bound on a hang: it takes microseconds unless it waits)
+        assert not reader.is_alive(), "the tension waited for the shape's solve"
+        assert read == [pytest.approx(4.5)]
+    finally:
+        release.set()
+        shaper.join(10.0)
+    assert not shaper.is_alive()
+    rig.model.solve = solve
+    solves = rig.solves
+    res = rig.result()  # the input set meanwhile: solved anew, for 4.5 N
+    assert rig.solves == solves + 1
+    assert res.tensions[0] == pytest.approx(4.5)
