@@ -43,7 +43,7 @@ from . import conversions as conv
 from .client import SERVICE_QOS
 from .diagnostics import ERROR, OK, WARN, DiagnosticsUpdater
 from .joint_states import joint_values, single_joint, tendon_joint_names
-from .node_support import LATCHED_QOS, descriptor, run_node
+from .node_support import LATCHED_QOS, descriptor, run_node, warm_up_kernels
 from .rate_watch import RateWatch
 from .service_stats import ServiceStats
 from .thread_served import ThreadServedGroup
@@ -208,7 +208,10 @@ class ModelNode(Node):
         """Run the stream's whole path once now: the first input then costs what every
         input costs (numba loads its kernels and imports its typing machinery on first
         call), and run_node's gc.freeze() after start-up covers those objects too (left
-        for later, a full collection over them took 15-50 ms mid-stream)."""
+        for later, a full collection over them took 15-50 ms mid-stream). Every kernel the
+        node's solves use (the warm solves' Broyden loop, the load estimate's tangents) is
+        compiled or loaded first: on a fresh install they compiled mid-stream."""
+        warm_up_kernels(self, self.model)
         res = self.model.solve(np.zeros(self.params.n_tendons), 0.5 * self.params.depth_limit)
         header = Header(frame_id=self._frame)
         self._stream_messages(header, res)

@@ -97,6 +97,42 @@ def call_from_thread(node: Node, stopping: threading.Event, fn: Callable[..., An
         stopping.set()
 
 
+def warm_up_kernels(node: Node, model: Any) -> None:
+    """Compile (or load) every kernel ``model``'s solves use before ``node`` serves
+    (:func:`tdct_model.kernel_warmup.warm_up_kernels`: a fresh install's first start compiles
+    them one process at a time), logging what it cost when it compiled or waited.
+
+    It runs on a thread of its own while the building thread waits in short joins: a stop
+    signal that abandons the build (run_node's BUILD_GRACE) lands in that wait, not inside
+    numba's compiler (once, a node stopped mid-compile died in an LLVM assertion, exit -6;
+    not reproduced since, with the compile on the main thread either). A failure is logged
+    (the first solve then compiles) and the node is still built."""
+    from tdct_model.kernel_warmup import warm_up_kernels as warm  # noqa: PLC0415
+
+    out: dict = {}
+
+    def work() -> None:
+        try:
+            out.update(warm(model, stop=lambda: stop_signals.stop.requested))
+        except Exception as exc:  # (the node works without it, slower at first)
+            out["error"] = exc
+
+    t = threading.Thread(target=work, name="kernel-warm-up", daemon=True)
+    t.start()
+    while t.is_alive():
+        t.join(0.1)
+    log = node.get_logger()
+    if "error" in out:
+        log.warning(f"kernel warm-up failed (the first solves compile instead): "
+                    f"{out['error']!r}")
+    elif out.get("missing"):
+        done = (f"compiled {', '.join(out['compiled'])}" if out["compiled"]
+                else "loaded them from the cache another process wrote")
+        log.info(f"model kernels: no cache for {', '.join(out['missing'])}: waited "
+                 f"{out['waited']:.1f} s for the kernel lock, {done}; "
+                 f"{out['seconds']:.1f} s in all")
+
+
 def run_node(factory: Callable[[], Node], args: list[str] | None = None, *,
              threads: int = 1, name: str = "node") -> None:
     """The Jazzy main() idiom: init, spin, exit cleanly on Ctrl-C or SIGTERM (exit 0),

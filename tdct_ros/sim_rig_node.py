@@ -37,12 +37,12 @@ from std_msgs.msg import String
 
 from hw_drivers.sim.fbgs_sim import FbgsSimulator
 from hw_drivers.sim.rig import SimRig, TendonSpring
-from tdct_model import DEFAULT_PARAMS_FILE, load_params
+from tdct_model import DEFAULT_PARAMS_FILE, TDCTModel, load_params
 
 from . import conversions as conv
 from .diagnostics import OK, WARN, DiagnosticsUpdater
 from .joint_states import joint_values, single_joint, tendon_joint_names
-from .node_support import LATCHED_QOS, descriptor, run_node
+from .node_support import LATCHED_QOS, descriptor, run_node, warm_up_kernels
 from .thread_served import InputThread
 
 __all__ = ["DEFAULT_OVERRIDES", "SimRigNode", "main"]
@@ -61,8 +61,12 @@ class SimRigNode(Node):
         self._declare_parameters()
         p = self._param
         robot_file = str(p("robot_params_file")) or str(DEFAULT_PARAMS_FILE)
+        params = load_params(Path(robot_file))
+        # the kernels first (its first warm solve compiled them mid-stream on a fresh install,
+        # and the FBGS frames stopped meanwhile)
+        warm_up_kernels(self, TDCTModel(params))
         self.rig = SimRig(
-            load_params(Path(robot_file)), overrides=[str(x) for x in p("sim_param_overrides")],
+            params, overrides=[str(x) for x in p("sim_param_overrides")],
             spring=TendonSpring(float(p("spring_stiffness")), float(p("spring_slack"))),
             shape_noise=float(p("shape_noise")), force_noise=float(p("force_noise")),
             payload_mass=float(p("payload_mass")), seed=int(p("seed")))

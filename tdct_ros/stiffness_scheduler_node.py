@@ -41,7 +41,7 @@ from tdct_model.stiffness import DepthProfile, depth_for_compliance
 from .diagnostics import OK, WARN, DiagnosticsUpdater
 from .halt import subscribe_halt
 from .joint_states import joint_values, single_joint, tendon_joint_names
-from .node_support import descriptor, run_node
+from .node_support import descriptor, run_node, warm_up_kernels
 from .thread_served import InputThread
 
 __all__ = ["MODES", "StiffnessSchedulerNode", "main"]
@@ -104,6 +104,7 @@ class StiffnessSchedulerNode(Node):
         path = self.get_parameter("robot_params_file").value or str(DEFAULT_PARAMS_FILE)
         self.params = load_params(path)
         self.model = TDCTModel(self.params)
+        warm_up_kernels(self, self.model)  # (its plans solve on demand)
         self._insertion_joint, self._tendon_joints = self._declare_joints(self.model.n_tendons)
         self._insertion_rejected = 0  # insertion/joint_states messages without the joint
         self._tensions_rejected = 0  # tendons/joint_states messages without every tendon

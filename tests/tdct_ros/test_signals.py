@@ -517,3 +517,38 @@ def test_a_stop_signal_while_the_main_thread_holds_the_lock_of_what_it_sets_is_h
                          timeout=60)
     assert res.returncode == 0 and "SET" in res.stdout and "NOT SET" not in res.stdout, \
         res.stdout + res.stderr
+
+
+def test_ctrl_c_while_a_fresh_install_compiles_the_kernels(tmp_path, ros_env):
+    """The model node on an empty numba cache (a fresh install: NUMBA_CACHE_DIR empty) gets
+    Ctrl-C while it compiles its kernels (a colcon user's first start, stopped): the build
+    is abandoned within the grace, exit 0, one line (once, a node stopped mid-compile died
+    in an LLVM assertion, exit -6). The moment is an event: the node holds the kernel lock,
+    which it takes only to compile."""
+    from ament_index_python.packages import get_package_prefix
+
+    from tdct_model.kernel_warmup import kernel_lock
+
+    lib = Path(get_package_prefix("tdct_ros")) / "lib" / "tdct_ros"
+    env = {**ros_env, "NUMBA_CACHE_DIR": str(tmp_path / "numba-cache")}
+    proc = subprocess.Popen([str(lib / "model_node"), "--ros-args", "--params-file",
+                             str(PARAMS)], env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True)
+
+    def compiling() -> bool:
+        assert proc.poll() is None, proc.communicate()[0]
+        with kernel_lock(timeout=0.0) as held:
+            return not held
+
+    try:
+        _until(compiling, 120.0, "the model node compiling its kernels (the lock held)",
+               step=0.02)
+        proc.send_signal(signal.SIGINT)
+        out, _ = proc.communicate(timeout=60.0)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    assert proc.returncode == 0, out
+    assert "model_node: stopped by SIGINT while building (abandoned)" in out, out
+    assert "Traceback" not in out and "Assertion" not in out, out
