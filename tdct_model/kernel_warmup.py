@@ -10,16 +10,16 @@ for seconds while the compiler held the interpreter (a fresh colcon install besi
 suite: the simulated rig up 122 s after the start, then no FBGS frame for over 1 s at its
 first warm solve). Here:
 
-* :func:`warm_up_kernels` runs every path of every node once: a cold solve with its
-  stability verdict, a warm solve (Broyden), one without the verdict, the compliance, the
-  tip sensitivities, the quaternions of a shape and a load estimate from the solved shape
-  (mass, then force with the moment nuisance), so the first process leaves a whole cache
-  (with the cache present: 0.5 s, measured);
-* while a kernel's cache is missing, under a machine-wide lock (:func:`kernel_lock`, a file
-  in the temporary directory named after the kernels' source path): the first process
-  compiles and writes the cache, the next ones wait and then load it instead of compiling
-  beside it (three compiles at once on two cores took three times as long). With every
-  cache present the lock is not taken, so processes starting together load in parallel.
+* while a kernel's cache is missing, :func:`warm_up_kernels` runs every path of every node
+  once (:func:`run_every_path`: a cold solve with its stability verdict, a warm solve
+  (Broyden), one without the verdict, the compliance, the tip sensitivities, the
+  quaternions of a shape, a load estimate from the solved shape), so the first process
+  leaves a whole cache;
+* under a machine-wide lock (:func:`kernel_lock`, a file in the temporary directory named
+  after the kernels' source path): the first process compiles and writes the cache, the
+  next ones wait and then load it instead of compiling beside it (several compiles at once
+  on two cores each took that many times as long);
+* with every cache present it does nothing (no lock, no paths): the kernels load lazily.
 
 :func:`missing_caches` names the kernels with no cache file (a fresh install).
 """
@@ -44,7 +44,8 @@ try:
 except ImportError:  # (not POSIX: no lock, each process compiles for itself)
     fcntl = None
 
-__all__ = ["entry_points", "kernel_lock", "lock_path", "missing_caches", "warm_up_kernels"]
+__all__ = ["entry_points", "kernel_lock", "lock_path", "missing_caches", "run_every_path",
+           "warm_up_kernels"]
 
 LOCK_POLL = 0.05  # s between tries for the lock (start-up only, never while serving)
 LOCK_TIMEOUT = 600.0  # s; a holder stopped for longer (SIGSTOP, a debugger) is not waited on
@@ -111,9 +112,9 @@ def kernel_lock(timeout: float = LOCK_TIMEOUT, stop: Callable[[], bool] | None =
         os.close(fd)
 
 
-def _paths(model: TDCTModel) -> None:
-    """Every solve path once (the kernels' argument types, not the values, decide what is
-    compiled)."""
+def run_every_path(model: TDCTModel) -> None:
+    """Every solve path of every node once (the kernels' argument types, not the values,
+    decide what is compiled): afterwards no node path compiles or loads a kernel."""
     from .load_estimate import estimate_tip_load  # noqa: PLC0415 - only here
 
     tau = np.zeros(model.n_tendons)
@@ -139,23 +140,27 @@ def _misses() -> dict[str, int]:
 
 
 def warm_up_kernels(model: TDCTModel, *, stop: Callable[[], bool] | None = None) -> dict:
-    """Compile (or load) every kernel ``model``'s solves use (every node's paths, so the
-    first process leaves a complete cache); returns what it did: ``missing`` (kernels without
-    a cache before), ``compiled`` (those this process compiled rather than loaded),
-    ``locked`` (whether it held the lock), ``waited`` and ``seconds`` (wall time of the wait
-    and of the whole warm-up). ``stop``: asked while waiting for the lock (a process shutting
-    down stops waiting, and skips the warm-up)."""
+    """On a fresh install (a kernel without a cache): compile every kernel ``model``'s solves
+    use, under the machine-wide lock (:func:`run_every_path`: the first process leaves a
+    whole cache, the next ones load it). With every cache present, nothing: each kernel then
+    loads from its cache at its first call (~30 ms each, measured), and running every path
+    up front cost each node ~0.7 s of start-up (the suite's start-up 7.3 -> 9.3 s side by
+    side, loaded machine).
+
+    Returns what it did: ``missing`` (kernels without a cache), ``compiled`` (those this
+    process compiled rather than loaded), ``locked`` (whether it held the lock), ``waited``
+    and ``seconds`` (wall time of the wait and of the whole warm-up). ``stop``: asked while
+    waiting for the lock (a process shutting down stops waiting and skips the warm-up)."""
     t0 = time.monotonic()
-    before = _misses()
     missing = missing_caches()
-    held, waited = False, 0.0
-    if missing:
-        with kernel_lock(stop=stop) as held:
-            waited = time.monotonic() - t0
-            if not (stop is not None and stop()):
-                _paths(model)
-    else:
-        _paths(model)
+    if not missing:
+        return {"missing": [], "compiled": [], "locked": False, "waited": 0.0,
+                "seconds": time.monotonic() - t0}
+    before = _misses()
+    with kernel_lock(stop=stop) as held:
+        waited = time.monotonic() - t0
+        if not (stop is not None and stop()):
+            run_every_path(model)
     after = _misses()
     return {"missing": missing, "compiled": [k for k in after if after[k] > before[k]],
             "locked": held, "waited": waited, "seconds": time.monotonic() - t0}

@@ -59,9 +59,9 @@ def test_the_warm_up_reaches_every_kernel_a_node_solves_with():
     code = """
         import json
         from tdct_model import TDCTModel, load_params
-        from tdct_model.kernel_warmup import entry_points, warm_up_kernels
+        from tdct_model.kernel_warmup import entry_points, run_every_path
         m = TDCTModel(load_params(None))
-        warm_up_kernels(m)
+        run_every_path(m)
         def compiled():
             return {d.py_func.__name__: len(d.signatures) for d in entry_points()}
         before = compiled()
@@ -76,7 +76,8 @@ def test_the_warm_up_reaches_every_kernel_a_node_solves_with():
 def test_processes_starting_together_on_a_fresh_cache_compile_the_kernels_once(tmp_path):
     """Two processes warm up at once on an empty numba cache (a fresh install, here an empty
     NUMBA_CACHE_DIR): one compiles and writes the cache, the other waits for the lock and
-    loads it (no cache misses). Without the lock both compile (both miss)."""
+    loads it (no cache misses). Without the lock both compile (both miss). Then a third
+    finds the whole cache and does nothing."""
     code = """
         import json, sys
         from tdct_model import TDCTModel, load_params
@@ -103,6 +104,18 @@ def test_processes_starting_together_on_a_fresh_cache_compile_the_kernels_once(t
     assert all(o["missing_after"] == [] for o in outs), outs
     assert sorted(o["misses"] > 0 for o in outs) == [False, True], outs  # one compiled
     assert sorted(bool(o["compiled"]) for o in outs) == [False, True], outs
+
+    # and with the whole cache there, a third process's warm-up does nothing: no lock, no
+    # kernel loaded (each loads at its first call), so a node's start-up pays nothing
+    third = _result(_python("""
+        import json
+        from tdct_model import TDCTModel, load_params
+        from tdct_model.kernel_warmup import entry_points, warm_up_kernels
+        info = warm_up_kernels(TDCTModel(load_params(None)))
+        info["loaded"] = sum(len(d.signatures) for d in entry_points())
+        print(json.dumps(info))
+    """, env))
+    assert third["missing"] == [] and not third["locked"] and third["loaded"] == 0, third
 
 
 def test_the_lock_is_held_by_one_process_at_a_time(tmp_path):
