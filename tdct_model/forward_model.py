@@ -270,6 +270,7 @@ class TDCTModel:
         self._seed_w0 = np.zeros((6, 0))  # a residual-only pass: no tangent columns
         self._seed_t0 = np.zeros((p.n_tendons, 0))
         self._s_nodes: dict[tuple[float, int, int], Array] = {}
+        self._scale = self._input_scale(p.n_tendons)  # (the secant's weights: _predict)
 
     # ------------------------------------------------------------------ validation
     def check_inputs(self, tensions: ArrayLike, depth: float, tip_force: ArrayLike | None = None,
@@ -540,7 +541,7 @@ class TDCTModel:
         origin = prev._derivs.origin if prev._derivs is not None else None
         if prev.converged and origin is not None and origin[0].shape == x1.shape:
             x0, w_before = origin
-            scale = self._input_scale(tau.shape[0])
+            scale = self._scale
             line = (x1 - x0) * scale
             nn = float(line @ line)
             if nn > 0.0:

@@ -232,9 +232,8 @@ class SimRig:
         that solve fails, the last one)."""
         with self._solve_lock:
             res = self._solve()
-            with self._lock:
-                assert res is not None or self._last is not None  # solved at construction
-                return res if res is not None else self._last  # type: ignore[return-value]
+        assert res is not None  # (solved at construction)
+        return res
 
     def shape(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """True backbone: arc length (N,) and positions (N, 3) in ``tdct_base``, m."""
@@ -244,7 +243,7 @@ class SimRig:
     def _solve(self) -> ForwardResult | None:
         """Solve for the inputs as they are now, if they changed since the last solve (the
         caller holds ``_solve_lock``; ``_lock`` is taken only to read the inputs and to
-        store the result). None if the solve failed."""
+        store the result). If the solve fails, the last result (None before the first)."""
         with self._lock:
             if not self._dirty:
                 return self._last
@@ -265,4 +264,4 @@ class SimRig:
         with self._lock:
             self.solve_failures += 1
             self.last_failure = why
-        return None
+            return self._last
