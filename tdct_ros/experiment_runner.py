@@ -17,6 +17,7 @@ import csv
 import dataclasses
 import math
 import os
+import re
 import threading
 import time
 from collections import deque
@@ -52,10 +53,20 @@ from .node_support import LATCHED_QOS, descriptor, run_node
 DRIVER_DIAGNOSTICS = ("tdct/tendon_driver/", "tdct/insertion_driver/", "tdct/force_sensor/",
                       "tdct/fbgs")
 
-__all__ = ["ExperimentRunner", "main"]
+__all__ = ["STARVED", "ExperimentRunner", "main", "starved_refusal"]
 
 FRAME = "tdct_base"
 END_CASE = "_end"  # announced after each experiment: closes its last case's window
+# the refusal of a window whose shape frames came too slowly (a starved machine: the data
+# may be sound, the rate cannot show it): callers and tests tell it from the other refusals
+STARVED = re.compile(r"FBGS frames at [0-9.]+/s during the window \(below min_frame_rate "
+                     r"[0-9.]+/s\)")
+
+
+def starved_refusal(rate: float, min_rate: float) -> str:
+    """The refusal's text for frames at ``rate``/s below ``min_rate``/s (matches STARVED)."""
+    return (f"FBGS frames at {rate:.1f}/s during the window (below min_frame_rate "
+            f"{min_rate:g}/s)")
 
 
 class ExperimentRunner(Node):
@@ -492,8 +503,7 @@ class ExperimentRunner(Node):
             rate = (len(stamps) - 1) / max(stamps[-1] - stamps[0], 1e-9)
             min_rate = float(self.get_parameter("min_frame_rate").value)
             if rate < min_rate:
-                return (f"FBGS frames at {rate:.1f}/s during the window (below "
-                        f"min_frame_rate {min_rate:g}/s)")
+                return starved_refusal(rate, min_rate)
         return ""
 
     def wait_sound_shapes(self, n: int, timeout: float, since_ns: int | None = None, *,

@@ -19,7 +19,7 @@ rclpy = pytest.importorskip("rclpy")
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 
-from tdct_ros.experiment_runner import ExperimentRunner  # noqa: E402
+from tdct_ros.experiment_runner import STARVED, ExperimentRunner  # noqa: E402
 from tdct_ros.experiments.table3 import CaseResult, table3_cases  # noqa: E402
 
 from .ros_helpers import Collector, Spinner  # noqa: E402
@@ -147,6 +147,8 @@ def test_a_case_s_window_counts_only_if_its_data_are_sound(ros_context, period, 
         assert errs is not None and len(errs) == 8 and why == "", why
     else:
         assert errs is None and why.startswith(expect), why
+        # the starved stream's refusal is the one callers tell apart (test_bringup accepts it)
+        assert bool(STARVED.fullmatch(why)) == expect.startswith("FBGS frames"), why
 
 
 class _DiesDuringTheRetryWait(threading.Event):
