@@ -263,6 +263,7 @@ class TensionLoop:
         self._pending: float | None = None  # a setpoint not applied yet
         self._armed = False
         self._tripped = False  # the watchdog stopped the axis; its report is still due
+        self._cut_off = False  # the cut-off stopped the axis; cleared by a re-arm or clear
         self.commands = 0  # setpoints handed over so far
 
     @property
@@ -285,6 +286,15 @@ class TensionLoop:
         """The axis failed (fault, lost link, halt): the next setpoint re-arms."""
         self._armed = False
 
+    def clear_cut_off(self) -> bool:
+        """Acknowledge a cut-off (an operator's deliberate action: the driver's ``~/enable``):
+        returns whether the loop was stopped by one. The axis stays stopped and disarmed; the
+        next setpoint re-arms it, and its controller's reset first releases a tendon still
+        above the cut-off (:meth:`TensionController.reset`)."""
+        with self._lock:
+            was, self._cut_off = self._cut_off, False
+        return was
+
     def step(self) -> LoopStep:
         """One cycle. Raises: DriverError from the axis (the caller handles the link)."""
         ctl = self.controller
@@ -295,6 +305,8 @@ class TensionLoop:
                 ctl.reset()
                 self._armed = True
                 self._tripped = False  # re-armed: a later stop has its own reason
+                with self._lock:
+                    self._cut_off = False
             try:
                 ctl.set_setpoint(pending)
             except LimitError as exc:  # max_tension lowered since the setpoint was accepted
@@ -316,5 +328,7 @@ class TensionLoop:
             return LoopStep(LoopOutcome.STALE, f"force watchdog: {exc}; axis stopped")
         except TensionCutoff as exc:
             self._armed = False
+            with self._lock:
+                self._cut_off = True
             return LoopStep(LoopOutcome.CUTOFF, str(exc))
         return LoopStep(LoopOutcome.RUNNING, force=force)

@@ -22,7 +22,11 @@ executor or the other tendons.
   setpoint; the next setpoint message re-arms it;
 * subscribes ``halt`` (std_msgs/Bool, latched; :mod:`tdct_ros.halt`): true stops every axis at
   once, drops the setpoint and refuses new ones (reason ``halted``); false re-arms;
-* service ``~/enable`` (std_srvs/Trigger): clear latched drive faults and re-enable the axes.
+* service ``~/enable`` (std_srvs/Trigger): clear latched drive faults and re-enable the axes,
+  and acknowledge a tension cut-off: its ERROR becomes a WARN, the axis stays stopped, and
+  the next setpoint re-arms it (first letting the tendon go below the cut-off if it is still
+  above). A commander that refuses faulted drivers (the tip controller) can then command
+  again; without it, only a setpoint from elsewhere ends the ERROR.
 
 With ``simulate: true`` each tendon gets the simulator of its backend and the real driver is
 pointed at it; the tension then comes from the force sensor node's spring simulation, which
@@ -407,6 +411,15 @@ class TendonDriverNode(ManagedDriver):
                 results.append(future.result(timeout=5.0))
             except TimeoutError:
                 results.append((False, "no answer from the axis worker within 5 s"))
+        for i, loop in enumerate(self.loops):
+            if loop.clear_cut_off():
+                force = loop.controller.last_force
+                note = (f"cut-off acknowledged (~/enable) at {force or math.nan:.3f} N: the "
+                        "axis stays "
+                        "stopped until the next tension setpoint, which first lets the tendon "
+                        f"go below {self.max_tension} N if it is still above")
+                self.workers[i].set_condition("tension", WARN, note)
+                results.append((True, f"{self.names[i]}: {note}"))
         response.success = all(ok for ok, _ in results)
         response.message = "; ".join(m for _, m in results)
         return response
@@ -443,9 +456,13 @@ class TendonDriverNode(ManagedDriver):
             # ERROR would make a commander that refuses faulted drivers, like the tip
             # controller, wait forever for a setpoint it will not send)
             worker.set_condition("tension", WARN, step.message)
-        elif step.outcome in (LoopOutcome.STALE, LoopOutcome.CUTOFF):
+        elif step.outcome is LoopOutcome.STALE:
             worker.set_condition("tension", ERROR, step.message)
             worker.log.error(step.message, throttle_duration_sec=2.0)
+        elif step.outcome is LoopOutcome.CUTOFF:
+            message = f"{step.message} (~/enable acknowledges it)"
+            worker.set_condition("tension", ERROR, message)
+            worker.log.error(message, throttle_duration_sec=2.0)
 
     # -- shutdown --------------------------------------------------------------------------
     def close(self) -> None:

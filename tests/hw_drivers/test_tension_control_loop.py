@@ -135,3 +135,31 @@ def test_setpoint_above_a_lowered_cutoff_is_refused(make_rig):
     assert step.outcome is LoopOutcome.REFUSED and "outside [0, 4.0)" in step.message
     assert not loop.armed
     assert loop.step().outcome is LoopOutcome.IDLE
+
+
+def test_clear_cut_off_says_whether_a_cut_off_stopped_the_loop(make_rig):
+    """clear_cut_off (the driver's ~/enable) is true once after a cut-off, false otherwise
+    (and after a re-arm); it moves nothing: the next setpoint re-arms, and the tendon still
+    above the cut-off is let go first."""
+    rig = make_rig("tmcl", max_position=0.01)
+    loop, reader = make_loop(rig, max_tension=6.0)
+    assert not loop.clear_cut_off()  # never armed
+    loop.command(3.0)
+    settle(loop, reader, 3.0)
+    assert not loop.clear_cut_off()  # running
+    reader.spring.stiffness *= 3  # the tendon jams: 3 N becomes 9 N
+    assert LoopOutcome.CUTOFF in [s.outcome for s in run(loop, 5)]
+    before = len(rig.device.requests)
+    assert loop.clear_cut_off()
+    assert not loop.clear_cut_off()  # once
+    assert {s.outcome for s in run(loop, 5)} == {LoopOutcome.IDLE}
+    assert all(r[0] != MVP for r in rig.device.requests[before:])  # nothing moved it
+    held = rig.device.motor.position
+    loop.command(3.0)  # re-armed: released below 6 N, then driven to 3 N
+    settle(loop, reader, 3.0)
+    assert rig.device.motor.position < held
+    reader.spring.stiffness *= 3
+    assert LoopOutcome.CUTOFF in [s.outcome for s in run(loop, 5)]
+    loop.command(1.0)  # a setpoint re-arms too: the cut-off is no longer pending
+    loop.step()
+    assert not loop.clear_cut_off()

@@ -46,6 +46,7 @@ class Graph(DriverGraph):
     def __init__(self, context: Any) -> None:
         super().__init__(context, "tendon_test")
         self.spring = False  # publish spring forces from the joint states
+        self.stiffening = 1.0  # times STIFFNESS: a tendon that stiffens pulls harder
         self._force_pubs = [self.helper.create_publisher(WrenchStamped, f"force/tendon_{i}", 10)
                             for i in range(1, 5)]
         self._setpoint_pub = self.helper.create_publisher(
@@ -59,7 +60,7 @@ class Graph(DriverGraph):
             if math.isfinite(x):
                 out = WrenchStamped()
                 out.header.stamp = msg.header.stamp
-                out.wrench.force.z = STIFFNESS * max(0.0, x)
+                out.wrench.force.z = STIFFNESS * self.stiffening * max(0.0, x)
                 pub.publish(out)
 
     def _publish_setpoint(self, value: list[float]) -> None:
@@ -176,6 +177,56 @@ def test_stale_force_stops_the_axis(graph: Graph) -> None:
     assert not node.simulators[0].device.moving
     graph.setpoint = [8.0, 0.0, 0.0, 0.0]
     assert graph.spin_until(lambda: graph.level(1) == DiagnosticStatus.OK)
+
+
+def _quiet(graph: Graph, node: TendonDriverNode) -> None:
+    """Stop the setpoint stream and let the ones in flight land (one landing later would
+    re-arm the loop): no new one over 10 states (0.2 s; they came at 20 Hz)."""
+    graph.setpoint = None
+    last = [node.loops[0].commands, len(graph.states)]
+
+    def quiet() -> bool:
+        if node.loops[0].commands != last[0]:
+            last[:] = [node.loops[0].commands, len(graph.states)]
+        return len(graph.states) > last[1] + 10
+
+    assert graph.spin_until(quiet)
+
+
+def test_a_cut_off_stays_an_error_until_enable_acknowledges_it(graph: Graph) -> None:
+    """A tension cut-off with nobody commanding (a commander that refuses faulted drivers,
+    like the tip controller, sends no setpoint): ERROR, the axis stopped, for as long as
+    nobody acts; ``~/enable`` acknowledges it (WARN, the axis still stopped), and the next
+    setpoint first lets the tendon go below the cut-off, then drives it to the setpoint."""
+    node = graph.start(max_tension=6.0)
+    graph.spring = True
+    graph.setpoint = [4.0, 0.0, 0.0, 0.0]  # 2 mm of pull
+    assert graph.spin_until(lambda: abs(graph.states[-1].effort[0] - 4.0) < 0.2)
+    _quiet(graph, node)
+    graph.stiffening = 2.0  # the reading doubles, above the 6 N cut-off
+    assert graph.spin_until(lambda: graph.level(1) == DiagnosticStatus.ERROR)
+    assert "above cut-off 6.0 N" in graph.message(1) and "~/enable" in graph.message(1)
+    assert graph.spin_until(lambda: not node.simulators[0].device.moving)
+    held = sim_position(node, 1)
+    n = len(graph.states)
+    assert graph.spin_until(lambda: len(graph.states) > n + 20)  # 1 s: nobody acts, it stays
+    assert graph.level(1) == DiagnosticStatus.ERROR
+    assert sim_position(node, 1) == pytest.approx(held, abs=1e-6)
+
+    client = graph.helper.create_client(Trigger, "tendon_driver/enable")
+    assert graph.spin_until(client.service_is_ready)
+    future = client.call_async(Trigger.Request())
+    assert graph.spin_until(future.done)
+    assert future.result().success, future.result().message
+    assert "tendon_1: cut-off acknowledged" in future.result().message
+    assert graph.spin_until(lambda: graph.level(1) == DiagnosticStatus.WARN)
+    assert "acknowledged" in graph.message(1)
+    assert sim_position(node, 1) == pytest.approx(held, abs=1e-6)  # still stopped
+
+    graph.setpoint = [4.0, 0.0, 0.0, 0.0]  # re-arms: released below 6 N, then to 4 N
+    assert graph.spin_until(lambda: graph.level(1) == DiagnosticStatus.OK)
+    assert graph.spin_until(lambda: abs(graph.states[-1].effort[0] - 4.0) < 0.2)
+    assert sim_position(node, 1) < held - 0.0005  # (the stiffer tendon: 1 mm for 4 N)
 
 
 def test_fault_and_unplug_show_error_per_axis_then_recover(graph: Graph) -> None:
