@@ -230,6 +230,7 @@ class LoopOutcome(enum.Enum):
     STALE = "stale"          # the force watchdog stopped the axis
     CUTOFF = "cutoff"        # the tension cut-off stopped the axis
     RECOVERED = "recovered"  # samples are back after a watchdog stop; still disarmed
+    ACKNOWLEDGED = "acknowledged"  # a cut-off acknowledged (clear_cut_off); still disarmed
 
 
 @dataclass(frozen=True)
@@ -264,6 +265,7 @@ class TensionLoop:
         self._armed = False
         self._tripped = False  # the watchdog stopped the axis; its report is still due
         self._cut_off = False  # the cut-off stopped the axis; cleared by a re-arm or clear
+        self._acknowledged = False  # clear_cut_off() took it; the next step reports it
         self.commands = 0  # setpoints handed over so far
 
     @property
@@ -287,12 +289,15 @@ class TensionLoop:
         self._armed = False
 
     def clear_cut_off(self) -> bool:
-        """Acknowledge a cut-off (an operator's deliberate action: the driver's ``~/enable``):
-        returns whether the loop was stopped by one. The axis stays stopped and disarmed; the
-        next setpoint re-arms it, and its controller's reset first releases a tendon still
-        above the cut-off (:meth:`TensionController.reset`)."""
+        """Acknowledge a cut-off (an operator's deliberate action: the driver's ``~/enable``;
+        any thread): returns whether the loop was stopped by one. The next :meth:`step` (the
+        axis' thread, after the CUTOFF it reported, so its report never overwrites this one)
+        reports ACKNOWLEDGED once. The axis stays stopped and disarmed; the next setpoint
+        re-arms it, and its controller's reset first releases a tendon still above the
+        cut-off (:meth:`TensionController.reset`)."""
         with self._lock:
             was, self._cut_off = self._cut_off, False
+            self._acknowledged = self._acknowledged or was
         return was
 
     def step(self) -> LoopStep:
@@ -307,12 +312,22 @@ class TensionLoop:
                 self._tripped = False  # re-armed: a later stop has its own reason
                 with self._lock:
                     self._cut_off = False
+                    self._acknowledged = False
             try:
                 ctl.set_setpoint(pending)
             except LimitError as exc:  # max_tension lowered since the setpoint was accepted
                 self._armed = False
                 return LoopStep(LoopOutcome.REFUSED, str(exc))
         if not self._armed:
+            with self._lock:
+                acknowledged, self._acknowledged = self._acknowledged, False
+            if acknowledged:
+                force = ctl.last_force if ctl.last_force is not None else math.nan
+                return LoopStep(LoopOutcome.ACKNOWLEDGED,
+                                f"cut-off acknowledged at {force:.3f} N: the axis stays "
+                                "stopped until the next tension setpoint, which first lets "
+                                f"the tendon go below {ctl.max_tension} N if it is still "
+                                "above", force=force)
             if self._tripped and math.isfinite(self._latest()):
                 self._tripped = False
                 return LoopStep(LoopOutcome.RECOVERED,

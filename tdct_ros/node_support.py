@@ -107,6 +107,7 @@ def warm_up_kernels(node: Node, model: Any) -> None:
     numba's compiler (once, a node stopped mid-compile died in an LLVM assertion, exit -6;
     not reproduced since, with the compile on the main thread either). A failure is logged
     (the first solve then compiles) and the node is still built."""
+    from tdct_model.kernel_warmup import describe  # noqa: PLC0415
     from tdct_model.kernel_warmup import warm_up_kernels as warm  # noqa: PLC0415
 
     out: dict = {}
@@ -125,12 +126,8 @@ def warm_up_kernels(node: Node, model: Any) -> None:
     if "error" in out:
         log.warning(f"kernel warm-up failed (the first solves compile instead): "
                     f"{out['error']!r}")
-    elif out.get("missing"):
-        done = (f"compiled {', '.join(out['compiled'])}" if out["compiled"]
-                else "loaded them from the cache another process wrote")
-        log.info(f"model kernels: no cache for {', '.join(out['missing'])}: waited "
-                 f"{out['waited']:.1f} s for the kernel lock, {done}; "
-                 f"{out['seconds']:.1f} s in all")
+    elif describe(out):
+        log.info(describe(out))
 
 
 def run_node(factory: Callable[[], Node], args: list[str] | None = None, *,

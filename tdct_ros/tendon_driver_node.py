@@ -411,15 +411,10 @@ class TendonDriverNode(ManagedDriver):
                 results.append(future.result(timeout=5.0))
             except TimeoutError:
                 results.append((False, "no answer from the axis worker within 5 s"))
-        for i, loop in enumerate(self.loops):
-            if loop.clear_cut_off():
-                force = loop.controller.last_force
-                note = (f"cut-off acknowledged (~/enable) at {force or math.nan:.3f} N: the "
-                        "axis stays "
-                        "stopped until the next tension setpoint, which first lets the tendon "
-                        f"go below {self.max_tension} N if it is still above")
-                self.workers[i].set_condition("tension", WARN, note)
-                results.append((True, f"{self.names[i]}: {note}"))
+        for name, loop in zip(self.names, self.loops, strict=True):
+            if loop.clear_cut_off():  # (its axis thread turns the ERROR into a WARN)
+                results.append((True, f"{name}: cut-off acknowledged; the axis stays stopped "
+                                      "until the next tension setpoint"))
         response.success = all(ok for ok, _ in results)
         response.message = "; ".join(m for _, m in results)
         return response
@@ -459,6 +454,9 @@ class TendonDriverNode(ManagedDriver):
         elif step.outcome is LoopOutcome.STALE:
             worker.set_condition("tension", ERROR, step.message)
             worker.log.error(step.message, throttle_duration_sec=2.0)
+        elif step.outcome is LoopOutcome.ACKNOWLEDGED:  # (~/enable, reported by this thread)
+            worker.set_condition("tension", WARN, f"{step.message} (~/enable)")
+            worker.log.info(step.message)
         elif step.outcome is LoopOutcome.CUTOFF:
             message = f"{step.message} (~/enable acknowledges it)"
             worker.set_condition("tension", ERROR, message)

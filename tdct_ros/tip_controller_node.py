@@ -59,6 +59,7 @@ from tdct_msgs.msg import RobotShape, TensionSetpoint
 
 from tdct_model import DEFAULT_PARAMS_FILE, TDCTModel, load_params
 from tdct_model.inverse import MODES
+from tdct_model.kernel_warmup import describe as describe_warm_up
 from tdct_model.kernel_warmup import warm_up_kernels as warm_kernels
 from tdct_model.tip_control import (
     FEEDBACK_LAWS,
@@ -476,9 +477,13 @@ class TipControllerNode(Node):
         # and its first status is out meanwhile; inputs and goals queue until it is done
         # (measured in the suite: its joint states reached it 1.1 s after a warm-up done
         # before its subscriptions existed)
+        try:  # every kernel first (a fresh install compiles them, one process at a time)
+            said = describe_warm_up(warm_kernels(self.law.model, stop=self.stopping.is_set))
+            if said:
+                self.get_logger().info(said)
+        except Exception as exc:  # (the first solves then compile)
+            self.get_logger().warning(f"kernel warm-up failed: {exc!r}")
         try:
-            # every kernel first (a fresh install compiles them, one process at a time)
-            warm_kernels(self.law.model, stop=self.stopping.is_set)
             self.law.warm_up(stop=self.stopping.is_set)  # (a stop ends it between paths)
         except Exception as exc:  # (the first goal then pays for it)
             self.get_logger().warning(f"warm-up failed: {exc!r}")

@@ -139,8 +139,9 @@ def test_setpoint_above_a_lowered_cutoff_is_refused(make_rig):
 
 def test_clear_cut_off_says_whether_a_cut_off_stopped_the_loop(make_rig):
     """clear_cut_off (the driver's ~/enable) is true once after a cut-off, false otherwise
-    (and after a re-arm); it moves nothing: the next setpoint re-arms, and the tendon still
-    above the cut-off is let go first."""
+    (and after a re-arm); the loop's next step reports ACKNOWLEDGED once (from the axis'
+    own thread, after its CUTOFF report); it moves nothing: the next setpoint re-arms, and
+    the tendon still above the cut-off is let go first."""
     rig = make_rig("tmcl", max_position=0.01)
     loop, reader = make_loop(rig, max_tension=6.0)
     assert not loop.clear_cut_off()  # never armed
@@ -152,7 +153,10 @@ def test_clear_cut_off_says_whether_a_cut_off_stopped_the_loop(make_rig):
     before = len(rig.device.requests)
     assert loop.clear_cut_off()
     assert not loop.clear_cut_off()  # once
-    assert {s.outcome for s in run(loop, 5)} == {LoopOutcome.IDLE}
+    steps = run(loop, 5)
+    assert [s.outcome for s in steps] == [LoopOutcome.ACKNOWLEDGED] + [LoopOutcome.IDLE] * 4
+    assert steps[0].force > 6.0 and "below 6.0 N" in steps[0].message  # the reading it stopped at
+    assert f"acknowledged at {steps[0].force:.3f} N" in steps[0].message
     assert all(r[0] != MVP for r in rig.device.requests[before:])  # nothing moved it
     held = rig.device.motor.position
     loop.command(3.0)  # re-armed: released below 6 N, then driven to 3 N
@@ -163,3 +167,4 @@ def test_clear_cut_off_says_whether_a_cut_off_stopped_the_loop(make_rig):
     loop.command(1.0)  # a setpoint re-arms too: the cut-off is no longer pending
     loop.step()
     assert not loop.clear_cut_off()
+    assert LoopOutcome.ACKNOWLEDGED not in [s.outcome for s in run(loop, 5)]

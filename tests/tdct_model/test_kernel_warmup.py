@@ -12,6 +12,9 @@ import sys
 import textwrap
 from pathlib import Path
 
+import numba
+
+from tdct_model import kernel_warmup
 from tdct_model.kernel_warmup import kernel_lock
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -76,8 +79,10 @@ def test_the_warm_up_reaches_every_kernel_a_node_solves_with():
 def test_processes_starting_together_on_a_fresh_cache_compile_the_kernels_once(tmp_path):
     """Two processes warm up at once on an empty numba cache (a fresh install, here an empty
     NUMBA_CACHE_DIR): one compiles and writes the cache, the other waits for the lock and
-    loads it (no cache misses). Without the lock both compile (both miss). Then a third
-    finds the whole cache and does nothing."""
+    finds the cache whole when it gets it, and runs nothing (no cache misses; with the lock
+    disabled by hand, both compiled). A third process then finds the marker and does
+    nothing; with the marker removed (numba's index files all there, as after an
+    interrupted first start or an edited kernels.py), a fourth runs every path again."""
     code = """
         import json, sys
         from tdct_model import TDCTModel, load_params
@@ -88,7 +93,7 @@ def test_processes_starting_together_on_a_fresh_cache_compile_the_kernels_once(t
         info = warm_up_kernels(m)
         misses = sum(sum(d.stats.cache_misses.values()) for d in entry_points())
         print(json.dumps({"misses": misses, "locked": info["locked"],
-                          "compiled": info["compiled"],
+                          "compiled": info["compiled"], "ran": info["ran"],
                           "missing_before": info["missing"], "missing_after": missing_caches()}))
     """
     env = {"NUMBA_CACHE_DIR": str(tmp_path / "numba-cache")}
@@ -104,6 +109,7 @@ def test_processes_starting_together_on_a_fresh_cache_compile_the_kernels_once(t
     assert all(o["missing_after"] == [] for o in outs), outs
     assert sorted(o["misses"] > 0 for o in outs) == [False, True], outs  # one compiled
     assert sorted(bool(o["compiled"]) for o in outs) == [False, True], outs
+    assert sorted(o["ran"] for o in outs) == [False, True], outs  # the waiter found it whole
 
     # and with the whole cache there, a third process's warm-up does nothing: no lock, no
     # kernel loaded (each loads at its first call), so a node's start-up pays nothing
@@ -116,6 +122,19 @@ def test_processes_starting_together_on_a_fresh_cache_compile_the_kernels_once(t
         print(json.dumps(info))
     """, env))
     assert third["missing"] == [] and not third["locked"] and third["loaded"] == 0, third
+    assert not third["ran"], third
+
+    markers = list((tmp_path / "numba-cache").rglob("tdct-kernels-warm-*"))
+    assert len(markers) == 1, markers
+    markers[0].unlink()
+    fourth = _result(_python("""
+        import json
+        from tdct_model import TDCTModel, load_params
+        from tdct_model.kernel_warmup import warm_up_kernels
+        print(json.dumps(warm_up_kernels(TDCTModel(load_params(None)))))
+    """, env))
+    assert fourth["missing"] == [] and fourth["ran"] and fourth["compiled"] == [], fourth
+    assert markers[0].exists()
 
 
 def test_the_lock_is_held_by_one_process_at_a_time(tmp_path):
@@ -144,3 +163,18 @@ def test_the_lock_is_held_by_one_process_at_a_time(tmp_path):
     finally:
         holder.kill()
         holder.communicate()
+
+
+def test_the_marker_is_named_after_the_sources_and_numba(monkeypatch):
+    """An edited kernels.py or another numba needs its own marker (numba recompiles then)."""
+    first = kernel_warmup.warm_marker()
+    assert first is not None and first.name.startswith("tdct-kernels-warm-")
+    monkeypatch.setattr(numba, "__version__", numba.__version__ + ".other")
+    assert kernel_warmup.warm_marker() != first
+
+
+def test_a_lock_file_that_cannot_be_opened_compiles_without_the_lock(tmp_path):
+    """A temp directory not writable, a file not this user's: no lock, no error (the
+    warm-up then runs for itself)."""
+    with kernel_lock(timeout=0.1, path=tmp_path / "missing-dir" / "kernels.lock") as held:
+        assert not held

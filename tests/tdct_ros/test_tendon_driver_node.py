@@ -220,7 +220,7 @@ def test_a_cut_off_stays_an_error_until_enable_acknowledges_it(graph: Graph) -> 
     assert future.result().success, future.result().message
     assert "tendon_1: cut-off acknowledged" in future.result().message
     assert graph.spin_until(lambda: graph.level(1) == DiagnosticStatus.WARN)
-    assert "acknowledged" in graph.message(1)
+    assert "cut-off acknowledged at" in graph.message(1) and "below 6.0 N" in graph.message(1)
     assert sim_position(node, 1) == pytest.approx(held, abs=1e-6)  # still stopped
 
     graph.setpoint = [4.0, 0.0, 0.0, 0.0]  # re-arms: released below 6 N, then to 4 N
