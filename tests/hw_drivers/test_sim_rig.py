@@ -108,6 +108,19 @@ def test_a_failed_solve_keeps_the_last_shape_and_is_counted():
     assert np.array_equal(after, before)
 
 
+def test_a_robot_that_does_not_solve_at_rest_is_refused_at_construction(monkeypatch):
+    """No first shape to fall back on: the constructor says so, it never serves None."""
+    real = TDCTModel.solve
+
+    def diverging(self, *args, **kwargs):
+        return dataclasses.replace(real(self, *args, **kwargs), converged=False,
+                                   message="diverged")
+
+    monkeypatch.setattr(TDCTModel, "solve", diverging)
+    with pytest.raises(ValueError, match="does not solve at rest: diverged"):
+        SimRig(PARAMS)
+
+
 def test_the_tensions_never_wait_for_a_shape_solve():
     """The force sensors' reading (a spring at the axis position) is answered while the
     shape is being solved: under load a solve held the rig for 0.7 s, and the tendon driver's

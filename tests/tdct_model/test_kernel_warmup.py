@@ -43,6 +43,9 @@ est = estimate_tip_load(m, prev.s, prev.positions, tau, prev.depth, guess=est)
 estimate_tip_load(m, prev.s, prev.positions, tau, prev.depth, load="force", moment=True)
 InverseSolver(m).solve(prev.tip_position, mode="fixed", depth=prev.depth)
 depth_for_compliance(m, [2.0, 0.0, 0.0, 0.0], 0.01)
+from tdct_model.tip_control import ControlLimits, TipControlLaw
+for feedback in ("jacobian", "resolve"):
+    TipControlLaw(m, ControlLimits(), feedback=feedback).warm_up()
 """
 
 
