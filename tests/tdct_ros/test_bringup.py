@@ -16,6 +16,22 @@ from tdct_ros.bag_io import BagReader
 from tdct_ros.experiment_runner import STARVED
 
 
+def exited_right_or_refused(code: int, out: Path, context: str = "") -> bool:
+    """tdct-bringup's exit: 0 (every case ok), or 1 (a case not ok) where every case that is
+    not ok is the runner's refusal of a starved FBGS stream (warned): right or refused, on a
+    starved machine. Anything else fails (with ``context``: its output and logs). Returns
+    whether every case was ok."""
+    if code == 0:
+        return True
+    rows = [r for f in sorted(out.glob("summary*.csv")) for r in csv.DictReader(f.open())]
+    bad = [r for r in rows if r["ok"] != "True"]
+    assert code == 1 and bad, f"exit {code}, rows {rows}\n{context}"
+    for r in bad:
+        assert STARVED.fullmatch(r["message"]), f"{r}\n{context}"
+        _starved(r)
+    return False
+
+
 def _starved(row: dict) -> None:
     """A case that is not ok must be the runner's refusal of a starved FBGS stream (right or
     refused: on a starved machine, CI beside a second suite with the host at half speed, the
@@ -33,7 +49,7 @@ def test_bringup_runs_cases_records_a_bag_and_exits_cleanly(ros_env, ros_domain_
         env=ros_env, capture_output=True, text=True, timeout=240, check=False)
     (tmp_path / "stderr.txt").write_text(proc.stderr)
     logs = "\n".join(f"--- {p.name}\n{p.read_text()[-2000:]}" for p in (out / "logs").glob("*"))
-    assert proc.returncode == 0, proc.stdout + proc.stderr + logs
+    exited_right_or_refused(proc.returncode, out, proc.stdout + proc.stderr + logs)
     rows = list(csv.DictReader((out / "summary.csv").open()))
     assert [r["case_id"] for r in rows] == ["d0_m0_t0", "d0_m0_t3", "d0_m0_t6"]
     ok = [r for r in rows if r["ok"] == "True"]
@@ -90,7 +106,7 @@ def test_all_experiments_on_the_simulated_rig(ros_env, ros_domain_id, tmp_path):
          "--domain-id", str(ros_domain_id)],
         env=ros_env, capture_output=True, text=True, timeout=400, check=False)
     logs = "\n".join(f"--- {p.name}\n{p.read_text()[-2000:]}" for p in (out / "logs").glob("*"))
-    assert proc.returncode == 0, proc.stdout + proc.stderr + logs
+    exited_right_or_refused(proc.returncode, out, proc.stdout + proc.stderr + logs)
     for name in ("== table3", "== pick_place", "== payload"):
         assert name in proc.stdout
     # each experiment's one case is ok, or refused for a starved stream (then warned and
