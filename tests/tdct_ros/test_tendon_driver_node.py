@@ -146,6 +146,20 @@ def test_bad_setpoints_are_refused_with_a_warning(graph: Graph) -> None:
                                         for i in range(1, 5)))
 
 
+def _quiet(graph: Graph, node: TendonDriverNode) -> None:
+    """Stop the setpoint stream and let the ones in flight land (one landing later would
+    re-arm the loop): no new one over 10 states (0.2 s; they came at 20 Hz)."""
+    graph.setpoint = None
+    last = [node.loops[0].commands, len(graph.states)]
+
+    def quiet() -> bool:
+        if node.loops[0].commands != last[0]:
+            last[:] = [node.loops[0].commands, len(graph.states)]
+        return len(graph.states) > last[1] + 10
+
+    assert graph.spin_until(quiet)
+
+
 def test_stale_force_stops_the_axis(graph: Graph) -> None:
     node = graph.start(force_timeout=0.2)
     graph.spring = True
@@ -159,38 +173,15 @@ def test_stale_force_stops_the_axis(graph: Graph) -> None:
     # (the ERROR goes out the moment the watchdog trips; the next state carries the NaN)
     assert graph.spin_until(lambda: math.isnan(graph.states[-1].effort[0]))
     # the samples come back with nobody commanding: a WARN, the axis still stopped; the next
-    # setpoint re-arms the loop (OK)
-    graph.setpoint = None
-    # let the setpoints in flight land first (one landing after the samples are back would
-    # re-arm the loop straight to OK): no new one over 10 states (0.2 s; they came at 20 Hz)
-    last = [node.loops[0].commands, len(graph.states)]
-
-    def quiet() -> bool:
-        if node.loops[0].commands != last[0]:
-            last[:] = [node.loops[0].commands, len(graph.states)]
-        return len(graph.states) > last[1] + 10
-
-    assert graph.spin_until(quiet)
+    # setpoint re-arms the loop (OK). The setpoints in flight land first (one landing after
+    # the samples are back would re-arm the loop straight to OK)
+    _quiet(graph, node)
     graph.spring = True
     assert graph.spin_until(lambda: graph.level(1) == DiagnosticStatus.WARN)
     assert "re-arms" in graph.message(1)
     assert not node.simulators[0].device.moving
     graph.setpoint = [8.0, 0.0, 0.0, 0.0]
     assert graph.spin_until(lambda: graph.level(1) == DiagnosticStatus.OK)
-
-
-def _quiet(graph: Graph, node: TendonDriverNode) -> None:
-    """Stop the setpoint stream and let the ones in flight land (one landing later would
-    re-arm the loop): no new one over 10 states (0.2 s; they came at 20 Hz)."""
-    graph.setpoint = None
-    last = [node.loops[0].commands, len(graph.states)]
-
-    def quiet() -> bool:
-        if node.loops[0].commands != last[0]:
-            last[:] = [node.loops[0].commands, len(graph.states)]
-        return len(graph.states) > last[1] + 10
-
-    assert graph.spin_until(quiet)
 
 
 def test_a_cut_off_stays_an_error_until_enable_acknowledges_it(graph: Graph) -> None:
