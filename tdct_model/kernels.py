@@ -35,77 +35,81 @@ LOCAL_STEP_TOL = 1e-7
 LOCAL_MAXIT = 30
 
 
+# error_model="numpy" everywhere: a division by zero gives inf/nan (which every pass already
+# checks for) instead of raising, so no division carries a zero test; a third off a
+# segment-1 stage (local strains 340 -> 230 ns). Results are bit-identical otherwise.
+
 # --------------------------------------------------------------------------- named access
 # inline="always": numba inlines these at the IR level, so they cost nothing at run time
 # (bench/bench_model.py before/after) and the kernels read as the equations.
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def ei2(c):
     """Bending stiffness of segment 2, E1 I1 + E2 I2."""
     return c[C_EI2]
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def gj1(c):
     """Torsional stiffness of the body, G1 J1 (also segment 2's: the tube adds none)."""
     return c[C_GJ1]
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def ea1(c):
     """Axial stiffness of the body, E1 A1."""
     return c[C_EA1]
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def rho12(c):
     """Linear density of segment 2, rho1 + rho2."""
     return c[C_RHO12]
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def ga1(c):
     """Shear stiffness of the body, G1 A1."""
     return c[C_GA1]
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def ei1(c):
     """Bending stiffness of the body, E1 I1."""
     return c[C_EI1]
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def rho1(c):
     """Linear density of the body, rho1."""
     return c[C_RHO1]
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def ir(i, j):
     """Index of R[i, j] in the state vector."""
     return IR + 3 * i + j
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def rot(y, i, j):
     """R[i, j] of the state ``y``."""
     return y[IR + 3 * i + j]
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def drot(Y, i, j, k):
     """Tangent column ``k`` of R[i, j]."""
     return Y[IR + 3 * i + j, k]
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def body(y, off, j):
     """(R^T w)_j: body-frame component j of the world 3-vector w = y[off:off+3]."""
     return (y[IR + j] * y[off] + y[IR + 3 + j] * y[off + 1]
             + y[IR + 6 + j] * y[off + 2])
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def dbody(y, Y, k, off, j):
     """Tangent column ``k`` of :func:`body`."""
     return (Y[IR + j, k] * y[off] + Y[IR + 3 + j, k] * y[off + 1] + Y[IR + 6 + j, k] * y[off + 2]
@@ -114,7 +118,7 @@ def dbody(y, Y, k, off, j):
 
 
 # --------------------------------------------------------------------------- small algebra
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def _lu6(a, piv):
     """In-place LU with partial pivoting of a 6x6 matrix. Returns False if singular."""
     for k in range(6):
@@ -142,7 +146,7 @@ def _lu6(a, piv):
     return True
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def _lusolve6(a, piv, b):
     """Solve in place with the factors of :func:`_lu6`."""
     for k in range(6):
@@ -163,8 +167,45 @@ def _lusolve6(a, piv, b):
         b[i] = s / a[i, i]
 
 
+@njit(cache=True, inline="always", error_model="numpy")
+def _chol6(a):
+    """In-place Cholesky factorisation ``a = L L^T`` of a symmetric positive definite 6x6
+    matrix, reading and writing the lower triangle only; the diagonal receives ``1 / L_jj``.
+    Returns False if the matrix is not positive definite. A third of :func:`_lu6`'s time
+    (76 vs 244 ns with its solve): the strains' Jacobian is SPD (see :func:`local_strains`)."""
+    for j in range(6):
+        d = a[j, j]
+        for k in range(j):
+            d -= a[j, k] * a[j, k]
+        if not (d > 0.0 and math.isfinite(d)):
+            return False
+        inv = 1.0 / math.sqrt(d)
+        a[j, j] = inv
+        for i in range(j + 1, 6):
+            s = a[i, j]
+            for k in range(j):
+                s -= a[i, k] * a[j, k]
+            a[i, j] = s * inv
+    return True
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _cholsolve6(a, b):
+    """Solve in place with the factors of :func:`_chol6`."""
+    for i in range(6):
+        s = b[i]
+        for k in range(i):
+            s -= a[i, k] * b[k]
+        b[i] = s * a[i, i]
+    for i in range(5, -1, -1):
+        s = b[i]
+        for k in range(i + 1, 6):
+            s -= a[k, i] * b[k]
+        b[i] = s * a[i, i]
+
+
 # --------------------------------------------------------------------------- segment 2
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def rhs2(y, tsum, rt0, rt1, c, g, dy):
     """Segment 2, Eqs. (23)-(28). ``tsum`` = sum tau_i, ``rt`` = sum tau_i r_i (body frame)."""
     EI2 = ei2(c)
@@ -201,7 +242,7 @@ def rhs2(y, tsum, rt0, rt1, c, g, dy):
     dy[IM + 2] = -(px * ny - py * nx) + s * rot(y, 2, 2)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def tan2(y, Y, dtsum, drt, tsum, rt0, rt1, c, g, dY):
     """Tangent of :func:`rhs2` for every column of ``Y`` (``dtsum``/``drt`` per column)."""
     EI2 = ei2(c)
@@ -259,23 +300,34 @@ def tan2(y, Y, dtsum, drt, tsum, rt0, rt1, c, g, dY):
 
 
 # --------------------------------------------------------------------------- segment 1
-@njit(cache=True)
-def local_strains(b, a, tau, r, c, vu, A, piv, tvec, res):
+@njit(cache=True, error_model="numpy")
+def local_strains(b, a, tau, r, c, vu, A, tvec, res, exact=True):
     """Solve the tendon-coupled constitutive law for v, u (body frame).
 
     ``Kse (v - e3) + sum tau_i t_i = b`` and ``Kbt u + sum tau_i r_i x t_i = a`` with
     ``t_i = q_i / |q_i|``, ``q_i = v + u x r_i``. ``vu`` holds the initial guess and receives
-    the solution; ``A`` receives the LU factors of the Jacobian (Eq. (1)'s matrix) and
+    the solution; ``A`` receives the Cholesky factors of the Jacobian (Eq. (1)'s matrix:
+    symmetric positive definite for tensions >= 0, the stiffness plus one
+    ``[I; r^] P [I, -r^]`` per tendon with ``P = tau (I - t t^T) / |q|``) and
     ``tvec`` (nt x 3) the unit tendon tangents; ``res`` (6) is scratch. Newton converges
     quadratically with this exact Jacobian, so a step below 1e-7 leaves an error ~1e-14 and
     ends the loop. Returns False if it fails.
+
+    ``exact`` False (a residual-only pass: no tangent reads ``A``): a Newton step that does
+    not end the loop is followed by a chord step on its factors (Shamanskii's method)
+    instead of a second factorisation. That step's error is ~ step^2 / (Newton step), cubic
+    in the guess' error; the loop ends when that estimate is below 1e-14 and takes a fresh
+    Newton step otherwise. ``A`` then holds the factors at the Newton step's start, which
+    the next stage only uses as its predictor, and ``tvec`` no slack tendon's tangent.
     """
     GA = ga1(c)
     EA = ea1(c)
     EI = ei1(c)
     GJ = gj1(c)
     nt = tau.shape[0]
+    newton = 0.0  # the last Newton step's size while a chord step on its factors is next
     for _ in range(LOCAL_MAXIT):
+        build = exact or newton == 0.0
         v0, v1, v2, w0, w1, w2 = vu[0], vu[1], vu[2], vu[3], vu[4], vu[5]
         res[0] = b[0] - GA * v0
         res[1] = b[1] - GA * v1
@@ -283,17 +335,20 @@ def local_strains(b, a, tau, r, c, vu, A, piv, tvec, res):
         res[3] = a[0] - EI * w0
         res[4] = a[1] - EI * w1
         res[5] = a[2] - GJ * w2
-        for i in range(6):
-            for j in range(6):
-                A[i, j] = 0.0
-        A[0, 0] = GA
-        A[1, 1] = GA
-        A[2, 2] = EA
-        A[3, 3] = EI
-        A[4, 4] = EI
-        A[5, 5] = GJ
+        if build:
+            for i in range(6):
+                for j in range(i + 1):
+                    A[i, j] = 0.0
+            A[0, 0] = GA
+            A[1, 1] = GA
+            A[2, 2] = EA
+            A[3, 3] = EI
+            A[4, 4] = EI
+            A[5, 5] = GJ
         for t in range(nt):
             ti = tau[t]
+            if ti == 0.0 and not exact:
+                continue  # (its tangent is read only by the tension columns of a full pass)
             rx, ry, rz = r[t, 0], r[t, 1], r[t, 2]
             # q = v + u x r
             q0 = v0 + (w1 * rz - w2 * ry)
@@ -318,6 +373,8 @@ def local_strains(b, a, tau, r, c, vu, A, piv, tvec, res):
             res[3] -= ti * c0
             res[4] -= ti * c1
             res[5] -= ti * c2
+            if not build:
+                continue
             # P = (I - t t^T)/|q| ; dq/dv = I, dq/du = -r^
             f = ti / qn
             P00 = f * (1 - t0 * t0)
@@ -326,24 +383,42 @@ def local_strains(b, a, tau, r, c, vu, A, piv, tvec, res):
             P11 = f * (1 - t1 * t1)
             P12 = -f * t1 * t2
             P22 = f * (1 - t2 * t2)
-            P = ((P00, P01, P02), (P01, P11, P12), (P02, P12, P22))
-            rh = ((0.0, -rz, ry), (rz, 0.0, -rx), (-ry, rx, 0.0))
-            # Pr = P r^ ; rP = r^ P ; rPr = r^ P r^
-            for i in range(3):
-                for j in range(3):
-                    Pr = P[i][0] * rh[0][j] + P[i][1] * rh[1][j] + P[i][2] * rh[2][j]
-                    rP = rh[i][0] * P[0][j] + rh[i][1] * P[1][j] + rh[i][2] * P[2][j]
-                    A[i, j] += P[i][j]
-                    A[i, 3 + j] -= Pr
-                    A[3 + i, j] += rP
-                    rPr = 0.0
-                    for k in range(3):
-                        rPr += rh[i][k] * (P[k][0] * rh[0][j] + P[k][1] * rh[1][j]
-                                           + P[k][2] * rh[2][j])
-                    A[3 + i, 3 + j] -= rPr
-        if not _lu6(A, piv):
+            # The tendon's block is [I; r^] P [I, -r^] (symmetric; its lower triangle): with
+            # S = P r^, A11 += P, A21 -= S^T (r^ P = -(P r^)^T), A22 -= r^ S.
+            S00 = P01 * rz - P02 * ry
+            S01 = P02 * rx - P00 * rz
+            S02 = P00 * ry - P01 * rx
+            S10 = P11 * rz - P12 * ry
+            S11 = P12 * rx - P01 * rz
+            S12 = P01 * ry - P11 * rx
+            S20 = P12 * rz - P22 * ry
+            S21 = P22 * rx - P02 * rz
+            S22 = P02 * ry - P12 * rx
+            A[0, 0] += P00
+            A[1, 0] += P01
+            A[1, 1] += P11
+            A[2, 0] += P02
+            A[2, 1] += P12
+            A[2, 2] += P22
+            A[3, 0] -= S00
+            A[3, 1] -= S10
+            A[3, 2] -= S20
+            A[4, 0] -= S01
+            A[4, 1] -= S11
+            A[4, 2] -= S21
+            A[5, 0] -= S02
+            A[5, 1] -= S12
+            A[5, 2] -= S22
+            # r^ S (symmetric): rows of r^ are (0, -rz, ry), (rz, 0, -rx), (-ry, rx, 0)
+            A[3, 3] -= ry * S20 - rz * S10
+            A[4, 3] -= ry * S21 - rz * S11
+            A[4, 4] -= rz * S01 - rx * S21
+            A[5, 3] -= ry * S22 - rz * S12
+            A[5, 4] -= rz * S02 - rx * S22
+            A[5, 5] -= rx * S12 - ry * S02
+        if build and not _chol6(A):
             return False
-        _lusolve6(A, piv, res)
+        _cholsolve6(A, res)
         step = 0.0
         size = 0.0
         for i in range(6):
@@ -352,18 +427,24 @@ def local_strains(b, a, tau, r, c, vu, A, piv, tvec, res):
             size = max(size, abs(vu[i]))
         if not math.isfinite(step):
             return False
-        if step <= LOCAL_STEP_TOL * (1.0 + size):
-            return True
+        if build:
+            if step <= LOCAL_STEP_TOL * (1.0 + size):
+                return True
+            newton = step
+        else:
+            if step * step <= LOCAL_STEP_TOL * LOCAL_STEP_TOL * newton * (1.0 + size):
+                return True
+            newton = 0.0
     return False
 
 
-@njit(cache=True)
-def rhs1(y, tau, r, c, g, vu, A, piv, tvec, wk, dy):
+@njit(cache=True, error_model="numpy")
+def rhs1(y, tau, r, c, g, vu, A, tvec, wk, dy, exact=True):
     """Segment 1: p' = R v, R' = R u^, N' = -rho1 g, M' = -p' x N (tendon wrench included).
 
     ``wk`` (19) is scratch that also carries the previous local wrench (12:18) and whether
     ``A`` holds valid factors (18): then a chord step ``vu += A^-1 (w - w_prev)`` predicts
-    the strains to second order before Newton, which then needs a single iteration."""
+    the strains to second order before Newton. ``exact``: see :func:`local_strains`."""
     b = wk[0:3]
     a = wk[3:6]
     for j in range(3):
@@ -374,11 +455,11 @@ def rhs1(y, tau, r, c, g, vu, A, piv, tvec, wk, dy):
         for j in range(3):
             d[j] = b[j] - wk[12 + j]
             d[3 + j] = a[j] - wk[15 + j]
-        _lusolve6(A, piv, d)
+        _cholsolve6(A, d)
         for j in range(6):
             vu[j] += d[j]
     wk[18] = 0.0
-    if not local_strains(b, a, tau, r, c, vu, A, piv, tvec, wk[6:12]):
+    if not local_strains(b, a, tau, r, c, vu, A, tvec, wk[6:12], exact):
         return False
     for j in range(3):
         wk[12 + j] = b[j]
@@ -402,9 +483,9 @@ def rhs1(y, tau, r, c, g, vu, A, piv, tvec, wk, dy):
     return True
 
 
-@njit(cache=True)
-def tan1(y, Y, dtau, tau, r, vu, A, piv, tvec, rhs, dY):
-    """Tangent of :func:`rhs1` (uses the LU factors and tangents left by it; ``rhs`` (6) is
+@njit(cache=True, error_model="numpy")
+def tan1(y, Y, dtau, tau, r, vu, A, tvec, rhs, dY):
+    """Tangent of :func:`rhs1` (uses the Cholesky factors and tangents left by it; ``rhs`` (6) is
     scratch)."""
     nt = tau.shape[0]
     nc = Y.shape[1]
@@ -427,7 +508,7 @@ def tan1(y, Y, dtau, tau, r, vu, A, piv, tvec, rhs, dY):
                 rhs[3] -= dt * (ry * t2 - rz * t1)
                 rhs[4] -= dt * (rz * t0 - rx * t2)
                 rhs[5] -= dt * (rx * t1 - ry * t0)
-        _lusolve6(A, piv, rhs)
+        _cholsolve6(A, rhs)
         dv0, dv1, dv2, du0, du1, du2 = rhs[0], rhs[1], rhs[2], rhs[3], rhs[4], rhs[5]
         for i in range(3):
             Ri0 = rot(y, i, 0)
@@ -451,7 +532,7 @@ def tan1(y, Y, dtau, tau, r, vu, A, piv, tvec, rhs, dY):
 
 
 # --------------------------------------------------------------------------- transition
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def to_segment1(y, Y, dtau, tau, r, c, vu, tvec):
     """Eqs. (31)-(36): rod wrench (n, m) -> strains (v, u) by the body's own stiffness ->
     rod + tendon wrench (N, M). In place on ``y`` and ``Y``; ``vu`` receives v, u."""
@@ -546,7 +627,7 @@ def to_segment1(y, Y, dtau, tau, r, c, vu, tvec):
         y[IM + i] += rot(y, i, 0) * c_loc[0] + rot(y, i, 1) * c_loc[1] + rot(y, i, 2) * c_loc[2]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def kink_map(y, Y, tsum, rt0, rt1, dtsum, drt):
     """Segment 2's rod wrench (n, m) -> the rod + tendon wrench with the tendons along the
     backbone tangent R e3: ``N = n + sum tau R e3``, ``M = m + R sum tau r x e3``.
@@ -567,7 +648,7 @@ def kink_map(y, Y, tsum, rt0, rt1, dtsum, drt):
         y[IM + i] += rt1 * rot(y, i, 0) - rt0 * rot(y, i, 1)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def strains_guess(y, c, vu):
     """Strains of the body alone under the rod wrench (Eqs. 35-36): the starting guess of
     segment 1's local solve after :func:`kink_map`."""
@@ -580,7 +661,7 @@ def strains_guess(y, c, vu):
 
 
 # --------------------------------------------------------------------------- shooting pass
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def _store_jw(Y, jw, k):
     """jw[k] = d (N, M) / d (base wrench) in segment 1 (the first 6 tangent columns)."""
     for i in range(6):
@@ -588,7 +669,7 @@ def _store_jw(Y, jw, k):
             jw[k, i, j] = Y[IN + i, j]
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def _store_jw2(Y, jw, k, tsum, rt0, rt1):
     """jw[k] in segment 2: d (n + sum tau R e3, m + R sum tau r x e3) / d (base wrench), the
     rod + tendon wrench of the robot cut at s with its tendons ending there (Eqs. 37-38)."""
@@ -598,7 +679,7 @@ def _store_jw2(Y, jw, k, tsum, rt0, rt1):
             jw[k, 3 + i, j] = Y[IM + i, j] + rt1 * Y[ir(i, 0), j] - rt0 * Y[ir(i, 1), j]
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def shoot(w0, seed_w, seed_tau, tau, r, c, g, d, L, n2, n1, traj, vus, depth_col=-1, jw=None,
           kink=0, ptan=None):
     """Integrate from the base wrench ``w0`` = (n(0), m(0)) over both segments.
@@ -668,7 +749,6 @@ def shoot(w0, seed_w, seed_tau, tau, r, c, g, d, L, n2, n1, traj, vus, depth_col
     Ys = np.empty((18, nc))
     vu = np.zeros(6)
     A = np.empty((6, 6))
-    piv = np.zeros(6, dtype=np.int64)
     tvec = np.empty((nt, 3))
     node = 0
     for j in range(18):
@@ -758,42 +838,43 @@ def shoot(w0, seed_w, seed_tau, tau, r, c, g, d, L, n2, n1, traj, vus, depth_col
             traj[node, j] = y[j]
     wk = np.zeros(19)
     wk6 = np.empty(6)
+    exact = nc > 0  # tangents read the factors of the strains' Jacobian at the solution
     if depth_col >= 0:
-        if not rhs1(y, tau, r, c, g, vu, A, piv, tvec, wk, k1):
+        if not rhs1(y, tau, r, c, g, vu, A, tvec, wk, k1):
             return False, y, Y
         for j in range(18):
             Y[j, depth_col] -= k1[j]
     if n1 > 0:
         h = (L - d) / n1
         for step in range(n1):
-            ok = rhs1(y, tau, r, c, g, vu, A, piv, tvec, wk, k1)
+            ok = rhs1(y, tau, r, c, g, vu, A, tvec, wk, k1, exact)
             if not ok:
                 return False, y, Y
-            tan1(y, Y, seed_tau, tau, r, vu, A, piv, tvec, wk6, K1)
+            tan1(y, Y, seed_tau, tau, r, vu, A, tvec, wk6, K1)
             for j in range(18):
                 ys[j] = y[j] + 0.5 * h * k1[j]
                 for k in range(nc):
                     Ys[j, k] = Y[j, k] + 0.5 * h * K1[j, k]
-            ok = rhs1(ys, tau, r, c, g, vu, A, piv, tvec, wk, k2)
+            ok = rhs1(ys, tau, r, c, g, vu, A, tvec, wk, k2, exact)
             if not ok:
                 return False, y, Y
-            tan1(ys, Ys, seed_tau, tau, r, vu, A, piv, tvec, wk6, K2)
+            tan1(ys, Ys, seed_tau, tau, r, vu, A, tvec, wk6, K2)
             for j in range(18):
                 ys[j] = y[j] + 0.5 * h * k2[j]
                 for k in range(nc):
                     Ys[j, k] = Y[j, k] + 0.5 * h * K2[j, k]
-            ok = rhs1(ys, tau, r, c, g, vu, A, piv, tvec, wk, k3)
+            ok = rhs1(ys, tau, r, c, g, vu, A, tvec, wk, k3, exact)
             if not ok:
                 return False, y, Y
-            tan1(ys, Ys, seed_tau, tau, r, vu, A, piv, tvec, wk6, K3)
+            tan1(ys, Ys, seed_tau, tau, r, vu, A, tvec, wk6, K3)
             for j in range(18):
                 ys[j] = y[j] + h * k3[j]
                 for k in range(nc):
                     Ys[j, k] = Y[j, k] + h * K3[j, k]
-            ok = rhs1(ys, tau, r, c, g, vu, A, piv, tvec, wk, k4)
+            ok = rhs1(ys, tau, r, c, g, vu, A, tvec, wk, k4, exact)
             if not ok:
                 return False, y, Y
-            tan1(ys, Ys, seed_tau, tau, r, vu, A, piv, tvec, wk6, K4)
+            tan1(ys, Ys, seed_tau, tau, r, vu, A, tvec, wk6, K4)
             for j in range(18):
                 y[j] += h / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
                 for k in range(nc):
@@ -814,12 +895,12 @@ def shoot(w0, seed_w, seed_tau, tau, r, c, g, d, L, n2, n1, traj, vus, depth_col
     return True, y, Y
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def node_strains(traj, vus, first, tau, r, c):
-    """Solve the segment-1 constitutive law at nodes ``first``.. (for output only)."""
+    """Solve the segment-1 constitutive law at nodes ``first``.. (for output only: no
+    tangent reads the factors, so the chord step of :func:`local_strains` serves)."""
     nt = tau.shape[0]
     A = np.empty((6, 6))
-    piv = np.zeros(6, dtype=np.int64)
     tvec = np.empty((nt, 3))
     b = np.empty(3)
     a = np.empty(3)
@@ -832,12 +913,12 @@ def node_strains(traj, vus, first, tau, r, c):
             a[j] = body(y, IM, j)
         for j in range(6):
             vu[j] = vus[node, j]
-        if local_strains(b, a, tau, r, c, vu, A, piv, tvec, res):
+        if local_strains(b, a, tau, r, c, vu, A, tvec, res, False):
             for j in range(6):
                 vus[node, j] = vu[j]
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def _residual(yL, f, mt, L, res):
     """Tip-balance residual (37)-(38) of a pass' final state: N - F, (M - M_tip) / L."""
     for i in range(3):
@@ -849,7 +930,7 @@ def _residual(yL, f, mt, L, res):
     return math.sqrt(n2)
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def broyden(w, J, tau, r, c, g, d, L, n2, n1, traj, vus, f, mt, tol, max_steps, kink, res):
     """Quasi-Newton on the base wrench from ``w`` with the Jacobian estimate ``J`` (the
     last solve's), Broyden's good rank-one update after each step, residual-only passes
@@ -914,7 +995,7 @@ def broyden(w, J, tau, r, c, g, d, L, n2, n1, traj, vus, f, mt, tol, max_steps, 
     return 1, steps, rn
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def rod_wrench(traj, vus, first, c, nf, nm):
     """Rod internal force and moment (world frame, body + backbone, tendons excluded) at
     every node: segment 2's nodes (< ``first``) hold them in the state; from ``first`` on

@@ -155,6 +155,33 @@ def test_warm_start_converges_to_the_cold_solution_with_less_work(model, monkeyp
     assert same.iterations == 0
 
 
+@pytest.mark.parametrize("depth", [0.0, 0.06, 0.15])
+def test_a_residual_only_pass_integrates_the_shape_of_a_full_pass(model, depth):
+    """A residual-only pass (Broyden's) solves the strains at each RK4 stage with one
+    factorisation and a chord step, and skips the slack tendons' tangents; a full pass runs
+    exact Newton. Both must integrate the same shape and tip wrench, to rounding."""
+    from tdct_model import kernels
+
+    tau = np.array([4.0, 0.0, 1.5, 0.0])  # two slack tendons
+    w = model.solve(tau, depth, tip_force=(0.05, -0.2, 0)).base_wrench
+    n2, n1 = model.split(depth)
+    out = []
+    for seed_w, seed_t in ((model._seed_w0, model._seed_t0), (model._seed_w, model._seed_t)):
+        traj = np.zeros((n2 + n1 + 1, 18))
+        vus = np.zeros((n2 + n1 + 1, 6))
+        ok, y_tip, _ = kernels.shoot(w, seed_w, seed_t, tau, model._r, model._c, model._g,
+                                     depth, model.length, n2, n1, traj, vus, -1, None,
+                                     model._kink, None)
+        assert ok
+        kernels.node_strains(traj, vus, n2, tau, model._r, model._c)
+        out.append((traj, vus, y_tip))
+    (t0, v0, y0), (t1, v1, y1) = out
+    assert seed_w.shape[1] == 6 and model._seed_w0.shape[1] == 0
+    np.testing.assert_allclose(t0[:, :3], t1[:, :3], rtol=0, atol=1e-15)  # (m)
+    np.testing.assert_allclose(y0[12:], y1[12:], rtol=0, atol=1e-13)  # (N, N m)
+    np.testing.assert_allclose(v0, v1, rtol=0, atol=1e-12)
+
+
 def test_a_ramp_warm_starts_on_the_secant_with_fewer_passes(model, monkeypatch):
     """A stream of inputs along one line (tension 1 ramping by 0.4 N, as the model node gets
     them): the next solve starts from the secant through the last two results, so it needs
