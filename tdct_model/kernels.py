@@ -679,6 +679,29 @@ def _store_jw2(Y, jw, k, tsum, rt0, rt1):
             jw[k, 3 + i, j] = Y[IM + i, j] + rt1 * Y[ir(i, 0), j] - rt0 * Y[ir(i, 1), j]
 
 
+@njit(cache=True, inline="always", error_model="numpy")
+def _stage(ys, Ys, y, Y, a, k, K, nc):
+    """An RK4 stage's point: ``ys = y + a k`` and its tangents (skipped without columns,
+    so a residual-only pass runs the state's loop alone)."""
+    for j in range(18):
+        ys[j] = y[j] + a * k[j]
+    if nc > 0:
+        for j in range(18):
+            for c in range(nc):
+                Ys[j, c] = Y[j, c] + a * K[j, c]
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _advance(y, Y, h, k1, k2, k3, k4, K1, K2, K3, K4, nc):
+    """The RK4 step ``y += h/6 (k1 + 2 k2 + 2 k3 + k4)`` and its tangents."""
+    for j in range(18):
+        y[j] += h / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
+    if nc > 0:
+        for j in range(18):
+            for c in range(nc):
+                Y[j, c] += h / 6.0 * (K1[j, c] + 2.0 * K2[j, c] + 2.0 * K3[j, c] + K4[j, c])
+
+
 @njit(cache=True, nogil=True, error_model="numpy")
 def shoot(w0, seed_w, seed_tau, tau, r, c, g, d, L, n2, n1, traj, vus, depth_col=-1, jw=None,
           kink=0, ptan=None):
@@ -770,28 +793,16 @@ def shoot(w0, seed_w, seed_tau, tau, r, c, g, d, L, n2, n1, traj, vus, depth_col
         for step in range(n2):
             rhs2(y, tsum, rt0, rt1, c, g, k1)
             tan2(y, Y, dtsum, drt, tsum, rt0, rt1, c, g, K1)
-            for j in range(18):
-                ys[j] = y[j] + 0.5 * h * k1[j]
-                for k in range(nc):
-                    Ys[j, k] = Y[j, k] + 0.5 * h * K1[j, k]
+            _stage(ys, Ys, y, Y, 0.5 * h, k1, K1, nc)
             rhs2(ys, tsum, rt0, rt1, c, g, k2)
             tan2(ys, Ys, dtsum, drt, tsum, rt0, rt1, c, g, K2)
-            for j in range(18):
-                ys[j] = y[j] + 0.5 * h * k2[j]
-                for k in range(nc):
-                    Ys[j, k] = Y[j, k] + 0.5 * h * K2[j, k]
+            _stage(ys, Ys, y, Y, 0.5 * h, k2, K2, nc)
             rhs2(ys, tsum, rt0, rt1, c, g, k3)
             tan2(ys, Ys, dtsum, drt, tsum, rt0, rt1, c, g, K3)
-            for j in range(18):
-                ys[j] = y[j] + h * k3[j]
-                for k in range(nc):
-                    Ys[j, k] = Y[j, k] + h * K3[j, k]
+            _stage(ys, Ys, y, Y, h, k3, K3, nc)
             rhs2(ys, tsum, rt0, rt1, c, g, k4)
             tan2(ys, Ys, dtsum, drt, tsum, rt0, rt1, c, g, K4)
-            for j in range(18):
-                y[j] += h / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
-                for k in range(nc):
-                    Y[j, k] += h / 6.0 * (K1[j, k] + 2.0 * K2[j, k] + 2.0 * K3[j, k] + K4[j, k])
+            _advance(y, Y, h, k1, k2, k3, k4, K1, K2, K3, K4, nc)
             node += 1
             for j in range(18):
                 traj[node, j] = y[j]
@@ -851,34 +862,22 @@ def shoot(w0, seed_w, seed_tau, tau, r, c, g, d, L, n2, n1, traj, vus, depth_col
             if not ok:
                 return False, y, Y
             tan1(y, Y, seed_tau, tau, r, vu, A, tvec, wk6, K1)
-            for j in range(18):
-                ys[j] = y[j] + 0.5 * h * k1[j]
-                for k in range(nc):
-                    Ys[j, k] = Y[j, k] + 0.5 * h * K1[j, k]
+            _stage(ys, Ys, y, Y, 0.5 * h, k1, K1, nc)
             ok = rhs1(ys, tau, r, c, g, vu, A, tvec, wk, k2, exact)
             if not ok:
                 return False, y, Y
             tan1(ys, Ys, seed_tau, tau, r, vu, A, tvec, wk6, K2)
-            for j in range(18):
-                ys[j] = y[j] + 0.5 * h * k2[j]
-                for k in range(nc):
-                    Ys[j, k] = Y[j, k] + 0.5 * h * K2[j, k]
+            _stage(ys, Ys, y, Y, 0.5 * h, k2, K2, nc)
             ok = rhs1(ys, tau, r, c, g, vu, A, tvec, wk, k3, exact)
             if not ok:
                 return False, y, Y
             tan1(ys, Ys, seed_tau, tau, r, vu, A, tvec, wk6, K3)
-            for j in range(18):
-                ys[j] = y[j] + h * k3[j]
-                for k in range(nc):
-                    Ys[j, k] = Y[j, k] + h * K3[j, k]
+            _stage(ys, Ys, y, Y, h, k3, K3, nc)
             ok = rhs1(ys, tau, r, c, g, vu, A, tvec, wk, k4, exact)
             if not ok:
                 return False, y, Y
             tan1(ys, Ys, seed_tau, tau, r, vu, A, tvec, wk6, K4)
-            for j in range(18):
-                y[j] += h / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
-                for k in range(nc):
-                    Y[j, k] += h / 6.0 * (K1[j, k] + 2.0 * K2[j, k] + 2.0 * K3[j, k] + K4[j, k])
+            _advance(y, Y, h, k1, k2, k3, k4, K1, K2, K3, K4, nc)
             node += 1
             for j in range(18):
                 traj[node, j] = y[j]
