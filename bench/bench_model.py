@@ -126,6 +126,7 @@ def main(argv: list[str] | None = None) -> int:
 
     cold, warm, exact, fd, exact_solve = [], [], [], [], []
     cold_nv, warm_nv = [], []
+    pass_res, pass_full = [], []  # one shooting pass at the solution: residual-only, full
     ramp, ramp_shift = [], []
     passes = {"cold": [], "warm": [], "ramp": [], "ramp_shift": []}
     unconverged = 0
@@ -169,6 +170,11 @@ def main(argv: list[str] | None = None) -> int:
             warm_nv += timed(lambda tau=tau, d=d, f=f, g=neighbour:
                              model.solve(tau, d, tip_force=f, guess=g, stability=False),
                              args.repeat)
+            split, no_moment = model.split(d), np.zeros(3)
+            for tangents, out in ((False, pass_res), (True, pass_full)):
+                out += timed(lambda res=res, d=d, f=f, split=split, tangents=tangents:
+                             model._evaluate(res.base_wrench, res.tensions, d, f, no_moment,
+                                             model._g, split, tangents=tangents), args.repeat)
             exact += timed(lambda res=res: compliance(model, result=res), args.repeat)
             exact_solve += timed(lambda tau=tau, d=d, f=f, g=neighbour: compliance(
                 model, result=model.solve(tau, d, tip_force=f, guess=g)), args.repeat)
@@ -197,9 +203,12 @@ def main(argv: list[str] | None = None) -> int:
           f"{statistics.median(passes['ramp']):g} [{max(passes['ramp'])}] "
           f"(shift only {statistics.median(passes['ramp_shift']):g} "
           f"[{max(passes['ramp_shift'])}]; mean {np.mean(passes['ramp']):.2f} vs "
-          f"{np.mean(passes['ramp_shift']):.2f}) (a residual-only pass costs ~55 % of a "
-          "full one; a stream solve's verdict check is a full pass); smooth stream mean "
-          f"{sine['secant'][1]:.2f} vs {sine['shift'][1]:.2f}")
+          f"{np.mean(passes['ramp_shift']):.2f}) (a stream solve's verdict check is a full "
+          f"pass); smooth stream mean {sine['secant'][1]:.2f} vs {sine['shift'][1]:.2f}")
+    report("one pass, residual only", pass_res, per=None)
+    report("one pass with the 6 tangent columns", pass_full, per=None)
+    print(f"    residual-only / full (median): "
+          f"{statistics.median(pass_res) / statistics.median(pass_full):.2f}")
     report("exact compliance (given the shape)", exact, per=None)
     report("exact compliance incl. warm solve", exact_solve)
     report("FD compliance (6 warm re-solves)", fd, per=None)
