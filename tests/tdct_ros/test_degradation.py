@@ -150,6 +150,8 @@ def test_a_stopped_model_node_says_it_stalled_then_recovers(ros_env, ros_context
                                          for st in model_statuses(m, k)), timeout=20)
     finally:
         stop.set()
+        if feeder.is_alive():  # (its last publish done before the publisher goes)
+            feeder.join(timeout=5)
         client.destroy_node()
         out = stop_node(proc)
     assert "stalled: " in first.message, first.message  # the first status after it ran again

@@ -123,6 +123,7 @@ def test_a_case_s_window_counts_only_if_its_data_are_sound(ros_context, period, 
             # on a schedule (the stamps' rate is the test's figure, not the loop's)
             stop.wait(max(0.0, t0 + k * period - time.monotonic()))
 
+    t = None
     try:
         with Spinner(ros_context, runner, rig):
             for _ in range(200):  # discovery
@@ -139,6 +140,8 @@ def test_a_case_s_window_counts_only_if_its_data_are_sound(ros_context, period, 
                                                        hold=np.array([5.0, 0.0, 0.0, 0.0])))
     finally:
         stop.set()
+        if t is not None:  # (its last publish done before the publishers go)
+            t.join(timeout=5)
         runner.stop()
         rig.destroy_node()
         runner.destroy_node()
