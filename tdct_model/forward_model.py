@@ -162,13 +162,13 @@ class _VerdictRef:
         reach = VERDICT_REACH
         if abs(d - self.depth) > reach["depth"] * length:
             return False
-
-        def near(a: Array, b: Array, limit: float) -> bool:  # (floats: tiny vectors)
-            return all(abs(x - y) <= limit for x, y in zip(a.tolist(), b.tolist(),
-                                                            strict=True))
-        return (near(tau, self.tensions, reach["tension"])
-                and near(f, self.tip_force, reach["force"])
-                and near(mt, self.tip_moment, reach["moment"] * length))
+        for now, then, limit in ((tau, self.tensions, reach["tension"]),
+                                 (f, self.tip_force, reach["force"]),
+                                 (mt, self.tip_moment, reach["moment"] * length)):
+            for x, y in zip(now.tolist(), then.tolist(), strict=True):  # (floats: tiny)
+                if abs(x - y) > limit:
+                    return False
+        return True
 
 
 # a stable verdict is carried (no new conjugate-point check) only from a check with this
@@ -201,6 +201,10 @@ class _Derivatives:
         return self.jac, self.tip
 
 
+_NO_COLUMNS = np.zeros((18, 0))  # a residual-only pass' tangents (empty: nothing to write)
+_NO_COLUMNS.flags.writeable = False
+
+
 def _inputs(tau: Array, d: float, f: Array, mt: Array) -> Array:
     """A solve's inputs as one vector (tensions, depth, tip force, tip moment)."""
     return np.concatenate((tau, (d,), f, mt))
@@ -208,7 +212,7 @@ def _inputs(tau: Array, d: float, f: Array, mt: Array) -> Array:
 
 def _vec(name: str, value: ArrayLike | None, size: int | None, default: float = 0.0) -> Array:
     if value is None:
-        return np.full(size or 0, default)
+        return np.zeros(size or 0) if default == 0.0 else np.full(size or 0, default)
     try:
         arr = np.asarray(value, dtype=float).reshape(-1)
     except (TypeError, ValueError):
@@ -261,6 +265,7 @@ class TDCTModel:
         ])
         self._g = np.asarray(p.gravity, dtype=float)
         self._r = np.ascontiguousarray(p.tendon_positions)
+        self._r_list = self._r.tolist()  # (initial_guess' scalar sums)
         self._kink = 1 if p.transition_model == "tendon_kink" else 0
         self.n_tendons = p.n_tendons
         self.length = p.length
@@ -282,9 +287,8 @@ class TDCTModel:
                 tendon count, depth outside [0, L], malformed vectors).
         """
         tau = _vec("tensions", tensions, self.n_tendons)
-        neg = tau < 0
-        if neg.any():
-            i = int(np.argmax(neg))
+        if tau.size and min(tau.tolist()) < 0.0:  # (scalar: numpy's dispatch costs more)
+            i = int(np.argmax(tau < 0))
             msg = f"tensions[{i}] must be >= 0 N (tendons only pull), got {float(tau[i])!r}"
             raise ValueError(msg)
         d = finite_float(depth, "depth")
@@ -382,8 +386,11 @@ class TDCTModel:
         a = rho1 * L + rho2 * d  # weight / g
         b = rho1 * L * L / 2 + rho2 * d * d / 2  # its moment arm integral
         vx, vy = fx * L + gx * b, fy * L + gy * b  # (E3 x v = (-v_y, v_x, 0))
-        rx, ry = (tau @ self._r).tolist()[:2]  # (r x E3 = (r_y, -r_x, 0))
-        ts = float(tau.sum())
+        ts = rx = ry = 0.0  # (r x E3 = (r_y, -r_x, 0))
+        for t, (px, py, _) in zip(tau.tolist(), self._r_list, strict=True):
+            ts += t
+            rx += t * px
+            ry += t * py
         return np.array([fx + gx * a, fy + gy * a, fz + gz * a - ts,
                          mx - vy - ry, my + vx + rx, mz])
 
@@ -587,7 +594,7 @@ class TDCTModel:
                                            self._kink, res)
         if status != 1:
             return False, None, w, steps, J
-        ev = _Eval(True, res, np.zeros((6, 0)), traj[-1], np.zeros((18, 0)), traj, vus, None,
+        ev = _Eval(True, res, _NO_COLUMNS[:6], traj[-1], _NO_COLUMNS, traj, vus, None,
                    full=False)
         return True, ev, w, steps, J
 
@@ -666,7 +673,7 @@ class TDCTModel:
         nf = np.empty((traj.shape[0], 3))
         nm = np.empty((traj.shape[0], 3))
         kernels.rod_wrench(traj, vus, n2 if n1 > 0 else traj.shape[0], self._c, nf, nm)
-        residual = float(np.linalg.norm(ev.res)) if ev.ok else math.inf
+        residual = math.sqrt(float(ev.res @ ev.res)) if ev.ok else math.inf
         if not ok and ev.ok is False:
             msg = msg or "integration failed"
         w = np.asarray(w, dtype=float).copy()
