@@ -170,7 +170,9 @@ class ExperimentRunner(Node):
         self._predicted_ns = 0
         self.create_subscription(PoseStamped, "shape/predicted_tip", self._on_predicted_tip, 10,
                                  callback_group=group)
-        sensor = QoSProfile(depth=20, reliability=ReliabilityPolicy.BEST_EFFORT)
+        # (best effort, as the FBGS node publishes; 5 s deep like shape/error: a runner starved
+        # for a moment must not drop the frames a window's rate is judged by)
+        sensor = QoSProfile(depth=250, reliability=ReliabilityPolicy.BEST_EFFORT)
         self._shapes: deque[tuple[int, np.ndarray, np.ndarray]] = deque(maxlen=2000)
         self.create_subscription(RobotShape, "shape/measured", self._on_shape, sensor,
                                  callback_group=group)

@@ -27,9 +27,15 @@ def exited_right_or_refused(code: int, out: Path, context: str = "") -> bool:
     bad = [r for r in rows if r["ok"] != "True"]
     assert code == 1 and bad, f"exit {code}, rows {rows}\n{context}"
     for r in bad:
-        assert STARVED.fullmatch(r["message"]), f"{r}\n{context}"
+        assert is_starved(r["message"]), f"{r}\n{context}"
         _starved(r)
     return False
+
+
+def is_starved(message: str) -> bool:
+    """Whether a case's message is the runner's starved-stream refusal, alone or after the
+    phase it refused in (the orientation experiment's "open loop: ", "while holding: ")."""
+    return STARVED.fullmatch(message.rsplit(": ", 1)[-1]) is not None
 
 
 def _starved(row: dict) -> None:
@@ -37,7 +43,7 @@ def _starved(row: dict) -> None:
     refused: on a starved machine, CI beside a second suite with the host at half speed, the
     stream came at 8-15 frames/s); warned, so a run that refuses shows."""
     assert row["ok"] != "True"
-    assert STARVED.fullmatch(row["message"]), row
+    assert is_starved(row["message"]), row
     warnings.warn(f"{row['case_id']} refused on this machine: {row['message']}", stacklevel=2)
 
 

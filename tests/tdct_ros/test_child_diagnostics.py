@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import signal
 import subprocess
+import sys
 
 import pytest
 
@@ -18,6 +19,17 @@ from tdct_ros.child_diagnostics import ChildDiagnostics  # noqa: E402
 
 from .ros_helpers import Collector, Spinner  # noqa: E402
 
+# a child that never ends by itself, with SIGINT at its default whatever it inherited; it
+# says "ready" once it is
+SLEEPER = [sys.executable, "-c", "import signal, time; signal.signal(signal.SIGINT, "
+           "signal.SIG_DFL); print('ready', flush=True); time.sleep(600)"]
+
+
+def _sleeper() -> subprocess.Popen:
+    p = subprocess.Popen(SLEEPER, stdout=subprocess.PIPE, text=True)
+    assert p.stdout.readline() == "ready\n"
+    return p
+
 
 def test_a_child_dead_before_the_stop_is_early_the_others_stopped(ros_context):
     watcher = Node("_child_watcher", context=ros_context)
@@ -25,9 +37,11 @@ def test_a_child_dead_before_the_stop_is_early_the_others_stopped(ros_context):
     watcher.create_subscription(DiagnosticArray, "/diagnostics", diags, 100)
     # children that never end by themselves (killed in the finally): with "sleep 30" the
     # survivor once ended on its own first (exit 0, not the SIGINT's -2) when this test's
-    # first status took ~30 s to arrive in a full run
-    dead = subprocess.Popen(["sleep", "600"])
-    alive = subprocess.Popen(["sleep", "600"])
+    # first status took ~30 s to arrive in a full run. SIGINT at its default in them: a
+    # test run started in the background of a non-interactive shell has SIGINT ignored,
+    # children inherit that, and a "sleep" that ignores the stop's SIGINT never ends
+    dead = _sleeper()
+    alive = _sleeper()
     procs = {"victim": dead, "other": alive}
     children = None
     try:
@@ -40,7 +54,7 @@ def test_a_child_dead_before_the_stop_is_early_the_others_stopped(ros_context):
             dead.wait()
             children.begin_stopping()  # ... and the stop begun before its next 10 Hz look
             alive.send_signal(signal.SIGINT)
-            alive.wait()
+            alive.wait(timeout=30)
             children.close()  # its last publication: the final states
             final = diags.wait_for(lambda m: any(
                 all(s.message != "running" for s in msg.status) for msg in m))
@@ -48,6 +62,8 @@ def test_a_child_dead_before_the_stop_is_early_the_others_stopped(ros_context):
         for p in procs.values():
             if p.poll() is None:
                 p.kill()
+            p.wait()
+            p.stdout.close()
         watcher.destroy_node()
     last = {s.name: s for msg in final for s in msg.status}  # the newest of each
     assert last["tdct/bringup/victim"].level == DiagnosticStatus.ERROR

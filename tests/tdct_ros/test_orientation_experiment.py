@@ -17,8 +17,8 @@ import pytest
 from scipy.optimize import brentq
 
 from tdct_model import TDCTModel, load_params
-from tdct_ros.experiment_reports import orientation as section_mod
 from tdct_ros.analyze_cli import CaseWindow
+from tdct_ros.experiment_reports import orientation as section_mod
 
 GRID = np.append(np.arange(0.0, 0.16, 0.002), 0.16)
 
@@ -70,6 +70,8 @@ def test_section_reports_the_true_open_and_closed_loop_errors():
 
 def test_orientation_experiment_on_the_simulated_rig(ros_env, ros_domain_id, tmp_path):
     pytest.importorskip("rclpy")
+    from .test_bringup import exited_right_or_refused  # noqa: PLC0415 (needs rclpy)
+
     exe = Path(sys.executable).parent / "tdct-bringup"
     out = tmp_path / "run"
     proc = subprocess.run(
@@ -77,21 +79,31 @@ def test_orientation_experiment_on_the_simulated_rig(ros_env, ros_domain_id, tmp
          "--domain-id", str(ros_domain_id)],
         env=ros_env, capture_output=True, text=True, timeout=300, check=False)
     logs = "\n".join(f"--- {p.name}\n{p.read_text()[-2000:]}" for p in (out / "logs").glob("*"))
-    assert proc.returncode == 0, proc.stdout + proc.stderr + logs
+    # right or refused: on a starved machine a case may be refused for a starved FBGS stream
+    # (warned); every other outcome fails. Both refused (the host at a quarter of its speed
+    # beside a second suite: the recorder's own bag held 6-25 frames/s) leaves nothing to
+    # check but the refusals: a skip that says so, not a pass
+    exited_right_or_refused(proc.returncode, out, proc.stdout + proc.stderr + logs)
     rows = list(csv.DictReader((out / "summary_orientation.csv").open()))
     assert [r["case_id"] for r in rows] == ["t00", "t01"]
-    for r in rows:
-        assert r["ok"] == "True", r
+    ok = {r["case_id"]: r for r in rows if r["ok"] == "True"}
+    if not ok:
+        pytest.skip("every case refused for a starved FBGS stream: "
+                    + "; ".join(r["message"] for r in rows))
+    for r in ok.values():
         assert float(r["closed_error_deg"]) < 0.3
         assert float(r["settle_time"]) > 0
     # t01 (5 N on the straight robot, ~29 deg) is where the model's own error shows
-    assert float(rows[1]["open_error_deg"]) > 3 * float(rows[1]["closed_error_deg"])
+    if "t01" in ok:
+        assert float(ok["t01"]["open_error_deg"]) > 3 * float(ok["t01"]["closed_error_deg"])
     buf = io.StringIO()
     from tdct_ros.analyze_cli import main as analyze  # noqa: PLC0415
 
     with redirect_stdout(buf):
         assert analyze([str(out / "bag"), "--json", "--plot", str(tmp_path / "plots")]) == 0
     sec = json.loads(buf.getvalue())["orientation"]
-    assert [r["target"] for r in sec["closed_loop"]["targets"]] == ["t00", "t01"]
-    assert sec["closed_loop"]["mean_deg"] < 0.3
+    targets = {r["target"]: r for r in sec["closed_loop"]["targets"]}
+    assert set(ok) <= set(targets) <= {"t00", "t01"}, targets
+    for case_id in ok:  # the bag's closed-loop error of each case the runner measured
+        assert targets[case_id]["error_deg"] < 0.3, targets[case_id]
     assert (tmp_path / "plots" / "orientation.png").stat().st_size > 0
