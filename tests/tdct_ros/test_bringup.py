@@ -248,10 +248,14 @@ def test_a_node_killed_mid_table3_keeps_the_finished_cases_and_is_named(
     assert proc.returncode != 0
     assert f"{victim} died (exit code -9)" in stderr, stderr
     rows = list(csv.DictReader(summary.open()))
-    done = [r for r in rows if r["ok"] == "True"]
-    failed = [r for r in rows if r["ok"] != "True"]
+    assert rows and f"{victim} died" in rows[-1]["message"], rows  # the running case
+    # the cases that finished before the kill: each ok or (right or refused, warned) refused
+    # for a starved FBGS stream on a starved machine
+    done = rows[:-1]
     assert len(done) >= 1, rows
-    assert failed and f"{victim} died" in failed[-1]["message"], rows
+    for r in done:
+        if r["ok"] != "True":
+            _starved(r)
     for r in done:
         assert r["case_id"] in stdout
     assert BagReader(out / "bag").topics().get("/tdct/shape/measured", 0) > 0

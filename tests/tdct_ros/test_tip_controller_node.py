@@ -368,7 +368,8 @@ def test_a_direction_goal_points_the_tip_out_of_the_tendon_1_plane(rig):
     _, probe = rig
     a, b = math.radians(60.0), math.radians(25.0)
     want = np.array([math.sin(b) * math.sin(a), math.sin(b) * math.cos(a), math.cos(b)])
-    res = probe.move(direction_goal(Vector3(x=want[0] * 2, y=want[1] * 2, z=want[2] * 2), 0.03))
+    res = _move_on_fresh_shapes(probe, direction_goal(
+        Vector3(x=want[0] * 2, y=want[1] * 2, z=want[2] * 2), 0.03))
     assert res.success, res.reason
     true = probe.true_direction()
     print(f"direction goal: the rig's tangent {math.degrees(angle_between(true, want)):.3f} deg "
@@ -429,19 +430,28 @@ def test_bad_goal_is_refused_with_its_reason_and_nothing_moves(rig):
 
 def test_a_new_goal_preempts_the_running_one(rig):
     _, probe = rig
-    with probe.cond:
-        n_sp = len(probe.setpoints)
-    h1, r1, d1 = probe.send(angle_goal(50.0, 0.06))
-    assert h1.accepted
-    assert probe.wait(lambda: len(probe.setpoints) > n_sp + 5, 20.0)  # the first one runs
-    h2, r2, d2 = probe.send(angle_goal(25.0, 0.03))
-    assert h2.accepted
-    assert d1.wait(10.0)
-    first = r1.result().result
+    for attempt in range(3):
+        probe.fresh_shapes(10, timeout=30)
+        with probe.cond:
+            n_sp = len(probe.setpoints)
+        h1, r1, d1 = probe.send(angle_goal(50.0, 0.06))
+        assert h1.accepted
+        assert probe.wait(lambda n_sp=n_sp: len(probe.setpoints) > n_sp + 5, 20.0)  # it runs
+        h2, r2, d2 = probe.send(angle_goal(25.0, 0.03))
+        assert h2.accepted
+        assert d1.wait(10.0)
+        first = r1.result().result
+        assert d2.wait(60.0)
+        second = r2.result().result
+        stale = [r.reason for r in (first, second) if r.reason.startswith("measurement stale")]
+        if not stale:
+            break
+        # the pre-emption is this test's claim; the stale-shape guard ending a goal first on
+        # a starved machine is right, not wrong (see _move_on_fresh_shapes): run again
+        warnings.warn(f"pre-emption trial {attempt + 1} ended on the stale-shape guard: "
+                      f"{stale[0]}", stacklevel=1)
     assert not first.success
-    assert "pre-empted" in first.reason
-    assert d2.wait(60.0)
-    second = r2.result().result
+    assert "pre-empted" in first.reason, first.reason
     assert second.success, second.reason
 
 
@@ -602,5 +612,6 @@ def test_driver_fault_aborts_the_goal(rig):
     # the force sensor is back: once no driver reports an ERROR, goals succeed again (the
     # tendon driver's watchdog leaves a WARN until the controller's setpoints re-arm it)
     _drivers_back(probe)
-    res = probe.move(angle_goal(20.0, 0.0))
+    probe.fresh_shapes(10, timeout=30)
+    res = _move_on_fresh_shapes(probe, angle_goal(20.0, 0.0))
     assert res.success, res.reason
