@@ -97,6 +97,8 @@
     min_frame_rate: 20.0       # Hz, frames slower than this: WARN
     reconnect_backoff: [0.1, 2.0]
     diagnostics_period: 1.0
+    stamp_source: device       # shape stamps: when the interrogator measured (device) or read (receipt)
+    device_time_format: "%d/%m/%Y %H:%M:%S.%f"   # CHECK: the date/time fields of one frame (docs/hardware.md)
 
 # Model node (tdct_ros/model_node.py): prediction stream and solve services.
 /tdct/model:

@@ -74,6 +74,8 @@
     min_frame_rate: 20.0       # Hz, frames slower than this: WARN
     reconnect_backoff: [0.1, 2.0]
     diagnostics_period: 1.0
+    stamp_source: device       # shape stamps: when the simulated interrogator measured the frame
+    device_time_format: "%d/%m/%Y %H:%M:%S.%f"   # as the simulator writes it
 
 # Model node (tdct_ros/model_node.py): prediction stream and solve services.
 /tdct/model:

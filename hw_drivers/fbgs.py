@@ -10,6 +10,7 @@ the FBGS driver.
 from __future__ import annotations
 
 import contextlib
+import datetime as _dt
 import math
 import socket
 import threading
@@ -20,6 +21,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from hw_drivers.backoff import check_backoff, retry_with_backoff
+from hw_drivers.device_clock import DeviceClock
 from hw_drivers.device_link import DeviceLink
 from hw_drivers.errors import ConfigError, DeviceDisconnected, DriverTimeout, ProtocolError
 from hw_drivers.fbgs_codec import (
@@ -61,6 +63,24 @@ __all__ = [
 ]
 
 DEFAULT_PORT = 5001
+DEVICE_TIME_FORMAT = "%d/%m/%Y %H:%M:%S.%f"  # a frame's "date time" fields, as the simulator writes
+STAMP_SOURCES = ("device", "receipt")
+_EPOCH = _dt.datetime(1970, 1, 1)
+
+
+def _device_clock(stamp_source: str, device_time_format: str, window: float) -> DeviceClock:
+    """The checked stamp settings' clock. Raises: ConfigError naming the bad setting."""
+    if stamp_source not in STAMP_SOURCES:
+        msg = f"stamp_source must be one of {STAMP_SOURCES}, got {stamp_source!r}"
+        raise ConfigError(msg)
+    if not isinstance(device_time_format, str) or "%" not in device_time_format:
+        msg = f"device_time_format must be a strptime format, got {device_time_format!r}"
+        raise ConfigError(msg)
+    try:
+        return DeviceClock(window)
+    except ValueError as exc:
+        msg = f"clock_window: {exc}"
+        raise ConfigError(msg) from None
 
 
 class FbgsShapeSensor(DeviceLink):
@@ -78,6 +98,14 @@ class FbgsShapeSensor(DeviceLink):
         timeout: default read timeout, s; connect_timeout: TCP connect timeout, s.
         max_frame_bytes: cap on the length prefix.
         reconnect_backoff: (first delay, max delay), s.
+        stamp_source: ``"device"`` (default): a frame is stamped when the interrogator
+            measured it, its date and time fields mapped onto ``time.monotonic()`` by
+            :class:`~hw_drivers.device_clock.DeviceClock` (a frame read late keeps its
+            measurement time); ``"receipt"``: when this driver parsed it. A frame whose time
+            fields ``device_time_format`` cannot read is stamped at receipt and counted
+            (``device_time_errors``, ``stamp_problem`` says why).
+        device_time_format: ``strptime`` format of ``"<date> <time>"``.
+        clock_window: s over which the device clock's offset is estimated.
     """
 
     def __init__(
@@ -97,6 +125,9 @@ class FbgsShapeSensor(DeviceLink):
         connect_timeout: float = 2.0,
         max_frame_bytes: int = MAX_FRAME_BYTES,
         reconnect_backoff: tuple[float, float] = (0.1, 2.0),
+        stamp_source: str = "device",
+        device_time_format: str = DEVICE_TIME_FORMAT,
+        clock_window: float = 10.0,
     ) -> None:
         if not isinstance(port, int) or not 0 < port < 65536:
             msg = f"port must be 1..65535, got {port!r}"
@@ -129,6 +160,7 @@ class FbgsShapeSensor(DeviceLink):
         if not isinstance(channels_per_sensor, int) or channels_per_sensor < 1:
             msg = f"channels_per_sensor must be an int >= 1, got {channels_per_sensor!r}"
             raise ConfigError(msg)
+        self.clock = _device_clock(stamp_source, device_time_format, clock_window)
         if not 0 < max_frame_bytes <= 2**31 - 1:
             msg = f"max_frame_bytes must be 1..2^31-1, got {max_frame_bytes}"
             raise ConfigError(msg)
@@ -146,6 +178,10 @@ class FbgsShapeSensor(DeviceLink):
         self._closing = threading.Event()
         self.last_frame: FbgsFrame | None = None
         self.protocol_errors = 0
+        self.stamp_source = stamp_source
+        self.device_time_format = device_time_format
+        self.device_time_errors = 0  # frames stamped at receipt: their time was unreadable
+        self.stamp_problem: str | None = None  # why the last frame was, None if it was not
 
     @property
     def connected(self) -> bool:
@@ -229,7 +265,7 @@ class FbgsShapeSensor(DeviceLink):
             Same as :meth:`read_raw`; ConfigError if the fiber does not cover the grid.
         """
         frame = self.read_raw(timeout)
-        return self._to_shape(frame, time.monotonic())
+        return self._to_shape(frame, self._stamp(frame, time.monotonic()))
 
     def read_latest(self, timeout: float | None = None) -> ShapeFrame:
         """Newest frame: wait for one, then take every frame already received, keep the last."""
@@ -262,7 +298,7 @@ class FbgsShapeSensor(DeviceLink):
                     frame = self._parse(payload)
                 except ProtocolError:
                     continue
-            return self._to_shape(frame, time.monotonic())
+            return self._to_shape(frame, self._stamp(frame, time.monotonic()))
 
     def _next_payload(self) -> bytes | None:
         try:
@@ -314,6 +350,30 @@ class FbgsShapeSensor(DeviceLink):
             msg = "FBGS server closed the connection"
             raise DeviceDisconnected(msg)
         self._reader.feed(data)
+
+    def device_time(self, frame: FbgsFrame) -> float:
+        """The frame's date and time fields as s since 1970 of the device's own clock (its
+        zone unknown: only differences are used).
+
+        Raises:
+            ValueError: fields that ``device_time_format`` does not read.
+        """
+        when = _dt.datetime.strptime(f"{frame.date} {frame.time}", self.device_time_format)
+        return (when.replace(tzinfo=None) - _EPOCH).total_seconds()
+
+    def _stamp(self, frame: FbgsFrame, received: float) -> float:
+        """``time.monotonic()`` s of the measurement (``stamp_source``), at most ``received``."""
+        if self.stamp_source == "receipt":
+            return received
+        try:
+            stamp = self.clock.to_host(self.device_time(frame), received)
+        except ValueError as exc:
+            self.device_time_errors += 1
+            self.stamp_problem = (f"device time {frame.date!r} {frame.time!r} unreadable as "
+                                  f"{self.device_time_format!r} ({exc}): stamped at receipt")
+            return received
+        self.stamp_problem = None
+        return stamp
 
     def _to_shape(self, frame: FbgsFrame, stamp: float) -> ShapeFrame:
         sensor = frame.sensors[self.sensor_index]

@@ -12,6 +12,15 @@ publishes ``shape/measured`` and ``shape/measured_path``. ``/diagnostics`` says 
 ``stale_timeout`` s, WARN while frames come slower than ``min_frame_rate`` (and OK again once
 they do not). The blocking reads never run in an executor callback.
 
+Stamps (``stamp_source``): by default a shape's header stamp is when the interrogator
+*measured* it: the frame's date and time fields (``device_time_format``) mapped onto this
+host's clock by the least latency seen over 10 s (:mod:`hw_drivers.device_clock`), so a frame
+read late (a starved node, a congested link) keeps its measurement time and a closed loop does
+not count a shape measured before the actuators arrived. ``/diagnostics`` carries the last
+frame's ``latency_ms`` beyond that least one, the ``clock_resets`` (device clock set back) and
+WARNs when the fields are unreadable (those frames stamped at receipt). ``receipt`` stamps each
+frame when this node read it.
+
 Orientation of each published pose: *estimated from the tangent*. FBGS measures positions
 only (no twist), so each pose's z axis is the unit tangent (the chord over +-``tangent_window``
 m of the resampled points, shortened at the ends) and the frame is the smallest rotation of
@@ -50,6 +59,7 @@ from hw_drivers.errors import (
     DriverTimeout,
     ProtocolError,
 )
+from hw_drivers.fbgs import DEVICE_TIME_FORMAT, STAMP_SOURCES
 from hw_drivers.fbgs_geometry import tangent_frames, uniform_grid
 from hw_drivers.interfaces import StreamingShapeSensor
 from hw_drivers.preflight import fbgs_cause
@@ -102,6 +112,8 @@ class FbgsNode(ManagedDriver):
              f"reconnect_backoff must be [first, max] with 0 < first <= max, got {backoff}"),
             (len(rpy) != 3 or len(translation) != 3,
              "rotation_rpy and translation take 3 numbers each"),
+            (str(p("stamp_source")) not in STAMP_SOURCES,
+             f"stamp_source must be one of {STAMP_SOURCES}, got {p('stamp_source')!r}"),
         ):
             if bad:
                 raise ValueError(msg)
@@ -117,7 +129,9 @@ class FbgsNode(ManagedDriver):
             "host": str(p("host")), "port": int(p("port")), "rotation_rpy": rpy,
             "translation": translation, "arc_offset": float(p("arc_offset")),
             "grid": self.grid, "timeout": self.stale_timeout,
-            "reconnect_backoff": (backoff[0], backoff[1])}
+            "reconnect_backoff": (backoff[0], backoff[1]),
+            "stamp_source": str(p("stamp_source")),
+            "device_time_format": str(p("device_time_format"))}
         # simulated: the driver is made when the simulated rig announces its endpoint
         self._endpoint_known = threading.Event()
         # no host, no guess: the node waits and says so (a lab sets the interrogator's address)
@@ -204,6 +218,11 @@ class FbgsNode(ManagedDriver):
             "itself carries every frame)", fmin=0.1, fmax=1000.0, read_only=True))
         self.declare_parameter("diagnostics_period", 1.0, descriptor(
             "Period of /diagnostics [s]", fmin=0.01, fmax=60.0, **ro))
+        self.declare_parameter("stamp_source", "device", descriptor(
+            "What a shape's header stamp is: device = when the interrogator measured it (its "
+            "date/time fields on this host's clock), receipt = when this node read it", **ro))
+        self.declare_parameter("device_time_format", DEVICE_TIME_FORMAT, descriptor(
+            "strptime format of a frame's '<date> <time>' fields (stamp_source device)", **ro))
 
 
     def _param(self, name: str) -> Any:
@@ -285,8 +304,7 @@ class FbgsNode(ManagedDriver):
             self.frames += 1
             self._frame_rate.tick()
             self._publish(frame)
-            self._status(OK, "measuring", sample=frame.sample,
-                         tip_z=float(frame.positions[-1, 2]))
+            self._measuring(drv, frame)
             self._publish_if_rate_changed()
         self._transitions.refuse_all("node shutting down")
         if self.driver is not None:
@@ -294,6 +312,18 @@ class FbgsNode(ManagedDriver):
                 self.driver.close()
             except DriverError as exc:
                 self.get_logger().warn(f"close failed: {exc}")
+
+    def _measuring(self, drv: Any, frame: Any) -> None:
+        """OK with the frame's sample and stamp figures; WARN if it was stamped at receipt
+        for an unreadable device time."""
+        clock = getattr(drv, "clock", None)
+        stamps = {} if clock is None else {
+            "latency_ms": round(clock.latency * 1e3, 1), "clock_resets": clock.resets,
+            "device_time_errors": drv.device_time_errors}
+        problem = getattr(drv, "stamp_problem", None)
+        self._status(WARN if problem else OK, f"measuring; {problem}" if problem else
+                     "measuring", sample=frame.sample, tip_z=float(frame.positions[-1, 2]),
+                     **stamps)
 
     def _publish_if_rate_changed(self) -> None:
         """A stream that turns slow (or healthy again) is published at once, not at the next

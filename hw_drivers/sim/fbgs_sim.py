@@ -197,6 +197,8 @@ class FbgsSimulator:
         self._lock = threading.Lock()
         self._cv = threading.Condition(self._lock)
         self._stalled = False
+        self._delay = 0.0  # s between a frame's measurement and its write
+        self._delayed_until = 0.0  # loop time of the last delayed write scheduled
         self._garble: deque[FrameGarble] = deque()
         self.frames_sent = 0
         self.connections = 0  # clients accepted so far
@@ -283,6 +285,22 @@ class FbgsSimulator:
         """Stop (or resume) sending frames while keeping connections open."""
         with self._lock:
             self._stalled = on
+
+    def delay(self, seconds: float = 0.0) -> None:
+        """Send each frame ``seconds`` after it was measured (a congested link, a lagging
+        interrogator PC): built and stamped when measured, as ever, written later; 0 = at
+        once. The frames keep their order."""
+        if not (math.isfinite(seconds) and seconds >= 0):
+            msg = f"delay must be a finite number of seconds >= 0, got {seconds!r}"
+            raise ValueError(msg)
+        with self._lock:
+            self._delay = float(seconds)
+
+    def _send_all(self, chunk: bytes) -> None:
+        for w in list(self._writers):
+            if not w.is_closing():
+                with contextlib.suppress(ConnectionError, RuntimeError):
+                    w.write(chunk)
 
     def set_rate(self, rate_hz: float) -> None:
         """Send frames at ``rate_hz`` from the next frame on (a throttled interrogator)."""
@@ -371,8 +389,18 @@ class FbgsSimulator:
             with self._lock:
                 period = 1.0 / self.rate_hz
                 stalled = self._stalled
-                kind = self._garble.popleft() if self._garble and not stalled else None
-            if not stalled:
+                delay = self._delay
+                kind = (self._garble.popleft() if self._garble and not stalled and not delay
+                        else None)
+            if not stalled and (delay > 0 or loop.time() < self._delayed_until):
+                body = self.make_frame()  # measured now, written ``delay`` s later, in order
+                with self._cv:
+                    self.frames_sent += 1
+                    self._cv.notify_all()
+                self._delayed_until = max(self._delayed_until, loop.time() + delay)
+                loop.call_at(self._delayed_until, self._send_all,
+                             struct.pack(">i", len(body)) + body)
+            elif not stalled:
                 ready = [w for w in self._writers if not w.is_closing()
                          and w.transport.get_write_buffer_size() <= MAX_BACKLOG]
                 if ready:

@@ -6,6 +6,7 @@ import contextlib
 import math
 import socket
 import struct
+import time
 
 import numpy as np
 import pytest
@@ -443,3 +444,54 @@ def test_registry_hook_points_real_driver_at_sim() -> None:
             registry.create("shape", "fbgs_tcp", **h2.config) as d2,
         ):
             assert isinstance(d2, FbgsShapeSensor) and d2.read().sample >= 1
+
+
+# ------------------------------------------------------------------ stamps
+
+
+@pytest.mark.parametrize("source", ["device", "receipt"])
+def test_a_frame_late_on_the_wire_keeps_its_measurement_stamp(
+    sim: FbgsSimulator, source: str
+) -> None:
+    """Frames on time, then each sent 0.3 s after the interrogator measured it (a congested
+    link): with device stamps each frame keeps the time it was measured, 0.3 s before this
+    driver read it; receipt stamps say "now" (what a closed loop judging 'shapes measured
+    after the actuators arrived' must not be told)."""
+    with FbgsShapeSensor(port=sim.port, rotation=R, translation=T, arc_offset=OFFSET,
+                         grid=GRID, stamp_source=source) as d:
+        for _ in range(40):  # 0.2 s of frames on time: the clock's offset
+            d.read()
+        sim.delay(0.3)
+        late_from = sim.sample  # frames after this one are measured with the delay on
+        lags = []
+        while len(lags) < 20:
+            f = d.read()
+            if f.sample > late_from:
+                lags.append(time.monotonic() - f.stamp)
+        sim.delay(0.0)
+    if source == "receipt":
+        assert max(lags) < 0.1  # the test can tell the two apart
+        return
+    assert min(lags) > 0.25, lags
+    assert d.device_time_errors == 0 and d.stamp_problem is None
+    assert d.clock.latency > 0.25
+
+
+def test_a_device_time_the_format_cannot_read_is_stamped_at_receipt_and_said(
+    sim: FbgsSimulator,
+) -> None:
+    with FbgsShapeSensor(port=sim.port, grid=[0.0, 0.05],
+                         device_time_format="%Y-%m-%dT%H:%M:%S") as d:
+        before = time.monotonic()
+        f = d.read()
+    assert f.stamp >= before
+    assert d.device_time_errors == 1
+    assert "unreadable" in d.stamp_problem and "stamped at receipt" in d.stamp_problem
+
+
+@pytest.mark.parametrize(("field", "value"), [("stamp_source", "gps"),
+                                              ("device_time_format", "dd/mm/yyyy"),
+                                              ("clock_window", 0.0)])
+def test_bad_stamp_settings_are_refused_by_name(field: str, value: object) -> None:
+    with pytest.raises(ConfigError, match=field):
+        FbgsShapeSensor(**{field: value})

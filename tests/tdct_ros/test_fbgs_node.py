@@ -240,6 +240,34 @@ def test_a_throttled_stream_is_a_warn_until_its_rate_is_back(rig):
     assert "frames at" not in ok[-1].message
 
 
+def test_shapes_late_on_the_link_keep_their_measurement_stamps(rig):
+    """The simulated interrogator sends each frame 0.4 s after it measured it: the published
+    shapes are stamped when they were measured, 0.4 s before the node read them, not when it
+    did, and /diagnostics say how late they came."""
+    node, rig_node, probe = rig
+    sim = rig_node.simulator
+    probe.next_shapes(20)  # on time: the device clock's offset
+    sim.delay(0.4)
+    assert sim.wait_frames(sim.frames_sent + 40)  # 0.8 s: the late frames are coming
+    probe.next_shapes(10)
+    got = node.get_clock().now().nanoseconds  # after the newest shape's receipt
+    last = probe.shapes.messages[-1].header.stamp
+    age = (got - (last.sec * 1_000_000_000 + last.nanosec)) / 1e9
+    sim.delay(0.0)
+    assert age > 0.3, age
+    probe.wait_status(DiagnosticStatus.OK, "measuring")
+    late = [float(v.value) for st in probe.status() for v in st.values if v.key == "latency_ms"]
+    assert max(late) > 300.0, max(late)
+
+
+@pytest.mark.parametrize("rig", [{"device_time_format": "%Y-%m-%dT%H:%M:%S"}], indirect=True)
+def test_a_device_time_the_format_cannot_read_is_a_warn_and_stamped_at_receipt(rig):
+    node, _rig_node, probe = rig
+    probe.wait_status(DiagnosticStatus.WARN, "stamped at receipt")
+    probe.next_shapes(3)  # still published
+    assert node.driver.device_time_errors >= 1
+
+
 def test_garbled_frames_never_crash_the_node_nor_reach_the_topic(rig):
     node, rig_node, probe = rig
     sim = rig_node.simulator
