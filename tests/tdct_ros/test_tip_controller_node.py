@@ -68,6 +68,7 @@ class Probe(Node):
         self.controller_ready = False
         self.drivers: dict[str, tuple[bytes, float]] = {}  # status name -> level, receipt
         self.tendon_errors: list[tuple[float, float]] = []  # receipt, stamp of ERRORs
+        self.controller_stops: list[tuple[float, str]] = []  # receipt, its "stopped: ..."
         self.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, 50)
 
     def _on_diag(self, msg) -> None:
@@ -83,6 +84,8 @@ class Probe(Node):
             if st.name == "tdct/tip_controller" and "waiting for" not in st.message:
                 with self.cond:
                     self.controller_ready = True
+                    if st.message.startswith("stopped: "):
+                        self.controller_stops.append((now, st.message))
                     self.cond.notify_all()
 
     def _on_shape(self, msg) -> None:
@@ -455,6 +458,29 @@ def test_a_new_goal_preempts_the_running_one(rig):
     assert second.success, second.reason
 
 
+def _stream_on_fresh_shapes(probe, msg, near, tries: int = 3) -> None:
+    """Publish the target ``msg`` until ``near()`` holds; published again (up to ``tries``
+    in all, warned) when the controller stopped tracking it on the stale-shape guard, as a
+    teleoperation stream's next target would re-arm it (a starved machine: see
+    :func:`_move_on_fresh_shapes`)."""
+    for attempt in range(tries):
+        with probe.cond:
+            t_sent = time.monotonic()
+        probe.pub_target.publish(msg)
+
+        def stale_stop(t_sent=t_sent):
+            return [m for t, m in probe.controller_stops
+                    if t > t_sent and m.startswith("stopped: measurement stale")]
+
+        assert probe.wait(lambda: near() or stale_stop(), 30.0), (probe.truth_pos[-1], msg)
+        if near() or attempt == tries - 1:
+            break
+        warnings.warn(f"stream target ended on the stale-shape guard, sent again: "
+                      f"{stale_stop()[0]}", stacklevel=2)
+        probe.fresh_shapes(10, timeout=30)
+    assert near(), (probe.truth_pos[-1], msg, probe.controller_stops[-3:])
+
+
 def test_streamed_targets_are_tracked_each_replacing_the_last(rig):
     _, probe = rig
     model = TDCTModel(load_params())
@@ -464,13 +490,12 @@ def test_streamed_targets_are_tracked_each_replacing_the_last(rig):
         msg.header.frame_id = "tdct_base"
         msg.pose.position.x, msg.pose.position.y, msg.pose.position.z = map(float, target)
         msg.pose.orientation.w = 0.0  # all-zero quaternion: a position-only target
-        probe.pub_target.publish(msg)
 
         def near(target=target) -> bool:  # the last 1 s of the rig's true tip (10 Hz)
             last = probe.truth_pos[-10:]
             return len(last) == 10 and all(np.linalg.norm(p - target) < 1e-3 for p in last)
 
-        assert probe.wait(near, 30.0), (probe.truth_pos[-1], target)
+        _stream_on_fresh_shapes(probe, msg, near)
     # a target in another frame is refused: the last one stays tracked
     bad = PoseStamped()
     bad.header.frame_id = "world"
