@@ -33,6 +33,7 @@ C_EI2, C_GJ1, C_EA1, C_RHO12, C_GA1, C_EI1, C_RHO1 = range(7)
 IP, IR, IN, IM = 0, 3, 12, 15  # offsets in y: position, rotation (row-major), force, moment
 LOCAL_STEP_TOL = 1e-7
 LOCAL_MAXIT = 30
+RECALL_STEPS = 2  # chord steps on the last pass' factors before a stage is solved afresh
 
 
 # error_model="numpy" everywhere: a division by zero gives inf/nan (which every pass already
@@ -438,33 +439,125 @@ def local_strains(b, a, tau, r, c, vu, A, tvec, res, exact=True):
     return False
 
 
+@njit(cache=True, inline="always", error_model="numpy")
+def _strains_residual(b, a, tau, r, c, vu, res):
+    """``res`` = the residual of :func:`local_strains`' law at the strains ``vu`` (taut
+    tendons only: a slack one adds nothing). Returns False where a tendon's ``q`` vanishes."""
+    v0, v1, v2, w0, w1, w2 = vu[0], vu[1], vu[2], vu[3], vu[4], vu[5]
+    res[0] = b[0] - ga1(c) * v0
+    res[1] = b[1] - ga1(c) * v1
+    res[2] = b[2] - ea1(c) * (v2 - 1.0)
+    res[3] = a[0] - ei1(c) * w0
+    res[4] = a[1] - ei1(c) * w1
+    res[5] = a[2] - gj1(c) * w2
+    for t in range(tau.shape[0]):
+        ti = tau[t]
+        if ti == 0.0:
+            continue
+        rx, ry, rz = r[t, 0], r[t, 1], r[t, 2]
+        q0 = v0 + (w1 * rz - w2 * ry)
+        q1 = v1 + (w2 * rx - w0 * rz)
+        q2 = v2 + (w0 * ry - w1 * rx)
+        qn = math.sqrt(q0 * q0 + q1 * q1 + q2 * q2)
+        if not qn > 1e-12:
+            return False
+        t0, t1, t2 = q0 / qn, q1 / qn, q2 / qn
+        res[0] -= ti * t0
+        res[1] -= ti * t1
+        res[2] -= ti * t2
+        res[3] -= ti * (ry * t2 - rz * t1)
+        res[4] -= ti * (rz * t0 - rx * t2)
+        res[5] -= ti * (rx * t1 - ry * t0)
+    return True
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _recall_strains(b, a, tau, r, c, vu, F, V, res):
+    """The strains at a stage from the same stage of the last pass (a Broyden pass: the base
+    wrench moved a little): ``V`` its strains (0:6) and local wrench (6:12), ``F`` its
+    strains' Jacobian factors. The chord step on ``F`` for the change of wrench predicts
+    them, at most ``RECALL_STEPS`` chord steps correct them; accepted when a step's error
+    estimate (step^2 / the step before: the chord's rate times its step, as in
+    :func:`local_strains`) is below ``LOCAL_STEP_TOL``^2 (``vu`` then holds them). Returns
+    False to mean "solve afresh" (``vu`` then holds the best guess): the wrench moved too
+    far for the old factors to converge fast (a Broyden pass' first steps), or not at all."""
+    for j in range(3):
+        res[j] = b[j] - V[6 + j]
+        res[3 + j] = a[j] - V[9 + j]
+    _cholsolve6(F, res)
+    last = 0.0
+    for j in range(6):
+        vu[j] = V[j] + res[j]
+        last = max(last, abs(res[j]))
+    if not (last > 0.0 and math.isfinite(last)):
+        return False
+    for _ in range(RECALL_STEPS):
+        if not _strains_residual(b, a, tau, r, c, vu, res):
+            return False
+        _cholsolve6(F, res)
+        step = 0.0
+        size = 0.0
+        for j in range(6):
+            vu[j] += res[j]
+            step = max(step, abs(res[j]))
+            size = max(size, abs(vu[j]))
+        if step * step <= LOCAL_STEP_TOL * LOCAL_STEP_TOL * last * (1.0 + size):
+            return True
+        if not step <= 0.01 * last:  # too slow a chord to beat a fresh Newton solve
+            return False
+        last = step
+    return False
+
+
 @njit(cache=True, error_model="numpy")
-def rhs1(y, tau, r, c, g, vu, A, tvec, wk, dy, exact=True):
+def rhs1(y, tau, r, c, g, vu, A, tvec, wk, dy, exact=True, mem_f=None, mem_v=None, k=-1,
+         recall=False):
     """Segment 1: p' = R v, R' = R u^, N' = -rho1 g, M' = -p' x N (tendon wrench included).
 
     ``wk`` (19) is scratch that also carries the previous local wrench (12:18) and whether
     ``A`` holds valid factors (18): then a chord step ``vu += A^-1 (w - w_prev)`` predicts
-    the strains to second order before Newton. ``exact``: see :func:`local_strains`."""
+    the strains to second order before Newton. ``exact``: see :func:`local_strains`.
+
+    ``mem_f`` (stages x 6 x 6), ``mem_v`` (stages x 12) given (residual-only passes of one
+    Broyden solve): stage ``k``'s strains, wrench and factors are kept there, and with
+    ``recall`` they are first tried for this stage (:func:`_recall_strains`), which saves
+    the factorisation and the Newton step when the base wrench moved little."""
     b = wk[0:3]
     a = wk[3:6]
     for j in range(3):
         b[j] = body(y, IN, j)
         a[j] = body(y, IM, j)
-    if wk[18] == 1.0:
-        d = wk[6:12]
-        for j in range(3):
-            d[j] = b[j] - wk[12 + j]
-            d[3 + j] = a[j] - wk[15 + j]
-        _cholsolve6(A, d)
-        for j in range(6):
-            vu[j] += d[j]
-    wk[18] = 0.0
-    if not local_strains(b, a, tau, r, c, vu, A, tvec, wk[6:12], exact):
-        return False
+    recalled = False
+    if recall and mem_f is not None and mem_v is not None:
+        recalled = _recall_strains(b, a, tau, r, c, vu, mem_f[k], mem_v[k], wk[6:12])
+    if not recalled:
+        if wk[18] == 1.0:
+            d = wk[6:12]
+            for j in range(3):
+                d[j] = b[j] - wk[12 + j]
+                d[3 + j] = a[j] - wk[15 + j]
+            _cholsolve6(A, d)
+            for j in range(6):
+                vu[j] += d[j]
+        wk[18] = 0.0
+        if not local_strains(b, a, tau, r, c, vu, A, tvec, wk[6:12], exact):
+            return False
+        wk[18] = 1.0
+        if mem_f is not None:
+            for i in range(6):
+                for j in range(i + 1):
+                    mem_f[k, i, j] = A[i, j]
+    else:
+        wk[18] = 0.0  # A holds no factors of this stage: the next one solves without them
     for j in range(3):
         wk[12 + j] = b[j]
         wk[15 + j] = a[j]
-    wk[18] = 1.0
+    if mem_v is not None:
+        for j in range(6):
+            mem_v[k, j] = vu[j]
+        for j in range(3):
+            mem_v[k, 6 + j] = b[j]
+            mem_v[k, 9 + j] = a[j]
     v0, v1, v2, u0, u1, u2 = vu[0], vu[1], vu[2], vu[3], vu[4], vu[5]
     for i in range(3):
         Ri0 = rot(y, i, 0)
@@ -704,7 +797,7 @@ def _advance(y, Y, h, k1, k2, k3, k4, K1, K2, K3, K4, nc):
 
 @njit(cache=True, nogil=True, error_model="numpy")
 def shoot(w0, seed_w, seed_tau, tau, r, c, g, d, L, n2, n1, traj, vus, depth_col=-1, jw=None,
-          kink=0, ptan=None):
+          kink=0, ptan=None, mem_f=None, mem_v=None, recall=False):
     """Integrate from the base wrench ``w0`` = (n(0), m(0)) over both segments.
 
     ``n2``/``n1`` RK4 steps in segment 2 (0..d) / segment 1 (d..L). Fills ``traj``
@@ -731,6 +824,9 @@ def shoot(w0, seed_w, seed_tau, tau, r, c, g, d, L, n2, n1, traj, vus, depth_col
 
     If ``ptan`` ((n2+n1+1) x 3 x nc) is given, it receives the position rows of the tangents
     at every node (the shape's exact sensitivities, for tip-load estimation).
+
+    ``mem_f``, ``mem_v`` (4 n1 stages; residual-only passes, see :func:`rhs1`): segment 1's
+    stage solutions are kept there, and with ``recall`` the last pass' are tried first.
 
     Returns ``(ok, yL, YL)``: the final state in segment-1 form (rod + tendon wrench) and its
     tangents.
@@ -858,22 +954,26 @@ def shoot(w0, seed_w, seed_tau, tau, r, c, g, d, L, n2, n1, traj, vus, depth_col
     if n1 > 0:
         h = (L - d) / n1
         for step in range(n1):
-            ok = rhs1(y, tau, r, c, g, vu, A, tvec, wk, k1, exact)
+            st = 4 * step
+            ok = rhs1(y, tau, r, c, g, vu, A, tvec, wk, k1, exact, mem_f, mem_v, st, recall)
             if not ok:
                 return False, y, Y
             tan1(y, Y, seed_tau, tau, r, vu, A, tvec, wk6, K1)
             _stage(ys, Ys, y, Y, 0.5 * h, k1, K1, nc)
-            ok = rhs1(ys, tau, r, c, g, vu, A, tvec, wk, k2, exact)
+            ok = rhs1(ys, tau, r, c, g, vu, A, tvec, wk, k2, exact, mem_f, mem_v, st + 1,
+                      recall)
             if not ok:
                 return False, y, Y
             tan1(ys, Ys, seed_tau, tau, r, vu, A, tvec, wk6, K2)
             _stage(ys, Ys, y, Y, 0.5 * h, k2, K2, nc)
-            ok = rhs1(ys, tau, r, c, g, vu, A, tvec, wk, k3, exact)
+            ok = rhs1(ys, tau, r, c, g, vu, A, tvec, wk, k3, exact, mem_f, mem_v, st + 2,
+                      recall)
             if not ok:
                 return False, y, Y
             tan1(ys, Ys, seed_tau, tau, r, vu, A, tvec, wk6, K3)
             _stage(ys, Ys, y, Y, h, k3, K3, nc)
-            ok = rhs1(ys, tau, r, c, g, vu, A, tvec, wk, k4, exact)
+            ok = rhs1(ys, tau, r, c, g, vu, A, tvec, wk, k4, exact, mem_f, mem_v, st + 3,
+                      recall)
             if not ok:
                 return False, y, Y
             tan1(ys, Ys, seed_tau, tau, r, vu, A, tvec, wk6, K4)
@@ -943,8 +1043,11 @@ def broyden(w, J, tau, r, c, g, d, L, n2, n1, traj, vus, f, mt, tol, max_steps, 
     nt = tau.shape[0]
     seed_w = np.zeros((6, 0))
     seed_t = np.zeros((nt, 0))
+    # segment 1's stage solutions of the last pass: the next pass starts each stage from them
+    mem_f = np.empty((4 * n1, 6, 6))
+    mem_v = np.empty((4 * n1, 12))
     ok, yL, _ = shoot(w, seed_w, seed_t, tau, r, c, g, d, L, n2, n1, traj, vus, -1, None,
-                      kink, None)
+                      kink, None, mem_f, mem_v, False)
     if not ok:
         return 0, 0, math.inf
     rn = _residual(yL, f, mt, L, res)
@@ -969,7 +1072,7 @@ def broyden(w, J, tau, r, c, g, d, L, n2, n1, traj, vus, f, mt, tol, max_steps, 
         for i in range(6):
             w_new[i] = w[i] + dw[i]
         ok, yL, _ = shoot(w_new, seed_w, seed_t, tau, r, c, g, d, L, n2, n1, traj, vus, -1,
-                          None, kink, None)
+                          None, kink, None, mem_f, mem_v, True)
         steps += 1
         if not ok:
             return 0, steps, rn

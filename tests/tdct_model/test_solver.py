@@ -182,6 +182,41 @@ def test_a_residual_only_pass_integrates_the_shape_of_a_full_pass(model, depth):
     np.testing.assert_allclose(v0, v1, rtol=0, atol=1e-12)
 
 
+@pytest.mark.parametrize("depth", [0.0, 0.06, 0.15])
+@pytest.mark.parametrize("moved", [1e-3, 1e-6, 0.0])
+def test_a_pass_that_recalls_the_last_ones_stages_integrates_the_shape_of_a_full_pass(
+        model, depth, moved):
+    """A Broyden pass after the first starts each RK4 stage's strains from the same stage of
+    the pass before (its strains and factors: chord steps, no factorisation). From a base
+    wrench ``moved`` (relative) away, and from the very same one, it must integrate the full
+    pass' shape and tip wrench, to rounding, as a fresh pass does."""
+    from tdct_model import kernels
+
+    tau = np.array([4.0, 0.0, 1.5, 0.0])  # two slack tendons
+    w = model.solve(tau, depth, tip_force=(0.05, -0.2, 0)).base_wrench
+    n2, n1 = model.split(depth)
+    mem_f, mem_v = np.empty((4 * n1, 6, 6)), np.empty((4 * n1, 12))
+    args = (tau, model._r, model._c, model._g, depth, model.length, n2, n1)
+
+    def run(w0, seed_w, seed_t, recall=None):
+        traj, vus = np.zeros((n2 + n1 + 1, 18)), np.zeros((n2 + n1 + 1, 6))
+        mem = (None, None, False) if recall is None else (mem_f, mem_v, recall)
+        ok, y_tip, _ = kernels.shoot(w0, seed_w, seed_t, *args, traj, vus, -1, None,
+                                     model._kink, None, *mem)
+        assert ok
+        kernels.node_strains(traj, vus, n2, tau, model._r, model._c)
+        return traj, vus, y_tip
+
+    run(w * (1 + moved * np.array([1, -1, 1, 1, -1, 1])), model._seed_w0, model._seed_t0,
+        recall=False)  # the pass before, at the moved wrench: it fills the memory
+    t0, v0, y0 = run(w, model._seed_w0, model._seed_t0, recall=True)
+    t1, v1, y1 = run(w, model._seed_w, model._seed_t)  # the full pass, exact Newton
+    # (m; the local solves' tolerance, ~1e-14 in the strains, is ~2e-15 m over the length)
+    np.testing.assert_allclose(t0[:, :3], t1[:, :3], rtol=0, atol=5e-15)
+    np.testing.assert_allclose(y0[12:], y1[12:], rtol=0, atol=1e-13)  # (N, N m)
+    np.testing.assert_allclose(v0, v1, rtol=0, atol=1e-12)
+
+
 def test_a_ramp_warm_starts_on_the_secant_with_fewer_passes(model, monkeypatch):
     """A stream of inputs along one line (tension 1 ramping by 0.4 N, as the model node gets
     them): the next solve starts from the secant through the last two results, so it needs
