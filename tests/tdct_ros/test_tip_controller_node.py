@@ -313,21 +313,40 @@ def test_idle_only_once_every_input_arrived(ros_context):
         feeder.destroy_node()
 
 
-def _move_on_fresh_shapes(probe, goal, tries: int = 3):
-    """``probe.move(goal)``, sent again (up to ``tries`` in all, warned) while it ended on the
-    stale-shape guard: right, not wrong, on a starved machine (CI beside a second suite: the
-    shape stream paused 0.33-0.35 s and the controller refused to steer on it, stale_timeout
-    0.3 s, test_stale_measurement_aborts_the_goal); the callers' claims are judged on a goal
-    that ran on fresh shapes, so it is sent again once the stream is back."""
-    res = probe.move(goal)
-    for _ in range(tries - 1):
-        if res.success or not res.reason.startswith("measurement stale"):
-            break
-        warnings.warn(f"goal ended on the stale-shape guard, sent again: {res.reason}",
-                      stacklevel=2)
-        probe.fresh_shapes(10, timeout=30)
-        res = probe.move(goal)
-    return res
+TRIES = 3  # trials of a claim before a starved stream's refusal is taken as its outcome
+
+
+def _retry_starved(trial, starved, what: str, before):
+    """``trial()`` run again (up to ``TRIES`` in all, each retry warned with ``what`` and
+    the reason) while ``starved(result)`` gives a reason: the stale-shape guard (or the
+    controller's own starved stream) ended it before the claim under test could show.
+    That is right, not wrong, on a starved machine (CI beside a second suite: the shape
+    stream paused 0.33-0.35 s and the controller refused to steer on it, stale_timeout
+    0.3 s, test_stale_measurement_aborts_the_goal), and not the callers' claims, which are
+    judged on a trial that ran on fresh shapes. ``before()`` runs before each trial (e.g.
+    wait for fresh shapes). Returns the last trial's result: after ``TRIES`` the caller's
+    assertions stand on it."""
+    for attempt in range(TRIES):
+        before()
+        result = trial()
+        why = starved(result)
+        if not why or attempt == TRIES - 1:
+            return result
+        warnings.warn(f"{what} trial {attempt + 1} ended on a starved stream, run again: "
+                      f"{why}", stacklevel=2)
+    return result
+
+
+def _stale_reason(res) -> str:
+    """The result's reason if the stale-shape guard ended it, else ''."""
+    return res.reason if res.reason.startswith("measurement stale") else ""
+
+
+def _move_on_fresh_shapes(probe, goal):
+    """``probe.move(goal)``, sent again on fresh shapes while it ended on the stale-shape
+    guard (:func:`_retry_starved`)."""
+    return _retry_starved(lambda: probe.move(goal), _stale_reason, "goal",
+                          before=lambda: probe.fresh_shapes(10, timeout=30))
 
 
 def test_closed_loop_reaches_the_angle_the_model_alone_misses(rig):
@@ -433,51 +452,46 @@ def test_bad_goal_is_refused_with_its_reason_and_nothing_moves(rig):
 
 def test_a_new_goal_preempts_the_running_one(rig):
     _, probe = rig
-    for attempt in range(3):
-        probe.fresh_shapes(10, timeout=30)
+
+    def trial():
         with probe.cond:
             n_sp = len(probe.setpoints)
         h1, r1, d1 = probe.send(angle_goal(50.0, 0.06))
         assert h1.accepted
-        assert probe.wait(lambda n_sp=n_sp: len(probe.setpoints) > n_sp + 5, 20.0)  # it runs
+        assert probe.wait(lambda: len(probe.setpoints) > n_sp + 5, 20.0)  # it runs
         h2, r2, d2 = probe.send(angle_goal(25.0, 0.03))
         assert h2.accepted
         assert d1.wait(10.0)
-        first = r1.result().result
         assert d2.wait(60.0)
-        second = r2.result().result
-        stale = [r.reason for r in (first, second) if r.reason.startswith("measurement stale")]
-        if not stale:
-            break
-        # the pre-emption is this test's claim; the stale-shape guard ending a goal first on
-        # a starved machine is right, not wrong (see _move_on_fresh_shapes): run again
-        warnings.warn(f"pre-emption trial {attempt + 1} ended on the stale-shape guard: "
-                      f"{stale[0]}", stacklevel=1)
+        return r1.result().result, r2.result().result
+
+    # the pre-emption is this test's claim, not the stale-shape guard ending either goal
+    first, second = _retry_starved(
+        trial, lambda results: next(filter(None, map(_stale_reason, results)), ""),
+        "pre-emption", before=lambda: probe.fresh_shapes(10, timeout=30))
     assert not first.success
     assert "pre-empted" in first.reason, first.reason
     assert second.success, second.reason
 
 
-def _stream_on_fresh_shapes(probe, msg, near, tries: int = 3) -> None:
-    """Publish the target ``msg`` until ``near()`` holds; published again (up to ``tries``
-    in all, warned) when the controller stopped tracking it on the stale-shape guard, as a
-    teleoperation stream's next target would re-arm it (a starved machine: see
-    :func:`_move_on_fresh_shapes`)."""
-    for attempt in range(tries):
+def _stream_on_fresh_shapes(probe, msg, near) -> None:
+    """Publish the target ``msg`` until ``near()`` holds; published again on fresh shapes
+    (:func:`_retry_starved`) when the controller stopped tracking it on the stale-shape
+    guard, as a teleoperation stream's next target would re-arm it."""
+    def trial() -> str:
+        """The controller's stale-guard stop heard after the publish, or '' once near."""
         with probe.cond:
             t_sent = time.monotonic()
         probe.pub_target.publish(msg)
 
-        def stale_stop(t_sent=t_sent):
-            return [m for t, m in probe.controller_stops
-                    if t > t_sent and m.startswith("stopped: measurement stale")]
+        def stale_stop() -> str:
+            return next((m for t, m in probe.controller_stops
+                         if t > t_sent and m.startswith("stopped: measurement stale")), "")
 
         assert probe.wait(lambda: near() or stale_stop(), 30.0), (probe.truth_pos[-1], msg)
-        if near() or attempt == tries - 1:
-            break
-        warnings.warn(f"stream target ended on the stale-shape guard, sent again: "
-                      f"{stale_stop()[0]}", stacklevel=2)
-        probe.fresh_shapes(10, timeout=30)
+        return "" if near() else stale_stop()
+
+    _retry_starved(trial, str, "stream target", before=lambda: probe.fresh_shapes(10, 30))
     assert near(), (probe.truth_pos[-1], msg, probe.controller_stops[-3:])
 
 
@@ -570,17 +584,18 @@ def test_stale_measurement_aborts_the_goal(rig):
     """The FBGS interrogator goes silent (the simulated rig stalls it; its client stays
     connected), as on a rig: the goal aborts as 'measurement stale'."""
     _, probe = rig
-    for attempt in range(3):
-        probe.fresh_shapes(10, timeout=30)
-        res, age, latency, t_stall, last = _stall_trial(probe)
-        if age <= latency + 0.05:
-            break
-        # the controller judged a shape older than the newest this probe had seen: its own
-        # stream paused (a starved machine: CI beside a second suite, age 0.31 s with the
-        # probe's newest 0.14 s old), so the stall is not what it stopped on: run again
-        warnings.warn(f"stall trial {attempt + 1}: the controller stopped on its own starved "
-                      f"stream (age {age:.2f} s, the probe's newest shape {latency:.2f} s old)",
-                      stacklevel=1)
+
+    def own_stream(trial) -> str:
+        """The controller judged a shape older than the newest this probe had seen: its own
+        stream paused (a starved machine: CI beside a second suite, age 0.31 s with the
+        probe's newest 0.14 s old), so the stall is not what it stopped on."""
+        _, age, latency, _, _ = trial
+        return (f"the controller's own stream (age {age:.2f} s, the probe's newest shape "
+                f"{latency:.2f} s old)" if age > latency + 0.05 else "")
+
+    res, age, latency, t_stall, last = _retry_starved(
+        lambda: _stall_trial(probe), own_stream, "stall",
+        before=lambda: probe.fresh_shapes(10, timeout=30))
     assert last >= t_stall - 0.5  # the stream ran until the stall
     print(f"stale FBGS: goal aborted {latency:.3f} s after the last measured shape")
     # the configured timeout is the one in force, and the age the controller judged by
@@ -621,20 +636,19 @@ def test_driver_fault_aborts_the_goal(rig):
         faults.append(min(st for _, st in got))
         return min(t for t, _ in got)
 
-    for attempt in range(3):
+    def before() -> None:
+        """The force sensor back, no driver reporting an ERROR, fresh shapes."""
         faults.clear()
-        res, latency = _stop_and_time(probe, suite, "force_sensor_node",
-                                      angle_goal(45.0, 0.0), first_fault)
-        if res.success or not res.reason.startswith("measurement stale"):
-            break
-        # right, not wrong, and not this test's claim: on a starved machine (CI beside a
-        # second suite) the shape stream paused past stale_timeout (0.3 s) before the force
-        # watchdog (0.5 s) fired, and the controller stopped on the first guard that tripped
-        # (as in test_closed_loop_reaches_the_angle_the_model_alone_misses); the trial is
-        # run again once the force sensor is back and no driver reports an ERROR
-        warnings.warn(f"driver-fault trial {attempt + 1} ended first on {res.reason!r}")
         _drivers_back(probe)
         probe.fresh_shapes(10, timeout=30)
+
+    # right, not wrong, and not this test's claim: on a starved machine (CI beside a second
+    # suite) the shape stream paused past stale_timeout (0.3 s) before the force watchdog
+    # (0.5 s) fired, and the controller stopped on the first guard that tripped
+    res, latency = _retry_starved(
+        lambda: _stop_and_time(probe, suite, "force_sensor_node", angle_goal(45.0, 0.0),
+                               first_fault),
+        lambda trial: _stale_reason(trial[0]), "driver-fault", before)
     assert not res.success
     assert "driver fault" in res.reason
     print(f"driver fault: goal aborted {latency:.3f} s after the probe saw the fault")
@@ -654,6 +668,5 @@ def test_driver_fault_aborts_the_goal(rig):
     # the force sensor is back: once no driver reports an ERROR, goals succeed again (the
     # tendon driver's watchdog leaves a WARN until the controller's setpoints re-arm it)
     _drivers_back(probe)
-    probe.fresh_shapes(10, timeout=30)
     res = _move_on_fresh_shapes(probe, angle_goal(20.0, 0.0))
     assert res.success, res.reason
