@@ -15,8 +15,10 @@ smallest value over a recent window is the offset plus the *least* latency seen.
 host stamp is its device time plus that estimate: never later than its receipt, earlier by
 however much more than the least latency the frame took. The window (default 10 s) bounds how
 long a clock drift (tens of ppm: under a millisecond in 10 s) or a step can bias the estimate;
-a device clock that steps back (its PC set back by NTP or a time zone change) starts a new
-estimate at once, and a step forward lowers the minimum at once.
+a device clock that steps back by more than the time between two frames (its PC set back by
+NTP or a time zone change) starts a new estimate at once, and a step forward lowers the minimum
+at once. A smaller step back goes unseen: stamps are early by that much until the window has
+passed it. The estimate is kept across reconnections (the same interrogator, the same clock).
 """
 
 from __future__ import annotations
@@ -69,9 +71,3 @@ class DeviceClock:
         stamp = device_time + q[0][1]
         self.latency = received - stamp
         return stamp
-
-    def reset(self) -> None:
-        """Forget the estimate (a new connection may be a different device or clock)."""
-        self._offsets.clear()
-        self._last_device = None
-        self.latency = math.nan

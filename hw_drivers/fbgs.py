@@ -264,8 +264,9 @@ class FbgsShapeSensor(DeviceLink):
         Raises:
             Same as :meth:`read_raw`; ConfigError if the fiber does not cover the grid.
         """
-        frame = self.read_raw(timeout)
-        return self._to_shape(frame, self._stamp(frame, time.monotonic()))
+        with self._lock:
+            frame = self.read_raw(timeout)
+            return self._to_shape(frame, self._stamp(frame, time.monotonic()))
 
     def read_latest(self, timeout: float | None = None) -> ShapeFrame:
         """Newest frame: wait for one, then take every frame already received, keep the last."""

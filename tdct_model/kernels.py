@@ -439,7 +439,7 @@ def local_strains(b, a, tau, r, c, vu, A, tvec, res, exact=True):
     return False
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+@njit(cache=True, error_model="numpy")
 def _strains_residual(b, a, tau, r, c, vu, res):
     """``res`` = the residual of :func:`local_strains`' law at the strains ``vu`` (taut
     tendons only: a slack one adds nothing). Returns False where a tendon's ``q`` vanishes."""
@@ -471,7 +471,7 @@ def _strains_residual(b, a, tau, r, c, vu, res):
     return True
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+@njit(cache=True, error_model="numpy")
 def _recall_strains(b, a, tau, r, c, vu, F, V, res):
     """The strains at a stage from the same stage of the last pass (a Broyden pass: the base
     wrench moved a little): ``V`` its strains (0:6) and local wrench (6:12), ``F`` its
@@ -480,7 +480,8 @@ def _recall_strains(b, a, tau, r, c, vu, F, V, res):
     estimate (step^2 / the step before: the chord's rate times its step, as in
     :func:`local_strains`) is below ``LOCAL_STEP_TOL``^2 (``vu`` then holds them). Returns
     False to mean "solve afresh" (``vu`` then holds the best guess): the wrench moved too
-    far for the old factors to converge fast (a Broyden pass' first steps), or not at all."""
+    far for the old factors to converge fast. The very wrench of the last pass takes its
+    strains as they are (solved to tolerance for it)."""
     for j in range(3):
         res[j] = b[j] - V[6 + j]
         res[3 + j] = a[j] - V[9 + j]
@@ -489,7 +490,9 @@ def _recall_strains(b, a, tau, r, c, vu, F, V, res):
     for j in range(6):
         vu[j] = V[j] + res[j]
         last = max(last, abs(res[j]))
-    if not (last > 0.0 and math.isfinite(last)):
+    if last == 0.0:
+        return True  # the very wrench the last pass solved here: its strains hold
+    if not math.isfinite(last):
         return False
     for _ in range(RECALL_STEPS):
         if not _strains_residual(b, a, tau, r, c, vu, res):
@@ -527,11 +530,14 @@ def rhs1(y, tau, r, c, g, vu, A, tvec, wk, dy, exact=True, mem_f=None, mem_v=Non
     for j in range(3):
         b[j] = body(y, IN, j)
         a[j] = body(y, IM, j)
+    tried = False
     recalled = False
-    if recall and mem_f is not None and mem_v is not None:
-        recalled = _recall_strains(b, a, tau, r, c, vu, mem_f[k], mem_v[k], wk[6:12])
+    if mem_f is not None and mem_v is not None:
+        if recall:
+            tried = True
+            recalled = _recall_strains(b, a, tau, r, c, vu, mem_f[k], mem_v[k], wk[6:12])
     if not recalled:
-        if wk[18] == 1.0:
+        if wk[18] == 1.0 and not tried:  # (a failed recall left its better guess in vu)
             d = wk[6:12]
             for j in range(3):
                 d[j] = b[j] - wk[12 + j]
@@ -833,6 +839,10 @@ def shoot(w0, seed_w, seed_tau, tau, r, c, g, d, L, n2, n1, traj, vus, depth_col
     """
     nt = tau.shape[0]
     nc = seed_w.shape[1]
+    if mem_f is not None and mem_v is not None:
+        if mem_f.shape[0] < 4 * n1 or mem_v.shape[0] < 4 * n1:
+            return False, np.zeros(18), np.zeros((18, nc))  # (numba checks no bounds)
+        recall = recall and nc == 0  # tangents read the factors of their own stage
     y = np.zeros(18)
     Y = np.zeros((18, nc))
     y[ir(0, 0)] = 1.0
@@ -947,7 +957,9 @@ def shoot(w0, seed_w, seed_tau, tau, r, c, g, d, L, n2, n1, traj, vus, depth_col
     wk6 = np.empty(6)
     exact = nc > 0  # tangents read the factors of the strains' Jacobian at the solution
     if depth_col >= 0:
-        if not rhs1(y, tau, r, c, g, vu, A, tvec, wk, k1):
+        # (the loop's argument types: literals would compile rhs1 once more)
+        if not rhs1(y, tau, r, c, g, vu, A, tvec, wk, k1, exact or True, mem_f, mem_v, n1 * 0,
+                    recall and False):
             return False, y, Y
         for j in range(18):
             Y[j, depth_col] -= k1[j]
@@ -1046,8 +1058,10 @@ def broyden(w, J, tau, r, c, g, d, L, n2, n1, traj, vus, f, mt, tol, max_steps, 
     # segment 1's stage solutions of the last pass: the next pass starts each stage from them
     mem_f = np.empty((4 * n1, 6, 6))
     mem_v = np.empty((4 * n1, 12))
+    # runtime bools, not literals (a literal True / False compiles shoot once for each)
+    recall = max_steps >= 0
     ok, yL, _ = shoot(w, seed_w, seed_t, tau, r, c, g, d, L, n2, n1, traj, vus, -1, None,
-                      kink, None, mem_f, mem_v, False)
+                      kink, None, mem_f, mem_v, not recall)
     if not ok:
         return 0, 0, math.inf
     rn = _residual(yL, f, mt, L, res)
@@ -1072,7 +1086,7 @@ def broyden(w, J, tau, r, c, g, d, L, n2, n1, traj, vus, f, mt, tol, max_steps, 
         for i in range(6):
             w_new[i] = w[i] + dw[i]
         ok, yL, _ = shoot(w_new, seed_w, seed_t, tau, r, c, g, d, L, n2, n1, traj, vus, -1,
-                          None, kink, None, mem_f, mem_v, True)
+                          None, kink, None, mem_f, mem_v, recall)
         steps += 1
         if not ok:
             return 0, steps, rn

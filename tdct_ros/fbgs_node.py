@@ -317,7 +317,8 @@ class FbgsNode(ManagedDriver):
         """OK with the frame's sample and stamp figures; WARN if it was stamped at receipt
         for an unreadable device time."""
         clock = getattr(drv, "clock", None)
-        stamps = {} if clock is None else {
+        device = getattr(drv, "stamp_source", "") == "device"
+        stamps = {} if clock is None or not device else {
             "latency_ms": round(clock.latency * 1e3, 1), "clock_resets": clock.resets,
             "device_time_errors": drv.device_time_errors}
         problem = getattr(drv, "stamp_problem", None)

@@ -199,6 +199,7 @@ class FbgsSimulator:
         self._stalled = False
         self._delay = 0.0  # s between a frame's measurement and its write
         self._delayed_until = 0.0  # loop time of the last delayed write scheduled
+        self._delayed: deque[bytes] = deque()  # frames measured, not yet written (in order)
         self._garble: deque[FrameGarble] = deque()
         self.frames_sent = 0
         self.connections = 0  # clients accepted so far
@@ -288,17 +289,22 @@ class FbgsSimulator:
 
     def delay(self, seconds: float = 0.0) -> None:
         """Send each frame ``seconds`` after it was measured (a congested link, a lagging
-        interrogator PC): built and stamped when measured, as ever, written later; 0 = at
-        once. The frames keep their order."""
+        interrogator PC): built and stamped when measured, as ever, written later, to the
+        clients then connected that keep up; 0 = at once (after the frames still delayed).
+        The frames keep their order; ``frames_sent`` counts them when measured."""
         if not (math.isfinite(seconds) and seconds >= 0):
             msg = f"delay must be a finite number of seconds >= 0, got {seconds!r}"
             raise ValueError(msg)
         with self._lock:
             self._delay = float(seconds)
 
-    def _send_all(self, chunk: bytes) -> None:
+    def _send_delayed(self) -> None:
+        """Write the oldest delayed frame (one timer per frame, this FIFO keeps their order:
+        asyncio runs timers due at one time in no set order) to every client that keeps up
+        (its backlog at most :data:`MAX_BACKLOG`, as in :meth:`_produce`)."""
+        chunk = self._delayed.popleft()
         for w in list(self._writers):
-            if not w.is_closing():
+            if not w.is_closing() and w.transport.get_write_buffer_size() <= MAX_BACKLOG:
                 with contextlib.suppress(ConnectionError, RuntimeError):
                     w.write(chunk)
 
@@ -390,16 +396,17 @@ class FbgsSimulator:
                 period = 1.0 / self.rate_hz
                 stalled = self._stalled
                 delay = self._delay
-                kind = (self._garble.popleft() if self._garble and not stalled and not delay
+                late = delay > 0 or loop.time() < self._delayed_until  # (delayed frames wait)
+                kind = (self._garble.popleft() if self._garble and not stalled and not late
                         else None)
-            if not stalled and (delay > 0 or loop.time() < self._delayed_until):
+            if not stalled and late:
                 body = self.make_frame()  # measured now, written ``delay`` s later, in order
                 with self._cv:
                     self.frames_sent += 1
                     self._cv.notify_all()
                 self._delayed_until = max(self._delayed_until, loop.time() + delay)
-                loop.call_at(self._delayed_until, self._send_all,
-                             struct.pack(">i", len(body)) + body)
+                self._delayed.append(struct.pack(">i", len(body)) + body)
+                loop.call_at(self._delayed_until, self._send_delayed)
             elif not stalled:
                 ready = [w for w in self._writers if not w.is_closing()
                          and w.transport.get_write_buffer_size() <= MAX_BACKLOG]

@@ -462,13 +462,18 @@ def test_a_frame_late_on_the_wire_keeps_its_measurement_stamp(
         for _ in range(40):  # 0.2 s of frames on time: the clock's offset
             d.read()
         sim.delay(0.3)
-        late_from = sim.sample  # frames after this one are measured with the delay on
+        # frames after the next one are measured with the delay on (the producer may have
+        # read the old delay for the frame it is building now)
+        late_from = sim.sample + 1
         lags = []
         while len(lags) < 20:
             f = d.read()
             if f.sample > late_from:
                 lags.append(time.monotonic() - f.stamp)
-        sim.delay(0.0)
+        sim.delay(0.0)  # the frames still delayed go first, then the new ones, in order
+        samples = [d.read().sample for _ in range(40)]
+    assert np.all(np.diff(samples) > 0), samples
+    assert d.clock.resets == 0  # (frames out of order would look like a clock set back)
     if source == "receipt":
         assert max(lags) < 0.1  # the test can tell the two apart
         return

@@ -118,6 +118,9 @@ def _integration_work(monkeypatch, model, *args, **kwargs):
     Broyden loop's passes are residual-only: its first one and one per step."""
     from tdct_model import kernels
 
+    # the real kernels compiled first, on a model of their own: one compiled while patched
+    # would resolve its callee to the counting wrapper and fail to type
+    TDCTModel(model.params).solve(*args, **kwargs)
     calls = []
     shoot, broyden = kernels.shoot, kernels.broyden
 
@@ -209,7 +212,10 @@ def test_a_pass_that_recalls_the_last_ones_stages_integrates_the_shape_of_a_full
 
     run(w * (1 + moved * np.array([1, -1, 1, 1, -1, 1])), model._seed_w0, model._seed_t0,
         recall=False)  # the pass before, at the moved wrench: it fills the memory
+    before = np.tril(mem_f).copy()
     t0, v0, y0 = run(w, model._seed_w0, model._seed_t0, recall=True)
+    kept = np.all(np.tril(mem_f) == before, axis=(1, 2))  # a stage solved afresh writes its
+    assert kept.mean() > 0.5, kept.mean()  # factors: most stages were recalled
     t1, v1, y1 = run(w, model._seed_w, model._seed_t)  # the full pass, exact Newton
     # (m; the local solves' tolerance, ~1e-14 in the strains, is ~2e-15 m over the length)
     np.testing.assert_allclose(t0[:, :3], t1[:, :3], rtol=0, atol=5e-15)

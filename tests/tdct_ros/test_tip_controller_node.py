@@ -68,7 +68,7 @@ class Probe(Node):
         self.controller_ready = False
         self.drivers: dict[str, tuple[bytes, float]] = {}  # status name -> level, receipt
         self.tendon_errors: list[tuple[float, float]] = []  # receipt, stamp of ERRORs
-        self.controller_stops: list[tuple[float, str]] = []  # receipt, its "stopped: ..."
+        self.controller_status: list[tuple[float, str]] = []  # receipt, its message
         self.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, 50)
 
     def _on_diag(self, msg) -> None:
@@ -84,8 +84,7 @@ class Probe(Node):
             if st.name == "tdct/tip_controller" and "waiting for" not in st.message:
                 with self.cond:
                     self.controller_ready = True
-                    if st.message.startswith("stopped: "):
-                        self.controller_stops.append((now, st.message))
+                    self.controller_status.append((now, st.message))
                     self.cond.notify_all()
 
     def _on_shape(self, msg) -> None:
@@ -485,14 +484,32 @@ def _stream_on_fresh_shapes(probe, msg, near) -> None:
         probe.pub_target.publish(msg)
 
         def stale_stop() -> str:
-            return next((m for t, m in probe.controller_stops
-                         if t > t_sent and m.startswith("stopped: measurement stale")), "")
+            """A stale-guard stop of this target: heard after a status of it running (the
+            controller republishes its last status, an earlier target's stop among them; a
+            level change goes out at once, so a run shows before its stop)."""
+            running = False
+            for t, m in probe.controller_status:
+                if t <= t_sent:
+                    continue
+                if running and m.startswith("stopped: measurement stale"):
+                    return m
+                running = running or not m.startswith("stopped: ")
+            return ""
 
-        assert probe.wait(lambda: near() or stale_stop(), 30.0), (probe.truth_pos[-1], msg)
-        return "" if near() else stale_stop()
+        outcome: list[str] = []
+
+        def ended() -> bool:  # (under the probe's lock: judged once, on what it heard)
+            if near():
+                outcome.append("")
+            elif why := stale_stop():
+                outcome.append(why)
+            return bool(outcome)
+
+        assert probe.wait(ended, 30.0), (probe.truth_pos[-1], msg)
+        return outcome[0]
 
     _retry_starved(trial, str, "stream target", before=lambda: probe.fresh_shapes(10, 30))
-    assert near(), (probe.truth_pos[-1], msg, probe.controller_stops[-3:])
+    assert near(), (probe.truth_pos[-1], msg, probe.controller_status[-3:])
 
 
 def test_streamed_targets_are_tracked_each_replacing_the_last(rig):
