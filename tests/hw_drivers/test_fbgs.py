@@ -407,6 +407,10 @@ def test_start_simulator_gives_driver_config() -> None:
                 d.read()
 
 
+# the project's hang guard (300 s), not this module's 60 s: in a fresh clone the first model
+# solves of the test run are here, and compile the kernels (45-50 s on a quiet 2-core
+# machine, twice that beside another suite; the last CI timed out in the compile)
+@pytest.mark.timeout(300)
 def test_the_simulated_rigs_true_shape_drives_the_simulator() -> None:
     """The FBGS server encodes the one simulated truth (hw_drivers.sim.rig.SimRig)."""
     from hw_drivers.sim.rig import SimRig  # noqa: PLC0415
