@@ -16,6 +16,12 @@ from tdct_ros.bag_io import BagReader
 from tdct_ros.experiment_runner import STARVED
 
 
+def read_rows(path: Path) -> list[dict]:
+    """A summary CSV's rows (the file closed again)."""
+    with path.open(newline="") as f:
+        return list(csv.DictReader(f))
+
+
 def exited_right_or_refused(code: int, out: Path, context: str = "") -> bool:
     """tdct-bringup's exit: 0 (every case ok), or 1 (a case not ok) where every case that is
     not ok is the runner's refusal of a starved FBGS stream (warned): right or refused, on a
@@ -23,7 +29,7 @@ def exited_right_or_refused(code: int, out: Path, context: str = "") -> bool:
     whether every case was ok."""
     if code == 0:
         return True
-    rows = [r for f in sorted(out.glob("summary*.csv")) for r in csv.DictReader(f.open())]
+    rows = [r for f in sorted(out.glob("summary*.csv")) for r in read_rows(f)]
     bad = [r for r in rows if r["ok"] != "True"]
     assert code == 1 and bad, f"exit {code}, rows {rows}\n{context}"
     for r in bad:
@@ -56,7 +62,7 @@ def test_bringup_runs_cases_records_a_bag_and_exits_cleanly(ros_env, ros_domain_
     (tmp_path / "stderr.txt").write_text(proc.stderr)
     logs = "\n".join(f"--- {p.name}\n{p.read_text()[-2000:]}" for p in (out / "logs").glob("*"))
     exited_right_or_refused(proc.returncode, out, proc.stdout + proc.stderr + logs)
-    rows = list(csv.DictReader((out / "summary.csv").open()))
+    rows = read_rows(out / "summary.csv")
     assert [r["case_id"] for r in rows] == ["d0_m0_t0", "d0_m0_t3", "d0_m0_t6"]
     ok = [r for r in rows if r["ok"] == "True"]
     # right or refused: on a starved machine (CI beside a second suite, the host at half
@@ -117,11 +123,11 @@ def test_all_experiments_on_the_simulated_rig(ros_env, ros_domain_id, tmp_path):
         assert name in proc.stdout
     # each experiment's one case is ok, or refused for a starved stream (then warned and
     # not checked further); at least one is ok
-    pp = list(csv.DictReader((out / "summary_pick_place.csv").open()))
+    pp = read_rows(out / "summary_pick_place.csv")
     assert [r["case_id"] for r in pp] == ["d0"]
-    pl = list(csv.DictReader((out / "summary_payload.csv").open()))
+    pl = read_rows(out / "summary_payload.csv")
     assert len(pl) == 1, pl
-    t3 = list(csv.DictReader((out / "summary.csv").open()))
+    t3 = read_rows(out / "summary.csv")
     assert len(t3) == 1, t3
     checked = {name: rows[0]["ok"] == "True" or _starved(rows[0])
                for name, rows in (("pick_place", pp), ("payload", pl), ("table3", t3))}
@@ -247,7 +253,7 @@ def test_a_node_killed_mid_table3_keeps_the_finished_cases_and_is_named(
                for st in said), [st.message for st in said]
     assert proc.returncode != 0
     assert f"{victim} died (exit code -9)" in stderr, stderr
-    rows = list(csv.DictReader(summary.open()))
+    rows = read_rows(summary)
     assert rows and f"{victim} died" in rows[-1]["message"], rows  # the running case
     # the cases that finished before the kill: each ok or (right or refused, warned) refused
     # for a starved FBGS stream on a starved machine

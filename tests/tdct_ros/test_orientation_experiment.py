@@ -70,7 +70,7 @@ def test_section_reports_the_true_open_and_closed_loop_errors():
 
 def test_orientation_experiment_on_the_simulated_rig(ros_env, ros_domain_id, tmp_path):
     pytest.importorskip("rclpy")
-    from .test_bringup import exited_right_or_refused  # noqa: PLC0415 (needs rclpy)
+    from .test_bringup import exited_right_or_refused, read_rows  # noqa: PLC0415 (rclpy)
 
     exe = Path(sys.executable).parent / "tdct-bringup"
     out = tmp_path / "run"
@@ -84,7 +84,7 @@ def test_orientation_experiment_on_the_simulated_rig(ros_env, ros_domain_id, tmp
     # beside a second suite: the recorder's own bag held 6-25 frames/s) leaves nothing to
     # check but the refusals: a skip that says so, not a pass
     exited_right_or_refused(proc.returncode, out, proc.stdout + proc.stderr + logs)
-    rows = list(csv.DictReader((out / "summary_orientation.csv").open()))
+    rows = read_rows(out / "summary_orientation.csv")
     assert [r["case_id"] for r in rows] == ["t00", "t01"]
     ok = {r["case_id"]: r for r in rows if r["ok"] == "True"}
     if not ok:
