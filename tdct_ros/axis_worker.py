@@ -65,7 +65,7 @@ class AxisWorker:
     ``control(axis, state)`` while healthy. A lost link, a latched fault or a state older than
     ``state_timeout`` calls ``on_failure(reason)`` (from this thread) and shows ERROR.
     The node adds its own conditions (``set_condition``) to the axis' diagnostics status; the
-    worst level wins. While ``halt`` says halted the worker stops the axis at once (woken by
+    worst level wins and leads the message, lesser problems follow it ("(also: ...)"). While ``halt`` says halted the worker stops the axis at once (woken by
     the latch, not the next period), then only reads it: no ``control``, no connect, no
     enable, and ``on_failure("halted")`` every cycle (a move handed over meanwhile ends too).
 
@@ -193,6 +193,11 @@ class AxisWorker:
             values = dict(self._values)
         level = max(lvl for lvl, _ in items)
         message = "; ".join(m for lvl, m in items if lvl == level)
+        # a lesser problem is still said (a HALTED axis whose force reading also timed out
+        # says both: the worst level leads, the rest follow)
+        lesser = [m for lvl, m in items if OK < lvl < level]
+        if lesser:
+            message += f" (also: {'; '.join(lesser)})"
         state = self._state
         values.update(
             connected=bool(getattr(self.axis, "connected", True)),

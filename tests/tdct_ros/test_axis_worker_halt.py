@@ -14,7 +14,7 @@ pytest.importorskip("rclpy")
 from hw_drivers.halt import REASON, HaltLatch  # noqa: E402
 from hw_drivers.interfaces import AxisState  # noqa: E402
 from tdct_ros.axis_worker import AxisWorker  # noqa: E402
-from tdct_ros.diagnostics import OK, WARN  # noqa: E402
+from tdct_ros.diagnostics import ERROR, OK, WARN  # noqa: E402
 from tdct_ros.node_support import Backoff  # noqa: E402
 
 
@@ -117,5 +117,24 @@ def test_no_control_no_enable_while_halted_and_release_rearms():
         assert wait_count("control", before + 3), "control did not resume after the release"
         assert diag.wait(lambda: "HALTED" not in diag.message)
         assert axis.stops == 1
+    finally:
+        worker.shutdown()
+
+
+def test_a_halted_axis_with_a_worse_problem_still_says_halted():
+    """An ERROR condition (a force reading timed out, as under load) leads the status, and
+    the HALTED warning is still in its message (the CI beside a second suite: tendon_3's
+    status showed only its ERROR, so a user could not see the axis was halted)."""
+    latch, axis, diag = HaltLatch(), FakeAxis(), FakeDiag()
+    worker = _worker(0.01, latch, axis, diag, lambda _a, _s: None, lambda _r: None)
+    worker.start()
+    try:
+        latch.set(True)
+        assert axis.stopped.wait(10.0)
+        worker.set_condition("force", ERROR, "no tension reading for 0.5 s")
+        assert diag.wait(lambda: diag.level == ERROR and diag.message.startswith(
+            "no tension reading") and "(also: HALTED" in diag.message), diag.message
+        latch.set(False)
+        assert diag.wait(lambda: diag.level == ERROR and "HALTED" not in diag.message)
     finally:
         worker.shutdown()
