@@ -303,6 +303,15 @@ def test_installed_suite_runs_without_the_source_tree(colcon_ws: Path, ros_env, 
     report = tmp_path / "report"
     env = _install_env(colcon_ws, ros_env, report)
     py = str(Path(sys.prefix) / "bin" / "python")  # (the scripts' shebang is colcon's venv)
+    # the install's own kernels (its own numba cache) compiled first, as the nodes would at
+    # their start: beside a second suite that compile outlasted the runner's ready_timeout
+    # (300 s, "rig not ready"), which is not what this test is about
+    warm = subprocess.run(
+        [py, "-c", "from tdct_model import TDCTModel, load_params\n"
+         "from tdct_model.kernel_warmup import describe, warm_up_kernels\n"
+         "print(describe(warm_up_kernels(TDCTModel(load_params()))))"],
+        cwd=tmp_path, env=env, capture_output=True, text=True, timeout=400, check=False)
+    assert warm.returncode == 0, warm.stdout + warm.stderr
 
     out = tmp_path / "run"
     run = subprocess.run(
