@@ -177,7 +177,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--max-cases", type=int, default=0,
                    help="run only the first N cases of each experiment")
     p.add_argument("--out", type=Path, default=None,
-                   help="output directory (bag, logs, summary CSV); default "
+                   help="output directory (bag, logs, summary CSV), one that holds no "
+                        "earlier run (refused: nothing is overwritten); default "
                         "./out/<time>")
     p.add_argument("--domain-id", type=int, default=None,
                    help="ROS_DOMAIN_ID (default: a random free one in 101..149, outside the "
@@ -211,14 +212,40 @@ def quick_discovery_env(environ: dict[str, str] | os._Environ = os.environ) -> N
             environ[name] = str(path)
 
 
+def earlier_run(out: Path) -> list[str]:
+    """What of an earlier run ``out`` holds (its bag, node logs, summary CSVs): a run there
+    would overwrite its logs and summaries, and its recorder would refuse the bag only once
+    every node had started. Checked before anything starts."""
+    if not out.is_dir():
+        return []
+    found = [name for name in ("bag", "logs") if (out / name).exists()]
+    return found + sorted(p.name for p in out.glob("summary*.csv"))
+
+
+def _output_dir(given: Path | None, run_id: str) -> Path | None:
+    """The run's output directory, made: ``given``, or ./out/<time> (-<run id> when two runs
+    start in the same second); None (said why) when it holds an earlier run."""
+    stamp = datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%S")  # noqa: UP017
+    out = (given or Path("out") / stamp).resolve()
+    if given is None and out.exists():
+        out = out.with_name(f"{stamp}-{run_id}")
+    if earlier := earlier_run(out):
+        print(f"tdct-bringup: refused: {out} holds an earlier run ({', '.join(earlier)}); "
+              "nothing was started or overwritten: give --out a new directory",
+              file=sys.stderr)
+        return None
+    out.mkdir(parents=True, exist_ok=True)
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     if not args.params.exists():
         print(f"tdct-bringup: params file {args.params} not found", file=sys.stderr)
         return 2
-    stamp = datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%S")  # noqa: UP017
-    out = (args.out or Path("out") / stamp).resolve()
-    out.mkdir(parents=True, exist_ok=True)
+    run_id = uuid.uuid4().hex[:8]
+    if (out := _output_dir(args.out, run_id)) is None:
+        return 2
     quick_discovery_env()
     env = dict(os.environ)
     env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
@@ -228,7 +255,6 @@ def main(argv: list[str] | None = None) -> int:
     env[PARENT_ENV] = str(os.getpid())  # the nodes stop if this process dies (stop_signals)
     os.environ.update({"ROS_DOMAIN_ID": env["ROS_DOMAIN_ID"],
                        "ROS_AUTOMATIC_DISCOVERY_RANGE": env["ROS_AUTOMATIC_DISCOVERY_RANGE"]})
-    run_id = uuid.uuid4().hex[:8]
     suite = Suite(args.params, out, not args.no_simulate, env, run_id=run_id)
     interrupted = threading.Event()
     # Ctrl-C/SIGTERM from now on set `interrupted` from stop_signals' relay thread, never from

@@ -155,6 +155,10 @@ class RecorderNode(Node):
         self.bag_path = out / name
         self._lock = threading.Lock()
         self._min_free = int(self.get_parameter("min_free_space").value)
+        if self.bag_path.exists():  # (a bag is never overwritten: a clear refusal, no trace)
+            msg = (f"output_dir/bag_name: {self.bag_path} exists already; the recorder "
+                   "never writes over a bag: name a new one")
+            raise ValueError(msg)
         self._writer = BagWriter(
             self.bag_path, chunk_size=int(self.get_parameter("chunk_size").value),
             chunk_duration=float(self.get_parameter("chunk_duration").value),

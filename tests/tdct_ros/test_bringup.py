@@ -185,6 +185,29 @@ def test_bringup_refuses_a_domain_with_foreign_nodes(ros_context, ros_env, ros_d
     assert not (tmp_path / "run" / "bag").exists()  # nothing was started
 
 
+@pytest.mark.parametrize("earlier", ["bag", "logs", "summary.csv"])
+def test_bringup_refuses_an_out_directory_with_an_earlier_run(earlier, ros_env, ros_domain_id,
+                                                              tmp_path):
+    """Run again into the same --out: refused at once, exit 2, naming what is there; nothing
+    started (no node log written) and the earlier run's files untouched."""
+    run = tmp_path / "run"
+    (run / "logs").mkdir(parents=True) if earlier == "logs" else run.mkdir()
+    kept = run / ("logs/model_node.log" if earlier == "logs" else
+                  "bag/metadata.yaml" if earlier == "bag" else "summary.csv")
+    kept.parent.mkdir(parents=True, exist_ok=True)
+    kept.write_text("an earlier run\n")
+    exe = Path(sys.executable).parent / "tdct-bringup"
+    proc = subprocess.run(
+        [str(exe), "--experiment", "none", "--duration", "1", "--out", str(run),
+         "--domain-id", str(ros_domain_id)],
+        env=ros_env, capture_output=True, text=True, timeout=120, check=False)
+    assert proc.returncode == 2, proc.stdout + proc.stderr
+    assert f"{run} holds an earlier run ({earlier})" in proc.stderr, proc.stderr
+    assert sorted(p.relative_to(run).as_posix() for p in run.rglob("*") if p.is_file()) == [
+        kept.relative_to(run).as_posix()]
+    assert kept.read_text() == "an earlier run\n"
+
+
 def _child_pid(parent: int, name: str) -> int | None:
     for entry in Path("/proc").iterdir():
         if not entry.name.isdigit():

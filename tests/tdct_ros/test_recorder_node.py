@@ -127,6 +127,19 @@ def test_unknown_topic_is_a_clear_error(ros_context, tmp_path):
             Parameter("topics", value=["shape/measured", "/chatter"])])
 
 
+def test_an_existing_bag_is_refused_by_name_and_left_as_it_was(ros_context, tmp_path):
+    """A bag is never written over: the recorder refuses at start with the field and the
+    path (a ValueError: run_node prints it on one line and exits 2), the old bag untouched."""
+    old = tmp_path / "bag"
+    old.mkdir()
+    (old / "metadata.yaml").write_text("an earlier run\n")
+    with pytest.raises(ValueError, match=r"output_dir/bag_name: .*bag exists already"):
+        RecorderNode(context=ros_context, parameter_overrides=[
+            Parameter("output_dir", value=str(tmp_path)), Parameter("bag_name", value="bag")])
+    assert sorted(p.name for p in old.iterdir()) == ["metadata.yaml"]
+    assert (old / "metadata.yaml").read_text() == "an earlier run\n"
+
+
 def test_subscribes_with_the_qos_its_publishers_offer(ros_context, tmp_path):
     """As ``ros2 bag record``: a topic whose publishers are all reliable is recorded
     reliably, a best-effort one best effort (a reliable request would match nothing), and a
