@@ -48,8 +48,8 @@ try:
 except ImportError:  # (not POSIX: no lock, each process compiles for itself)
     fcntl = None
 
-__all__ = ["entry_points", "kernel_lock", "lock_path", "missing_caches", "run_every_path",
-           "warm_marker", "warm_up_kernels"]
+__all__ = ["compiling", "entry_points", "kernel_lock", "lock_path", "missing_caches",
+           "run_every_path", "warm_marker", "warm_up_kernels"]
 
 LOCK_POLL = 0.05  # s between tries for the lock (start-up only, never while serving)
 LOCK_TIMEOUT = 600.0  # s; a holder stopped for longer (SIGSTOP, a debugger) is not waited on
@@ -146,6 +146,31 @@ def kernel_lock(timeout: float = LOCK_TIMEOUT, stop: Callable[[], bool] | None =
     finally:
         if held:
             fcntl.flock(fd, fcntl.LOCK_UN)
+        os.close(fd)
+
+
+def compiling(path: Path | None = None) -> bool:
+    """Whether a process holds the kernel lock now: it is compiling the kernels (a fresh
+    install's first start: a minute, several under load) and the processes that solve wait
+    for it, so a wait for them to serve should not count that time. A shared try-lock, held
+    for no time (a compiler's own try, every LOCK_POLL s, goes through at its next one).
+    ``path``: the lock file (default :func:`lock_path`)."""
+    if fcntl is None:
+        return False
+    try:
+        fd = os.open(lock_path() if path is None else path, os.O_RDONLY)
+    except OSError:  # (no file: nobody ever compiled here)
+        return False
+    try:
+        fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
+    except BlockingIOError:
+        return True
+    except OSError:
+        return False
+    else:
+        fcntl.flock(fd, fcntl.LOCK_UN)
+        return False
+    finally:
         os.close(fd)
 
 

@@ -40,6 +40,7 @@ from tdct_msgs.action import MoveAxis
 from tdct_msgs.msg import ExperimentCase, RobotShape, ShapeError, TensionSetpoint
 
 from tdct_model import DEFAULT_PARAMS_FILE, TDCTModel, load_params
+from tdct_model.kernel_warmup import compiling
 
 from . import conversions as conv
 from . import experiments
@@ -59,6 +60,13 @@ FRAME = "tdct_base"
 END_CASE = "_end"  # announced after each experiment: closes its last case's window
 # the refusal of a window whose shape frames came too slowly (a starved machine: the data
 # may be sound, the rate cannot show it): callers and tests tell it from the other refusals
+# the rig's readiness is looked at this often (s) while waiting for it, and a compile of the
+# kernels (kernel_warmup.compiling) may add up to COMPILE_GRACE s to ready_timeout
+READY_SLICE = 1.0
+COMPILE_GRACE = 900.0
+WAITING = "waiting for the rig (tension and insertion states, shapes, predictions)"
+WAITING_COMPILE = ("waiting for the rig: the model kernels are being compiled (a first start "
+                   "after an install; not counted in ready_timeout)")
 STARVED = re.compile(r"FBGS frames at [0-9.]+/s during the window \(below min_frame_rate "
                      r"[0-9.]+/s\)")
 
@@ -106,7 +114,8 @@ class ExperimentRunner(Node):
             "Wait this long before re-running a failed case [s] (the drivers reconnect)",
             fmin=0.0, fmax=60.0))
         self.declare_parameter("ready_timeout", 300.0, descriptor(
-            "Wait this long for the rig to report states before the first case [s]",
+            "Wait this long for the rig to report states before the first case [s] (time "
+            "spent compiling the model kernels, a first start after an install, not counted)",
             fmin=0.1, fmax=3600.0))
         self.declare_parameter("wait_for_recorder", True, descriptor(
             "Start only when something subscribes to experiment/case (the recorder)",
@@ -616,28 +625,63 @@ class ExperimentRunner(Node):
         position (drivers connected, sensors streaming) and, with a recorder (a suite), the
         shape sensor streams and the model predicts: a model or a simulated rig still
         compiling its kernels (a fresh install: a minute and more under load) is no rig to
-        run a case on, and a force sensor before its simulated rig reads 0 N."""
+        run a case on, and a force sensor before its simulated rig reads 0 N.
+
+        The time a process holds the kernel lock (:func:`kernel_warmup.compiling`: the first
+        start after an install, compiling for every solving node) does not count against
+        ``timeout``, up to ``COMPILE_GRACE`` s more: a loaded machine's compile outlasted
+        a fixed 300 s and the run was refused with the rig only late."""
         def ready() -> bool:
-            if self._wait_recorder and (self._pub_case.get_subscription_count() == 0
-                                        or not self._shapes or self._predicted_ns == 0):
-                return False  # nobody records the case boundaries, or no shape, no model
-            return (self._tensions is not None and self._tensions.size > 0
-                    and bool(np.all(np.isfinite(self._tensions)))
-                    and math.isfinite(self._depth))
-        return self.wait(ready, timeout)
+            return not self._not_ready()
+        budget, grace = timeout, COMPILE_GRACE
+        said = False  # (whether the status says a compile is going on)
+        while True:
+            busy = grace > 0.0 and compiling()
+            step = READY_SLICE if busy else min(READY_SLICE, budget)
+            if step <= 0.0:
+                return False
+            if busy != said:
+                said = busy
+                self._diag.update(WARN, WAITING_COMPILE if busy else WAITING)
+            t0 = time.monotonic()
+            if self.wait(ready, step):
+                return True
+            if self.stopping:
+                return False
+            spent = time.monotonic() - t0
+            if busy:
+                grace -= spent
+            else:
+                budget -= spent
+
+    def _not_ready(self) -> list[str]:
+        """What the rig has not shown yet (empty: ready; see :meth:`_wait_ready`)."""
+        missing = []
+        if self._wait_recorder:
+            if self._pub_case.get_subscription_count() == 0:
+                missing.append("no recorder on experiment/case")
+            if not self._shapes:
+                missing.append("no FBGS shape")
+            if self._predicted_ns == 0:
+                missing.append("no model prediction")
+        if (self._tensions is None or self._tensions.size == 0
+                or not bool(np.all(np.isfinite(self._tensions)))):
+            missing.append("no finite tendon tensions")
+        if not math.isfinite(self._depth):
+            missing.append("no insertion position")
+        return missing
 
     # -------------------------------------------------------------- sequence
     def _run(self) -> None:
         try:
-            self._diag.update(WARN, "waiting for the rig (tension and insertion states, shapes, "
-                              "predictions)")
+            self._diag.update(WARN, WAITING)
             if not self._wait_ready(float(self.get_parameter("ready_timeout").value)):
                 if self.stopping:
                     return
-                self._diag.update(ERROR, "rig not ready: no finite tendon tensions and "
-                                  "insertion position")
-                self.get_logger().error("rig not ready: no finite tendon tensions and "
-                                        "insertion position within ready_timeout")
+                with self._cond:
+                    why = "; ".join(self._not_ready())
+                self._diag.update(ERROR, f"rig not ready: {why}")
+                self.get_logger().error(f"rig not ready within ready_timeout: {why}")
                 return
             for name, mod in self.modules.items():
                 if self.stopping:

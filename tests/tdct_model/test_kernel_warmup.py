@@ -151,8 +151,10 @@ def test_the_lock_is_held_by_one_process_at_a_time(tmp_path):
             sys.stdin.readline()
         print("released", flush=True)
     """)
+    assert not kernel_warmup.compiling(path)  # no file: nobody compiles
     try:
         assert holder.stdout.readline().strip() == "held", holder.stderr.read()[-3000:]
+        assert kernel_warmup.compiling(path)  # what a wait for the solving nodes reads
         with kernel_lock(timeout=0.2, path=path) as held:
             assert not held  # the other process holds it
         stopped = []
@@ -161,8 +163,11 @@ def test_the_lock_is_held_by_one_process_at_a_time(tmp_path):
         holder.stdin.write("done\n")
         holder.stdin.flush()
         assert holder.stdout.readline().strip() == "released"
+        assert not kernel_warmup.compiling(path)
         with kernel_lock(timeout=60, path=path) as held:
             assert held
+            assert kernel_warmup.compiling(path)  # (another open file: held, even here)
+        assert not kernel_warmup.compiling(path)
     finally:
         holder.kill()
         holder.communicate()

@@ -11,14 +11,15 @@ import threading
 import time
 
 import numpy as np
-
 import pytest
 
 rclpy = pytest.importorskip("rclpy")
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus  # noqa: E402
 from rclpy.node import Node  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
 
+from tdct_model import kernel_warmup  # noqa: E402
 from tdct_ros.experiment_runner import STARVED, ExperimentRunner  # noqa: E402
 from tdct_ros.experiments.table3 import CaseResult, table3_cases  # noqa: E402
 
@@ -191,3 +192,42 @@ def test_a_node_death_seen_during_the_retry_wait_names_the_case_s_failure(ros_co
     assert not res.ok
     assert res.message.startswith("model_node died (exit code -9)"), res.message
     assert "insertion: refused: axis not ready" in res.message
+
+
+def _runner_status(msgs: list, text: str) -> bool:
+    return any(st.name == "tdct/experiment_runner" and text in st.message
+               for m in msgs for st in m.status)
+
+
+def test_the_wait_for_the_rig_does_not_count_a_kernel_compile_and_names_what_is_missing(
+        ros_context, tmp_path, monkeypatch):
+    """A first start after an install compiles the kernels under the kernel lock for minutes
+    on a loaded machine (beside a second suite: over 300 s, and the run was refused "rig not
+    ready"). While the lock is held the runner says so and waits past ready_timeout; once it
+    is released the rest of ready_timeout runs out and the refusal names what is missing."""
+    lock = tmp_path / "kernels.lock"
+    monkeypatch.setattr(kernel_warmup, "lock_path", lambda: lock)
+    probe = Node("probe", context=ros_context)
+    diags = Collector()
+    probe.create_subscription(DiagnosticArray, "/diagnostics", diags, 50)
+    compile_ = kernel_warmup.kernel_lock(path=lock)  # another process compiling, as it were
+    assert compile_.__enter__()
+    runner = ExperimentRunner(context=ros_context, parameter_overrides=[
+        Parameter("wait_for_recorder", value=False), Parameter("ready_timeout", value=0.5)])
+    try:
+        with Spinner(ros_context, runner, probe):
+            assert diags.holds_within(lambda m: _runner_status(m, "being compiled"), 20.0), \
+                "the runner never said it waits for a compile"
+            assert not runner.finished.wait(2.0), "refused during the compile"
+            compile_.__exit__(None, None, None)
+            compile_ = None
+            assert runner.finished.wait(30.0)
+            assert diags.holds_within(lambda m: _runner_status(
+                m, "rig not ready: no finite tendon tensions; no insertion position"), 20.0), \
+                [st.message for m in diags.messages[-5:] for st in m.status]
+    finally:
+        if compile_ is not None:
+            compile_.__exit__(None, None, None)
+        runner.stop()
+        runner.destroy_node()
+        probe.destroy_node()
