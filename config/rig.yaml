@@ -35,6 +35,7 @@
     ki: 0.0005
     max_speed: 0.01
     integral_band: 0.2
+    delay_reference: 0.05      # s (tension_control.TensionController: longer delays scale the gains down)
     reconnect_delay: 0.2
     reconnect_max_delay: 5.0
 

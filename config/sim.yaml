@@ -23,6 +23,7 @@
     ki: 0.0005
     max_speed: 0.01            # m/s
     integral_band: 0.2         # N
+    delay_reference: 0.05      # s, loop delay up to which the gains hold in full (longer: scaled down)
 
 # Insertion driver (tdct_ros/insertion_driver_node.py): the Nitinol backbone axis, 0 <= d <= L.
 /tdct/insertion_driver:

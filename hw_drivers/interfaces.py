@@ -37,10 +37,13 @@ class AxisState:
 
 @dataclass(frozen=True, slots=True)
 class ForceSample:
-    """One force reading in N (tension positive), with the monotonic time it arrived."""
+    """One force reading in N (tension positive), with the monotonic time it arrived and,
+    for a reading relayed from elsewhere (a force topic), ``latency``: how long before that
+    it was measured (s; the tension loop's delay, see ``tension_control``)."""
 
     force: float
     stamp: float
+    latency: float = 0.0
 
 
 @dataclass(frozen=True, slots=True)

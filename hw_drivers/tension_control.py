@@ -34,6 +34,9 @@ __all__ = ["ForceStale", "LoopOutcome", "LoopStep", "PIGains", "TensionControlle
            "TensionCutoff", "TensionLoop", "pi_step"]
 
 
+DELAY_MEMORY = 2.0  # s: the time constant with which a long loop delay is forgotten
+
+
 class TensionCutoff(DeviceFault):
     """The measured tension exceeded ``max_tension``; the axis was stopped."""
 
@@ -69,20 +72,21 @@ class PIGains:
 
 
 def pi_step(error: float, integral: float, dt: float, gains: PIGains, *,
-            frozen: bool = False) -> tuple[float, float]:
+            frozen: bool = False, scale: float = 1.0) -> tuple[float, float]:
     """One PI update. Returns ``(velocity, integral)``; velocity limited to ±max_speed.
 
     The integral is not advanced when ``frozen`` (a travel limit), when the output is
     saturated in the direction the error pushes (conditional integration anti-windup), or
-    when |error| exceeds ``integral_band``.
+    when |error| exceeds ``integral_band``. ``scale`` (0, 1] multiplies both gains (the
+    controller's delay scheduling).
     """
     candidate = integral + error * dt
-    v_raw = gains.kp * error + gains.ki * candidate
+    v_raw = scale * (gains.kp * error + gains.ki * candidate)
     saturated = abs(v_raw) > gains.max_speed and math.copysign(1.0, v_raw) == math.copysign(
         1.0, error)
     if frozen or saturated or abs(error) > gains.integral_band:
         candidate = integral
-        v_raw = gains.kp * error + gains.ki * candidate
+        v_raw = scale * (gains.kp * error + gains.ki * candidate)
     velocity = min(max(v_raw, -gains.max_speed), gains.max_speed)
     return velocity, candidate
 
@@ -98,6 +102,20 @@ class TensionController:
         min_position, max_position: travel the controller may use, m (default: the axis
             config's soft limits when it has them).
         read_timeout: maximum wait for one force sample, s.
+        delay_reference: the loop's delay (s) up to which the gains hold in full; see below.
+        clock: the clock of the samples' stamps (``time.monotonic``).
+
+    Delay. The loop integrates the error into the axis target, so with a tendon of
+    stiffness k it is an integrator of gain ``K = kp k`` behind the delay ``T`` from a
+    tension's measurement to the step that acts on it; its phase margin is
+    ``pi/2 - K T``, and it oscillates once ``K T`` nears pi/2 (the paper's tendons at
+    ~2 kN/m: ``K`` = 8/s, ``T`` ~ 0.2 s). A starved machine makes ``T`` that long: beside a
+    second suite tendon 1 swung between 0 and 8 N for a 3 N setpoint. The controller measures
+    ``T`` on every step (the sample's age plus its ``latency``), keeps its recent peak
+    (forgotten with a ``DELAY_MEMORY`` s time constant) and, beyond ``delay_reference``,
+    scales both gains by ``delay_reference / T``: ``K T`` stays what it is at
+    ``delay_reference`` (0.4 rad at the defaults: a 67 deg margin), slower but stable.
+    ``delay`` and ``gain_scale`` say what it did last.
     """
 
     def __init__(
@@ -110,6 +128,8 @@ class TensionController:
         min_position: float | None = None,
         max_position: float | None = None,
         read_timeout: float = 0.5,
+        delay_reference: float = 0.05,
+        clock: Callable[[], float] = time.monotonic,
     ) -> None:
         if not (math.isfinite(max_tension) and max_tension > 0):
             msg = f"max_tension must be finite and > 0, got {max_tension!r}"
@@ -120,8 +140,15 @@ class TensionController:
         if lo is None or hi is None or not lo < hi:
             msg = "min_position/max_position must be given (or come from axis.config), min < max"
             raise ConfigError(msg)
+        if not (math.isfinite(delay_reference) and delay_reference > 0):
+            msg = f"delay_reference must be finite and > 0, got {delay_reference!r}"
+            raise ConfigError(msg)
         self.axis = axis
         self.sensor = sensor
+        self.delay_reference = float(delay_reference)
+        self._clock = clock
+        self.delay = 0.0  # the loop's delay (s), its recent peak
+        self.gain_scale = 1.0
         self.max_tension = float(max_tension)
         self.gains = gains or PIGains()
         self.min_position, self.max_position = float(lo), float(hi)
@@ -176,6 +203,7 @@ class TensionController:
         dt = 0.0 if self._last_stamp is None else max(0.0, sample.stamp - self._last_stamp)
         dt = min(dt, 0.1)  # a stalled sensor must not produce one huge step
         self._last_stamp = sample.stamp
+        self._schedule(max(0.0, self._clock() - sample.stamp) + max(0.0, sample.latency), dt)
         if force > self.max_tension:  # released after a reset: only let the tendon go
             target = max(self._target - self.gains.max_speed * max(dt, 0.01), self.min_position)
             if target != self._target:
@@ -187,12 +215,19 @@ class TensionController:
         at_limit = (self._target <= self.min_position and error < 0) or (
             self._target >= self.max_position and error > 0)
         velocity, self._integral = pi_step(error, self._integral, dt, self.gains,
-                                           frozen=at_limit)
+                                           frozen=at_limit, scale=self.gain_scale)
         target = min(max(self._target + velocity * dt, self.min_position), self.max_position)
         if target != self._target:
             self._target = target
             self.axis.move_to(target)
         return force
+
+    def _schedule(self, delay: float, dt: float) -> None:
+        """The delay's recent peak and the gain scale it leaves (see the class)."""
+        if not math.isfinite(delay):
+            delay = self.delay
+        self.delay = max(delay, self.delay * math.exp(-dt / DELAY_MEMORY))
+        self.gain_scale = min(1.0, self.delay_reference / self.delay) if self.delay > 0 else 1.0
 
     def run_until_settled(self, tension: float, *, tolerance: float = 0.05, samples: int = 20,
                           timeout: float = 10.0) -> float:

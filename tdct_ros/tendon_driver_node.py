@@ -96,9 +96,11 @@ class TopicForceReader:
         self._latest: ForceSample | None = None
         self._served: ForceSample | None = None
 
-    def push(self, force: float) -> None:
+    def push(self, force: float, latency: float = 0.0) -> None:
+        """A sample arrived now, measured ``latency`` s before (its header stamp)."""
         with self._cond:
-            self._latest = ForceSample(force=float(force), stamp=self._clock())
+            self._latest = ForceSample(force=float(force), stamp=self._clock(),
+                                       latency=latency)
             self._cond.notify_all()
 
     def latest(self) -> float:
@@ -172,7 +174,7 @@ class TendonDriverNode(ManagedDriver):
         self.readers = [TopicForceReader(p["force_timeout"]) for _ in self.names]
         self.controllers = [
             TensionController(axis, reader, max_tension=self.max_tension, gains=gains,
-                              read_timeout=period)
+                              read_timeout=period, delay_reference=p["delay_reference"])
             for axis, reader in zip(self.axes, self.readers, strict=True)
         ]
         self.loops = [TensionLoop(ctl, reader.latest)
@@ -268,6 +270,11 @@ class TendonDriverNode(ManagedDriver):
             "Tension loop pull speed limit [m/s]", fmin=1e-6, fmax=1.0))
         declare("integral_band", 0.2, descriptor(
             "Integrate only while |tension error| is below this [N]", fmin=0.0, fmax=100.0))
+        declare("delay_reference", 0.05, descriptor(
+            "The tension PI gains hold in full up to this loop delay (a tension's age when "
+            "it is acted on); beyond it they shrink in proportion, so a starved machine's "
+            "longer delay slows the loop instead of making it oscillate [s]",
+            fmin=0.001, fmax=10.0, read_only=True))
         declare_axis_parameters(declare)
         return declared
 
@@ -352,7 +359,14 @@ class TendonDriverNode(ManagedDriver):
     def _on_force(self, i: int, msg: WrenchStamped) -> None:
         force = msg.wrench.force.z
         if math.isfinite(force):
-            self.readers[i].push(force)
+            # how long ago it was measured (the header: the sensor node's measurement time;
+            # a stamp from a clock ahead of this one counts 0, one far behind at most the
+            # watchdog's age): the tension loop's delay includes it
+            reader = self.readers[i]
+            stamp = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
+            now = self.get_clock().now().nanoseconds * 1e-9
+            latency = min(max(0.0, now - stamp), reader.max_age) if stamp > 0 else 0.0
+            reader.push(force, latency)
         else:
             self.get_logger().warning(f"force/tendon_{i + 1}: non-finite tension ignored",
                                       throttle_duration_sec=5.0)
@@ -443,7 +457,9 @@ class TendonDriverNode(ManagedDriver):
         step = self.loops[i].step()
         if step.outcome is LoopOutcome.RUNNING:
             worker.clear_condition("tension")
-            worker.set_values(tension=step.force)
+            ctl = self.controllers[i]
+            worker.set_values(tension=step.force, loop_delay_ms=round(1e3 * ctl.delay, 1),
+                              gain_scale=round(ctl.gain_scale, 3))
         elif step.outcome is LoopOutcome.REFUSED:
             worker.set_condition("setpoint", WARN, f"refused tension setpoint: {step.message}")
         elif step.outcome is LoopOutcome.RECOVERED:

@@ -125,3 +125,98 @@ def test_config_errors(make_rig):
         TensionController(rig.axis, TendonSpring(lambda: 0.0), max_tension=0.0)
     with pytest.raises(ConfigError, match="kp"):
         PIGains(kp=-1.0)
+
+
+class _DelayedSpringRig:
+    """A tendon (2 kN/m, the paper's) on an axis that goes where it is sent, read by a
+    sensor sampling every 20 ms whose readings arrive ``delay`` s after they were measured,
+    all in virtual time (``clock``): the test's own physics, independent of the controller."""
+
+    class config:  # noqa: N801
+        min_position, max_position = 0.0, 0.01
+
+    def __init__(self, delay: float, stiffness: float = 2000.0, period: float = 0.02) -> None:
+        self.delay, self.k, self.period = delay, stiffness, period
+        self.t = 0.0
+        self.position = 0.0
+        self.history: list[tuple[float, float]] = []  # (t, position) after each move
+        self.n = 0  # samples delivered
+
+    def clock(self) -> float:
+        return self.t
+
+    # -- the axis
+    def read_state(self):
+        return AxisState(self.position, 0.0, False, False, 0.0)
+
+    def move_to(self, position, *, wait=False, timeout=None):
+        self.position = position
+        self.history.append((self.t, position))
+
+    def stop(self):
+        pass
+
+    # -- the sensor
+    def _position_at(self, t: float) -> float:
+        pos = 0.0
+        for when, where in self.history:
+            if when > t:
+                break
+            pos = where
+        return pos
+
+    def read(self, timeout=None) -> ForceSample:
+        measured = self.n * self.period
+        self.n += 1
+        self.t = measured + self.delay  # it arrives now
+        force = self.k * self._position_at(measured)
+        return ForceSample(force, measured)
+
+
+def _run_delayed(delay: float, seconds: float = 30.0, **kwargs) -> tuple[list[float], object]:
+    rig = _DelayedSpringRig(delay)
+    ctl = TensionController(rig, rig, max_tension=12.0, clock=rig.clock, **kwargs)
+    ctl.set_setpoint(3.0)
+    forces = [ctl.step() for _ in range(int(seconds / rig.period))]
+    return forces, ctl
+
+
+def test_a_long_loop_delay_slows_the_tension_loop_instead_of_making_it_oscillate():
+    """0.3 s from measurement to action (a starved machine; the fixed gains' loop is
+    unstable beyond ~0.2 s at 2 kN/m): the fixed-gain loop swings, the delay-scheduled one
+    settles on the setpoint and stays there."""
+    fixed, _ = _run_delayed(0.3, delay_reference=100.0)  # (no scheduling: the old loop)
+    last = fixed[-250:]  # the last 5 s
+    assert max(last) - min(last) > 1.0  # it oscillates (the test can tell)
+    scheduled, ctl = _run_delayed(0.3)
+    last = scheduled[-250:]
+    assert max(abs(f - 3.0) for f in last) <= 0.05, (min(last), max(last))
+    assert ctl.delay == pytest.approx(0.3)
+    assert ctl.gain_scale == pytest.approx(0.05 / 0.3)
+
+
+def test_a_short_loop_delay_leaves_the_gains_as_they_are():
+    """A quiet machine's delay (10 ms, below delay_reference): the same steps as unscheduled."""
+    scheduled, ctl = _run_delayed(0.01, seconds=5.0)
+    fixed, _ = _run_delayed(0.01, seconds=5.0, delay_reference=100.0)
+    assert scheduled == fixed
+    assert ctl.gain_scale == 1.0
+    assert abs(scheduled[-1] - 3.0) <= 0.05
+
+
+def test_a_relayed_samples_latency_counts_in_the_delay():
+    """A force topic's reading: arrived now (its stamp) but measured ``latency`` before."""
+    rig = _DelayedSpringRig(0.0)
+
+    class Relayed:
+        def read(self, timeout=None):
+            s = rig.read()
+            return ForceSample(s.force, rig.t, latency=0.25)
+
+    ctl = TensionController(rig, Relayed(), max_tension=12.0, clock=rig.clock)
+    ctl.set_setpoint(1.0)
+    ctl.step()
+    assert ctl.delay == pytest.approx(0.25)
+    assert ctl.gain_scale == pytest.approx(0.2)
+    with pytest.raises(ConfigError, match="delay_reference"):
+        TensionController(rig, Relayed(), max_tension=12.0, delay_reference=0.0)

@@ -19,7 +19,9 @@ rclpy = pytest.importorskip("rclpy")
 
 from diagnostic_msgs.msg import DiagnosticStatus  # noqa: E402
 from geometry_msgs.msg import WrenchStamped  # noqa: E402
+from rclpy.duration import Duration  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
+from rclpy.time import Time  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
 from tdct_msgs.msg import TensionSetpoint  # noqa: E402
@@ -47,6 +49,7 @@ class Graph(DriverGraph):
         super().__init__(context, "tendon_test")
         self.spring = False  # publish spring forces from the joint states
         self.stiffening = 1.0  # times STIFFNESS: a tendon that stiffens pulls harder
+        self.stamp_lag = 0.0  # s: the forces' header stamps this much before the states'
         self._force_pubs = [self.helper.create_publisher(WrenchStamped, f"force/tendon_{i}", 10)
                             for i in range(1, 5)]
         self._setpoint_pub = self.helper.create_publisher(
@@ -59,7 +62,8 @@ class Graph(DriverGraph):
         for pub, x in zip(self._force_pubs, msg.position, strict=False):
             if math.isfinite(x):
                 out = WrenchStamped()
-                out.header.stamp = msg.header.stamp
+                out.header.stamp = (Time.from_msg(msg.header.stamp)
+                                    - Duration(seconds=self.stamp_lag)).to_msg()
                 out.wrench.force.z = STIFFNESS * self.stiffening * max(0.0, x)
                 pub.publish(out)
 
@@ -127,6 +131,28 @@ def test_tension_loop_settles_through_the_ros_graph(graph: Graph) -> None:
     for i, t in enumerate(target, start=1):
         assert STIFFNESS * sim_position(node, i) == pytest.approx(t, abs=0.05)
         assert graph.level(i) == DiagnosticStatus.OK
+
+
+def test_the_force_messages_stamps_set_the_loop_delay_and_its_gain_scale(graph: Graph) -> None:
+    """Forces measured 0.25 s before they arrive (their header stamps; a starved sensor node
+    or link): the loop counts that delay, scales its gains to delay_reference / delay, says
+    both on /diagnostics, and still settles on the setpoint (slower)."""
+    node = graph.start(max_tension=12.0, force_timeout=1.0)
+    graph.spring = True
+    graph.stamp_lag = 0.25
+    target = [2.0, 0.0, 0.0, 0.0]
+    graph.setpoint = target
+
+    def delay_seen() -> bool:
+        values = graph.diagnostics.get(diag_name(1))
+        kv = {} if values is None else {v.key: v.value for v in values.values}
+        return float(kv.get("loop_delay_ms", "0")) >= 250.0 and \
+            float(kv.get("gain_scale", "1")) <= 0.2
+
+    assert graph.spin_until(delay_seen, timeout=15.0), graph.diagnostics.get(diag_name(1))
+    assert node.controllers[0].gain_scale == pytest.approx(0.05 / node.controllers[0].delay)
+    assert graph.spin_until(lambda: abs(STIFFNESS * sim_position(node, 1) - 2.0) < 0.05,
+                            timeout=30.0)
 
 
 def test_bad_setpoints_are_refused_with_a_warning(graph: Graph) -> None:
