@@ -44,7 +44,7 @@ class ForwardResult:
 
     ``s`` (N,) arc length from the base; ``positions`` (N, 3); ``rotations`` (N, 3, 3) body
     frames; ``internal_force``/``internal_moment`` (N, 3) rod internal wrench (body +
-    backbone, tendon excluded), world frame; ``strains`` (N, 6) body-frame v, u.
+    backbone, tendon excluded), world frame; ``strains`` (N, 6) body-frame v, u (these three computed on first use).
     ``residual`` is the tip-balance error in N (moments divided by L).
     """
 
@@ -55,9 +55,6 @@ class ForwardResult:
     s: Array
     positions: Array
     rotations: Array
-    internal_force: Array
-    internal_moment: Array
-    strains: Array
     tensions: Array
     depth: float
     tip_force: Array
@@ -71,6 +68,25 @@ class ForwardResult:
     # on residual-only passes and never needs them unless asked), and what the next warm
     # solve reuses (its Jacobian estimate, the last full stability check)
     _derivs: _Derivatives = field(default=None, repr=False, compare=False)  # type: ignore[assignment]
+    # the strains and the rod wrench at the nodes, from the solution's pass on first use (a
+    # stream reads positions and rotations only: the nodes' local solves cost ~8 us a solve)
+    _nodes: _NodeWrench = field(default=None, repr=False,  # type: ignore[assignment]
+                                compare=False)
+
+    @property
+    def strains(self) -> Array:
+        """(N, 6) body-frame strains v, u at the nodes."""
+        return self._nodes.get()[0]
+
+    @property
+    def internal_force(self) -> Array:
+        """(N, 3) rod internal force (body + backbone, tendons excluded), world frame, N."""
+        return self._nodes.get()[1]
+
+    @property
+    def internal_moment(self) -> Array:
+        """(N, 3) rod internal moment (body + backbone, tendons excluded), world frame, N m."""
+        return self._nodes.get()[2]
 
     @property
     def jacobian(self) -> Array:
@@ -199,6 +215,38 @@ class _Derivatives:
         if self.jac is None or self.tip is None:
             self.jac, self.tip = self._compute()
         return self.jac, self.tip
+
+
+class _NodeWrench:
+    """The strains and rod wrench at a result's nodes, computed from its pass on first use
+    (:func:`kernels.node_strains` refines segment 1's strains at each node, then
+    :func:`kernels.rod_wrench`). Read-only arrays; computed at most once per thread race
+    (each computation writes fresh arrays, the last one kept)."""
+
+    __slots__ = ("_args", "_out")
+
+    def __init__(self, traj: Array, vus: Array, split: tuple[int, int], tau: Array,
+                 r: Array, c: Array) -> None:
+        n2, n1 = split
+        self._args = (traj, vus, n2, n1, tau, r, c)
+        self._out: tuple[Array, Array, Array] | None = None
+
+    def get(self) -> tuple[Array, Array, Array]:
+        out = self._out
+        if out is None:
+            traj, vus, n2, n1, tau, r, c = self._args
+            vus = vus.copy()
+            if n1 > 0:
+                kernels.node_strains(traj, vus, n2, tau, r, c)
+            nf = np.empty((traj.shape[0], 3))
+            nm = np.empty((traj.shape[0], 3))
+            # segment-1 nodes hold N, M: the rod wrench follows from the strains; the
+            # transition node onward is in segment-1 form (d = L: none, the tip keeps n, m)
+            kernels.rod_wrench(traj, vus, n2 if n1 > 0 else traj.shape[0], c, nf, nm)
+            for a in (vus, nf, nm):
+                a.flags.writeable = False
+            out = self._out = (vus, nf, nm)
+        return out
 
 
 _NO_COLUMNS = np.zeros((18, 0))  # a residual-only pass' tangents (empty: nothing to write)
@@ -663,16 +711,10 @@ class TDCTModel:
         split = self.split(d)
         n2, n1 = split
         s = self.s_nodes(d, split)
-        traj, vus = ev.traj, ev.vus
-        if n1 > 0:
-            kernels.node_strains(traj, vus, n2, tau, self._r, self._c)
+        traj = ev.traj
         pos = traj[:, 0:3].copy()
         rot = traj[:, 3:12].reshape(-1, 3, 3).copy()
-        # segment-1 nodes hold N, M: the rod wrench follows from the strains; the transition
-        # node onward is in segment-1 form (d = L: none, the tip keeps n, m)
-        nf = np.empty((traj.shape[0], 3))
-        nm = np.empty((traj.shape[0], 3))
-        kernels.rod_wrench(traj, vus, n2 if n1 > 0 else traj.shape[0], self._c, nf, nm)
+        nodes = _NodeWrench(traj, ev.vus, split, tau, self._r, self._c)
         residual = math.sqrt(float(ev.res @ ev.res)) if ev.ok else math.inf
         if not ok and ev.ok is False:
             msg = msg or "integration failed"
@@ -686,12 +728,11 @@ class TDCTModel:
                               lambda: self._exact_derivatives(w, tau, d, f, mt, split), origin)
         return ForwardResult(
             converged=bool(ok), message=msg, residual=residual, iterations=int(iters), s=s,
-            positions=pos, rotations=rot, internal_force=nf, internal_moment=nm,
-            strains=vus.copy(), tensions=tau, depth=d, tip_force=f, tip_moment=mt,
+            positions=pos, rotations=rot, tensions=tau, depth=d, tip_force=f, tip_moment=mt,
             base_wrench=w, solve_time=elapsed,
             stable=None if verdict is None else bool(verdict.stable),
             conjugate_point=None if verdict is None else verdict.s,
-            _derivs=derivs,
+            _derivs=derivs, _nodes=nodes,
         )
 
     def _exact_derivatives(self, w: Array, tau: Array, d: float, f: Array, mt: Array,

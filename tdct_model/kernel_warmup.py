@@ -192,6 +192,7 @@ def run_every_path(model: TDCTModel) -> bool:
     model.compliance_matrix(warm)
     model.tip_sensitivities(warm)
     rotations.quaternions_xyzw(warm.rotations)
+    warm.internal_force  # noqa: B018 - the node strains and wrench, computed on first use
     s, pos = warm.s, warm.positions
     est = estimate_tip_load(model, s, pos, tau * 1.1, depth, load="mass")
     estimate_tip_load(model, s, pos, tau * 1.1, depth, load="force", moment=True, guess=est)
