@@ -197,11 +197,12 @@ class _Derivatives:
     """The derivative data of one result: the exact Jacobian and tip tangents (on demand),
     the Jacobian estimate a warm start reuses, and the full check its verdict rests on."""
 
-    __slots__ = ("_compute", "chord", "jac", "origin", "tip", "verdict_ref")
+    __slots__ = ("_compute", "chord", "depth_rate", "jac", "origin", "tip", "verdict_ref")
 
-    def __init__(self, jac: Array | None, tip: Array | None, chord: Array,
+    def __init__(self, jac: Array | None, tip: Array | None, chord: Array,  # noqa: PLR0917
                  verdict_ref: _VerdictRef | None, compute,
-                 origin: tuple[Array, Array] | None = None) -> None:
+                 origin: tuple[Array, Array] | None = None,
+                 depth_rate: Array | None = None) -> None:
         self.jac = jac
         self.tip = tip
         self.chord = chord
@@ -210,6 +211,9 @@ class _Derivatives:
         # (inputs, base wrench) of the converged result this one was warm started from:
         # the secant predictor's other point (values, not the result: no chain of results)
         self.origin = origin
+        # d(residual)/d(depth) at the solution when its last pass carried the depth column
+        # (a Newton solve's): the warm start after a depth change is first order in it
+        self.depth_rate = depth_rate
 
     def exact(self) -> tuple[Array, Array]:
         if self.jac is None or self.tip is None:
@@ -289,6 +293,8 @@ class _Eval:
     vus: Array
     jw: Array | None
     full: bool = True
+    # d(residual)/d(depth) at fixed base wrench (a full pass with the depth column), or None
+    res_d: Array | None = None
 
 
 class TDCTModel:
@@ -321,6 +327,8 @@ class TDCTModel:
         self._seed_w = np.eye(6)
         self._seed_t = np.zeros((p.n_tendons, 6))
         self._seed_w0 = np.zeros((6, 0))  # a residual-only pass: no tangent columns
+        self._seed_wd = np.eye(6, 7)  # a full pass with the depth column (Newton's last)
+        self._seed_td = np.zeros((p.n_tendons, 7))
         self._seed_t0 = np.zeros((p.n_tendons, 0))
         self._s_nodes: dict[tuple[float, int, int], Array] = {}
         self._scale = self._input_scale(p.n_tendons)  # (the secant's weights: _predict)
@@ -377,7 +385,12 @@ class TDCTModel:
     def _evaluate(self, w: Array, tau: Array, d: float, f: Array, mt: Array, g: Array,
                   split: tuple[int, int], seed_tau: Array | None = None,
                   depth_column: bool = False, ptan: Array | None = None,
-                  tangents: bool = True) -> _Eval:
+                  tangents: bool = True, depth_rate: bool = False) -> _Eval:
+        """One shooting pass at base wrench ``w``: the residual, and unless ``tangents`` is
+        False its Jacobian in ``w`` and the tip tangents (columns: base wrench, then
+        ``seed_tau``'s, then depth with ``depth_column``). ``depth_rate``: the depth column
+        as well (~10 us more at 115 us), kept apart in ``res_d`` with ``jac`` the 6 x 6
+        in ``w``: the warm start after a depth change predicts from it."""
         n2, n1 = split
         nodes = n2 + n1 + 1
         traj = np.zeros((nodes, 18))
@@ -392,7 +405,11 @@ class TDCTModel:
             res[3:] = (yL[15:18] - mt) / self.length
             ok = bool(ok) and bool(np.all(np.isfinite(res)))
             return _Eval(ok, res, YL[12:18], yL, YL, traj, vus, None, full=False)
-        if seed_tau is None and not depth_column:
+        if depth_rate:
+            seed_w = self._seed_wd
+            seed_t = self._seed_td
+            depth_column = True
+        elif seed_tau is None and not depth_column:
             seed_w = self._seed_w
             seed_t = self._seed_t
         else:
@@ -414,6 +431,9 @@ class TDCTModel:
         jac = YL[12:18].copy()
         jac[3:] /= L
         ok = bool(ok) and bool(np.all(np.isfinite(res))) and bool(np.all(np.isfinite(jac)))
+        if depth_rate:
+            return _Eval(ok, res, jac[:, :6].copy(), yL, YL[:, :6], traj, vus, jw,
+                         res_d=jac[:, 6].copy())
         return _Eval(ok, res, jac, yL, YL, traj, vus, jw)
 
     def initial_guess(self, tau: Array, d: float, f: Array, mt: Array, g: Array) -> Array:
@@ -448,6 +468,7 @@ class TDCTModel:
         if not ev.ok:
             return False, ev, w, 0, "integration failed at the initial guess"
         rn = float(np.linalg.norm(ev.res))
+        rate = 1.0  # Newton's quadratic rate, |r_k+1| / |r_k|^2 (1/N), from the last step
         for it in range(1, max_iter + 1):
             if rn <= tol:
                 return True, ev, w, it - 1, "converged"
@@ -455,10 +476,13 @@ class TDCTModel:
                 step = np.linalg.solve(ev.jac, -ev.res)
             except np.linalg.LinAlgError:
                 return False, ev, w, it, "singular shooting Jacobian"
+            # the pass expected to be the last carries the depth column (the next warm start
+            # after a depth change predicts from it: one pass fewer, 10 us more here)
+            last = rate * rn * rn <= tol
             alpha = 1.0
             while alpha >= 1.0 / 1024:
                 w_try = w + alpha * step
-                ev_try = self._evaluate(w_try, tau, d, f, mt, g, split)
+                ev_try = self._evaluate(w_try, tau, d, f, mt, g, split, depth_rate=last)
                 if ev_try.ok:
                     rn_try = float(np.linalg.norm(ev_try.res))
                     if rn_try <= (1.0 - 1e-4 * alpha) * rn or rn_try <= tol:
@@ -466,6 +490,8 @@ class TDCTModel:
                 alpha *= 0.5
             else:
                 return False, ev, w, it, f"line search stalled at residual {rn:.3e}"
+            if alpha == 1.0 and rn_try > 0.0:
+                rate = max(rn_try / (rn * rn), 1e-3)
             w, ev, rn = w_try, ev_try, rn_try
         if rn <= tol:
             return True, ev, w, max_iter, "converged"
@@ -591,7 +617,8 @@ class TDCTModel:
         than the shift alone on a 0.4 N ramp, one Broyden step fewer). What lies off that
         line, and everything when there is no line: the previous base wrench shifted by
         the change of the straight-robot equilibrium, the direct effect of changed
-        tensions, tip wrench and depth."""
+        tensions, tip wrench and depth; after a Newton solve (its last pass carried the depth
+        column), the depth's effect to first order instead."""
         x = _inputs(tau, d, f, mt)
         origin = prev._derivs.origin if prev._derivs is not None else None
         if prev.converged and origin is not None and origin[0].shape == x1.shape:
@@ -608,6 +635,15 @@ class TDCTModel:
                         + self.initial_guess(tau, d, f, mt, g)
                         - self.initial_guess(on[:nt], float(on[nt]), on[nt + 1:nt + 4],
                                              on[nt + 4:], g))
+        rate = prev._derivs.depth_rate if prev._derivs is not None else None
+        if prev.converged and rate is not None and d != prev.depth:
+            # the depth's effect to first order from the exact d(residual)/d(depth) of the
+            # previous solution's last pass; the other inputs' by the shift at the new depth
+            # (one Broyden step fewer after a 1 mm change: 34 vs 40 steps over the bench's 15)
+            dw = np.linalg.solve(prev._derivs.chord, rate)
+            return (prev.base_wrench - (d - prev.depth) * dw
+                    + self.initial_guess(tau, d, f, mt, g)
+                    - self.initial_guess(prev.tensions, d, prev.tip_force, prev.tip_moment, g))
         return (prev.base_wrench + self.initial_guess(tau, d, f, mt, g)
                 - self.initial_guess(prev.tensions, prev.depth, prev.tip_force,
                                      prev.tip_moment, g))
@@ -709,7 +745,6 @@ class TDCTModel:
                 ref: _VerdictRef | None = None,
                 origin: tuple[Array, Array] | None = None) -> ForwardResult:
         split = self.split(d)
-        n2, n1 = split
         s = self.s_nodes(d, split)
         traj = ev.traj
         pos = traj[:, 0:3].copy()
@@ -725,7 +760,8 @@ class TDCTModel:
         else:
             jac = tip = None
         derivs = _Derivatives(jac, tip, chord if chord is not None else np.eye(6), ref,
-                              lambda: self._exact_derivatives(w, tau, d, f, mt, split), origin)
+                              lambda: self._exact_derivatives(w, tau, d, f, mt, split), origin,
+                              ev.res_d if ev.full else None)
         return ForwardResult(
             converged=bool(ok), message=msg, residual=residual, iterations=int(iters), s=s,
             positions=pos, rotations=rot, tensions=tau, depth=d, tip_force=f, tip_moment=mt,

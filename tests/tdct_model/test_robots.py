@@ -72,9 +72,11 @@ def test_tdct_solve_compliance_analyses_as_before():
     res = model.solve([6, 0, 2, 0], 0.05, tip_force=[0.1, -0.2, 0.05])
     assert _hex(res.positions) == ref["solve_positions"]
     # (bit for bit until the strains' Jacobian was factorised by Cholesky instead of LU: the
-    # same matrix, its solves rounded differently, a few ulps; measured 3 ulps, 2e-16 rel.)
+    # same matrix, its solves rounded differently, a few ulps; measured 3 ulps, 2e-16 rel.;
+    # then Newton's last pass carried the depth column too: its tangents round differently,
+    # measured 3.3e-13 rel.)
     np.testing.assert_allclose(np.ravel(compliance(model, result=res).matrix),
-                               [float.fromhex(x) for x in ref["compliance"]], rtol=1e-13,
+                               [float.fromhex(x) for x in ref["compliance"]], rtol=1e-12,
                                atol=0)
     # (warm-started searches: within the solver's tolerance since the secant warm start)
     assert paper_analyses.load_capacity(model, 8.0, 0.08).mass == pytest.approx(

@@ -252,6 +252,40 @@ def test_a_ramp_warm_starts_on_the_secant_with_fewer_passes(model, monkeypatch):
     assert total["secant"] < total["shift"], total
 
 
+def test_after_a_newton_solve_a_depth_change_warm_starts_to_first_order(model, monkeypatch):
+    """A Newton solve's last pass carries the depth column (d residual / d depth): the warm
+    start after a depth change predicts the base wrench to first order in it, so its error
+    quarters when the change halves (the shift predictor's only halves), and the solves
+    need fewer passes than from the same results without it, landing on the cold ones."""
+    from tdct_model.forward_model import _inputs
+
+    tau, f, mt = np.array([5.0, 0, 0, 0]), np.array([0.0, -0.2, 0.0]), np.zeros(3)
+    total = {"rate": 0.0, "shift": 0.0}
+    for depth in (0.0, 0.02, 0.06, 0.11, 0.15):
+        first = model.solve(tau, depth, tip_force=f)
+        assert first._derivs.depth_rate is not None  # (Newton predicted its last pass)
+        forgot = copy.copy(first._derivs)
+        forgot.depth_rate = None
+        alone = dataclasses.replace(first, _derivs=forgot)
+        x1 = _inputs(tau, depth, f, mt)
+        err = {"rate": [], "shift": []}
+        for dd in (2e-3, 1e-3):
+            truth = model.solve(tau, depth + dd, tip_force=f).base_wrench
+            for name, prev in (("rate", first), ("shift", alone)):
+                w0 = model._predict(prev, x1, tau, depth + dd, f, mt, model._g)
+                err[name].append(float(np.abs(w0 - truth).max()))
+        assert err["rate"][1] < 0.35 * err["rate"][0], (depth, err)  # (second order: 0.25)
+        assert err["shift"][1] > 0.4 * err["shift"][0], (depth, err)  # (first order: 0.5)
+        assert err["rate"][0] < 0.2 * err["shift"][0], (depth, err)
+        cold = model.solve(tau, depth + 1e-3, tip_force=f)
+        for name, prev in (("rate", first), ("shift", alone)):
+            warm, work = _integration_work(monkeypatch, model, tau, depth + 1e-3, tip_force=f,
+                                           guess=prev)
+            total[name] += work
+            np.testing.assert_allclose(warm.positions, cold.positions, atol=1e-9)
+    assert total["rate"] < total["shift"], total
+
+
 def test_cold_solve_is_deterministic(model):
     a = model.solve([4, 1, 0, 0], 0.07, tip_force=(0.1, -0.2, 0))
     b = model.solve([4, 1, 0, 0], 0.07, tip_force=(0.1, -0.2, 0))
