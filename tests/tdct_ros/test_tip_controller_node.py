@@ -312,7 +312,10 @@ def test_idle_only_once_every_input_arrived(ros_context):
         feeder.destroy_node()
 
 
-TRIES = 3  # trials of a claim before a starved stream's refusal is taken as its outcome
+# trials of a claim before a starved stream's refusal is taken as its outcome (a fresh-clone
+# CI beside a second suite, load average 15-23: the pre-emption's trials 1 and 2 both ended on
+# 0.31-0.33 s gaps in the shape stream, so 3 left one trial between a pass and a failure)
+TRIES = 5
 
 
 def _retry_starved(trial, starved, what: str, before):
