@@ -44,7 +44,8 @@ class ForwardResult:
 
     ``s`` (N,) arc length from the base; ``positions`` (N, 3); ``rotations`` (N, 3, 3) body
     frames; ``internal_force``/``internal_moment`` (N, 3) rod internal wrench (body +
-    backbone, tendon excluded), world frame; ``strains`` (N, 6) body-frame v, u (these three computed on first use).
+    backbone, tendon excluded), world frame; ``strains`` (N, 6) body-frame v, u (these three
+    computed on first use).
     ``residual`` is the tip-balance error in N (moments divided by L).
     """
 
@@ -69,7 +70,7 @@ class ForwardResult:
     # solve reuses (its Jacobian estimate, the last full stability check)
     _derivs: _Derivatives = field(default=None, repr=False, compare=False)  # type: ignore[assignment]
     # the strains and the rod wrench at the nodes, from the solution's pass on first use (a
-    # stream reads positions and rotations only: the nodes' local solves cost ~8 us a solve)
+    # stream reads positions and rotations only: the nodes' local solves cost ~12 us a solve)
     _nodes: _NodeWrench = field(default=None, repr=False,  # type: ignore[assignment]
                                 compare=False)
 
