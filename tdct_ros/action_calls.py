@@ -123,6 +123,12 @@ class ActionCaller:
     def wait_for_server(self, timeout: float) -> bool:
         return self.client.wait_for_server(timeout_sec=timeout)
 
+    def destroy(self) -> None:
+        """Destroy the action client; a node's ``destroy_node`` does not (rclpy Jazzy), and
+        the client's handle keeps the node, and its participant, in the graph until the
+        garbage collector finalises it."""
+        self.client.destroy()
+
     def send_goal_async(self, goal, feedback_callback=None) -> Future:
         """Send ``goal`` (on the executor's thread); the future completes with the goal
         handle. TimeoutError if the executor did not run the send (nothing was sent)."""

@@ -745,6 +745,7 @@ class ExperimentRunner(Node):
     def destroy_node(self) -> None:
         self.stop()
         self._worker.join(timeout=5.0)
+        self._move.destroy()
         super().destroy_node()
 
 

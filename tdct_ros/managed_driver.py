@@ -22,6 +22,7 @@ retried with the node's reconnect backoff, so a device plugged in later is picke
 from __future__ import annotations
 
 import queue
+import threading
 from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import Future
 from typing import Any, Protocol
@@ -51,10 +52,18 @@ class TransitionQueue:
         self._wake = wake
         self._queue: queue.SimpleQueue[tuple[str, Future[tuple[bool, str]]]] = \
             queue.SimpleQueue()
+        self._lock = threading.Lock()
+        self._closed = ""  # why the thread ended ('' while it serves)
 
     def request(self, transition: str) -> Future[tuple[bool, str]]:
+        """A future of the transition's ``(ok, reason)``; refused at once once the thread
+        has ended (nobody would answer it: its caller waited out the transition timeout)."""
         future: Future[tuple[bool, str]] = Future()
-        self._queue.put((transition, future))
+        with self._lock:
+            if self._closed:
+                future.set_result((False, f"{self.name}: {self._closed}"))
+                return future
+            self._queue.put((transition, future))
         self._wake()
         return future
 
@@ -73,7 +82,10 @@ class TransitionQueue:
             served += 1
 
     def refuse_all(self, why: str) -> None:
-        """Answer every queued transition with ``(False, "<name>: <why>")``."""
+        """Answer every queued transition, and every later one, with ``(False, "<name>:
+        <why>")``: the thread ends."""
+        with self._lock:
+            self._closed = why
         while True:
             try:
                 _, future = self._queue.get_nowait()
@@ -103,6 +115,8 @@ class ManagedDriver(LifecycleNode):
             "until the devices open); false: wait for `ros2 lifecycle set`",
             read_only=True)).value)
         self._autostart_timer: Any = None
+        self._autostart_lock = threading.RLock()  # (destroy_node waits for a step in flight)
+        self._destroyed = False
         self.last_transition_error = ""  # why the last transition failed ('' = it did not)
         self._logged_failure = ""
 
@@ -121,6 +135,16 @@ class ManagedDriver(LifecycleNode):
     def active(self) -> bool:
         return self.lifecycle_state == "active"
 
+    def destroy_node(self) -> None:
+        """Node's teardown, then the lifecycle state machine's: rclpy's LifecycleNode (Jazzy)
+        leaves it, and it holds the node handle, so a destroyed driver stayed in the graph,
+        its participant on the domain, until the garbage collector finalised it (measured
+        here: a destroyed ForceSensorNode's domain held until ``gc.collect()``)."""
+        with self._autostart_lock:  # (an autostart transition in flight ends first)
+            self._destroyed = True
+        super().destroy_node()
+        self._state_machine.destroy_when_not_in_use()
+
     # -- autostart -------------------------------------------------------------------------
     def _start_lifecycle(self, backoff: Backoff) -> None:
         self._autostart_backoff = backoff
@@ -128,6 +152,11 @@ class ManagedDriver(LifecycleNode):
             self._autostart_timer = self.create_timer(0.0, self._autostart_step)
 
     def _autostart_step(self) -> None:
+        with self._autostart_lock:
+            if not self._destroyed:
+                self._autostart_transition()
+
+    def _autostart_transition(self) -> None:
         timer, self._autostart_timer = self._autostart_timer, None
         if timer is not None:
             self.destroy_timer(timer)

@@ -11,11 +11,15 @@
   named in a warning: left running, it kept its nodes on the domain, and the next test given
   that domain was refused by bringup ("in use by nodes this run did not start: /tdct/fbgs").
   Each test's processes carry a token in their environment (``TDCT_TEST_TOKEN``).
+- A domain is handed out only if no participant on this machine is on it (while another is
+  free), and handed back once its participants are gone, or with a warning naming them:
+  this process's own destroyed nodes had kept theirs until the garbage collector ran.
 """
 
 from __future__ import annotations
 
 import contextlib
+import gc
 import os
 import random
 import signal
@@ -26,6 +30,8 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
+
+from tdct_ros.graph_check import RTPS_DOMAIN_GAIN, RTPS_PORT_BASE, _bound_udp_ports
 
 try:
     import rclpy
@@ -55,17 +61,92 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
             item.add_marker(skip)
 
 
+def _domains_in_order(start: int) -> list[int]:
+    """Domains 1..100 from ``start`` on, those whose RTPS port block someone on this machine
+    still binds moved last.
+
+    Why: a domain handed back to domain_coordinator is not yet empty. A participant of the
+    test that had it may still be on its way out (a process exiting, a context not yet
+    finalised), or a process that never reserved it may be there; given to the next test, its
+    nodes were seen there ("ROS_DOMAIN_ID 45 is in use by nodes this run did not start:
+    /tdct/force_sensor"). Domains 1..100 lie below the ephemeral ports, so a bound port in a
+    block is a participant (tdct_ros.graph_check.domain_unused_here)."""
+    order = [(start + i) % 100 + 1 for i in range(100)]
+    bound = _bound_udp_ports()
+    if bound is None:
+        return order
+    free = [d for d in order if not _held(d, bound)]
+    return free + [d for d in order if d not in free]
+
+
+def _held(domain: int, bound: set[int] | None = None) -> bool:
+    """Whether a UDP port of ``domain``'s RTPS block is bound on this machine (whatever a
+    test set its discovery variables to); False where /proc cannot tell."""
+    if bound is None and (bound := _bound_udp_ports()) is None:
+        return False
+    lo = RTPS_PORT_BASE + RTPS_DOMAIN_GAIN * domain
+    return any(lo <= p < lo + RTPS_DOMAIN_GAIN for p in bound)
+
+
 @contextlib.contextmanager
-def _reserve_domain() -> Iterator[int]:
+def _reserve_domain(start: int | None = None) -> Iterator[int]:
+    """A domain no other test session holds (domain_coordinator) and, where there is one,
+    that no participant on this machine is on (:func:`_domains_in_order`)."""
     try:
         from domain_coordinator import domain_id  # noqa: PLC0415 - optional
     except ImportError:  # pragma: no cover - domain_coordinator ships with the build set
         yield next(_FALLBACK_DOMAINS)
         return
-    start = random.randrange(100)
-    counter = iter(range(start, start + 100))
-    with domain_id(lambda: next(counter) % 100 + 1) as did:
-        yield did
+    order = iter(_domains_in_order(random.randrange(100) if start is None else start))
+    with domain_id(lambda: next(order)) as did:
+        try:
+            yield did
+        finally:
+            _left_on(did)
+
+
+def _left_on(domain: int, grace: float = 5.0) -> None:
+    """Before ``domain`` is handed back: wait (up to ``grace`` s) until no participant on this
+    machine is on it, collecting this process's garbage first (a node nobody destroyed keeps
+    its participant until the collector finalises it: seen after a tip-controller test); warn
+    naming the processes still on it after that (the next reservation passes it over)."""
+    if not _held(domain):
+        return
+    gc.collect()
+    deadline = time.monotonic() + grace
+    while _held(domain) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    if _held(domain):
+        warnings.warn(f"ROS_DOMAIN_ID {domain} is still used after its test: "
+                      f"{_participants_on(domain)}", stacklevel=1)
+
+
+def _participants_on(domain: int) -> list[str]:
+    """'pid command line' of the processes holding a UDP port of ``domain``'s RTPS block."""
+    lo = RTPS_PORT_BASE + RTPS_DOMAIN_GAIN * domain
+    inodes = set()
+    for table in ("/proc/net/udp", "/proc/net/udp6"):
+        with contextlib.suppress(OSError), open(table) as f:
+            for line in list(f)[1:]:
+                fields = line.split()
+                if lo <= int(fields[1].rsplit(":", 1)[1], 16) < lo + RTPS_DOMAIN_GAIN:
+                    inodes.add(f"socket:[{fields[9]}]")
+    found = []
+    for entry in Path("/proc").iterdir():
+        with contextlib.suppress(OSError):
+            if entry.name.isdigit() and inodes & _links((entry / "fd").iterdir()):
+                found.append(f"{entry.name} " + (entry / "cmdline").read_bytes().replace(
+                    b"\0", b" ").decode(errors="replace").strip())
+    return found
+
+
+def _links(fds: Iterator[Path]) -> set[str]:
+    """What the file descriptors point at (one closed meanwhile is left out)."""
+    links = set()
+    for fd in fds:
+        with contextlib.suppress(OSError):
+            links.add(os.readlink(fd))
+    return links
 
 
 def _processes_with(token: str) -> dict[int, str]:

@@ -130,7 +130,9 @@ class DriverGraph:
     the test spins (``spin_until``), keeping the driver's joint states (``states``) and the
     latest /diagnostics status per name (``diagnostics``), and streaming ``setpoint`` every
     0.05 s while it is not None. A subclass names the topics (``STATES``) and publishes a
-    setpoint (``_publish_setpoint``); ``close`` destroys the nodes under test (``nodes``)."""
+    setpoint (``_publish_setpoint``); ``close`` destroys the nodes under test (``nodes``) and
+    the helper's action clients (``action_clients``: Node.destroy_node leaves them, and each
+    holds its node, and the participant, on the domain until the garbage collector runs)."""
 
     STATES = ""
 
@@ -140,6 +142,7 @@ class DriverGraph:
         self.helper = Node(name, namespace="/tdct", context=context)
         self.executor.add_node(self.helper)
         self.nodes: list = []
+        self.action_clients: list = []
         self.states: list = []
         self.diagnostics: dict = {}
         self.setpoint = None
@@ -177,5 +180,7 @@ class DriverGraph:
     def close(self) -> None:
         for node in self.nodes:
             node.destroy_node()
+        for client in self.action_clients:
+            client.destroy()
         self.helper.destroy_node()
         self.executor.shutdown()

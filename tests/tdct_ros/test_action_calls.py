@@ -38,6 +38,10 @@ class EchoServer(Node):
         self._server = ActionServer(self, MoveAxis, ACTION, self._execute,
                                     goal_callback=self._on_goal)
 
+    def destroy_node(self) -> None:
+        self._server.destroy()  # (Node.destroy_node leaves it, and it holds the node)
+        super().destroy_node()
+
     def _on_goal(self, goal) -> GoalResponse:
         self.received += 1
         return GoalResponse.ACCEPT if goal.position >= 0.0 else GoalResponse.REJECT
@@ -59,6 +63,10 @@ class HangingServer(Node):
                                     cancel_callback=self._on_cancel,
                                     callback_group=ReentrantCallbackGroup())
 
+    def destroy_node(self) -> None:
+        self._server.destroy()  # (Node.destroy_node leaves it, and it holds the node)
+        super().destroy_node()
+
     def _on_cancel(self, _handle) -> CancelResponse:
         self.cancelled.set()
         return CancelResponse.ACCEPT
@@ -76,8 +84,10 @@ class HangingServer(Node):
 @pytest.fixture
 def caller(ros_context):
     node = Node("caller", context=ros_context)
+    move = ActionCaller(node, MoveAxis, ACTION)
     with Spinner(ros_context, node) as spinner:
-        yield ActionCaller(node, MoveAxis, ACTION), spinner
+        yield move, spinner
+    move.destroy()
     node.destroy_node()
 
 
@@ -107,6 +117,7 @@ def test_goals_back_to_back_from_a_worker_thread_all_answered(ros_context, group
     with Spinner(ros_context, server), Spinner(ros_context, node):
         outcomes = [move.call(MoveAxis.Goal(position=i * 1e-3), accept_timeout=10.0,
                               result_timeout=10.0, server_timeout=20.0) for i in range(n)]
+    move.destroy()
     node.destroy_node()
     server.destroy_node()
     lost = [(i, o.reason) for i, o in enumerate(outcomes) if o.result is None]
@@ -155,6 +166,7 @@ def test_response_inside_the_send_window_is_not_lost(ros_context):
         outcomes = [move.call(MoveAxis.Goal(position=i * 1e-3), accept_timeout=5.0,
                               result_timeout=5.0, server_timeout=20.0) for i in range(n)]
     move.client._client_handle = move.client._client_handle._handle
+    move.destroy()
     node.destroy_node()
     server.destroy_node()
     assert [o.reason for o in outcomes] == [""] * n
@@ -189,9 +201,10 @@ def test_no_server_at_all(ros_context):
     in the graph cache for a moment and answer wait_for_server.)"""
     node = Node("caller_nobody", context=ros_context)
     name = "probe/nobody_serves_this"
+    move = ActionCaller(node, MoveAxis, name)
     with Spinner(ros_context, node):
-        out = ActionCaller(node, MoveAxis, name).call(MoveAxis.Goal(position=0.01),
-                                                       accept_timeout=0.3, result_timeout=1.0)
+        out = move.call(MoveAxis.Goal(position=0.01), accept_timeout=0.3, result_timeout=1.0)
+    move.destroy()
     node.destroy_node()
     assert out == (False, None, f"{name} action server not available")
 
@@ -233,5 +246,6 @@ def test_executor_not_spinning_is_a_reason_not_a_hang(ros_context):
         out = move.call(MoveAxis.Goal(position=0.01), accept_timeout=5.0, result_timeout=5.0)
     assert not out.accepted and "goal not sent" in out.reason
     assert server.received == 0
+    move.destroy()
     node.destroy_node()
     server.destroy_node()

@@ -101,6 +101,7 @@ def sim_position(node: InsertionDriverNode) -> float:
 def send_goal(graph: Graph, position: float, max_velocity: float = 0.0,
               feedback: list[Any] | None = None, accepted: bool = True) -> Any:
     client = ActionClient(graph.helper, MoveAxis, "insertion_driver/move")
+    graph.action_clients.append(client)
     assert graph.spin_until(client.server_is_ready)
     goal = MoveAxis.Goal(position=position, max_velocity=max_velocity)
     future = client.send_goal_async(goal, feedback_callback=(

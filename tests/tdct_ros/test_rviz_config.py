@@ -27,6 +27,8 @@ from rclpy.qos import (  # noqa: E402
     qos_check_compatible,
 )
 
+from .conftest import _reserve_domain  # noqa: E402
+
 pytestmark = pytest.mark.ros
 
 RVIZ = Path(sys.prefix) / "share" / "tdct_ros" / "rviz" / "tdct.rviz"
@@ -66,12 +68,19 @@ def _rviz_qos(topic: dict) -> QoSProfile:
 @pytest.fixture(scope="module")
 def published(request):
     """topic -> (type, QoS) of every publisher of the model and FBGS nodes (built, not run)."""
-    from tdct_ros.fbgs_node import FbgsNode
-    from tdct_ros.model_node import ModelNode
-
     ctx = rclpy.context.Context()
-    rclpy.init(context=ctx)
     nodes = []
+    # (a domain of its own: a module fixture runs before the test's ROS_DOMAIN_ID is set, and
+    # rclpy's default domain is 0, a lab's own)
+    with _reserve_domain() as did:
+        rclpy.init(context=ctx, domain_id=did)
+        yield from _publishers_of(ctx, nodes)
+
+
+def _publishers_of(ctx, nodes):
+    from tdct_ros.fbgs_node import FbgsNode  # noqa: PLC0415
+    from tdct_ros.model_node import ModelNode  # noqa: PLC0415
+
     try:
         nodes.append(ModelNode(context=ctx))
         # no simulator and nothing listening on the port: the publishers exist all the same

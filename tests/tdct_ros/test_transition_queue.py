@@ -43,3 +43,14 @@ def test_what_is_left_at_shutdown_is_refused_with_the_reason():
     pending = [q.request("activate"), q.request("cleanup")]
     q.refuse_all("driver shutting down")
     assert [f.result(0) for f in pending] == [(False, "tendon_1: driver shutting down")] * 2
+
+
+def test_a_request_after_the_thread_ended_is_refused_at_once():
+    """Nobody serves the queue any more: a transition asked then (an autostart configure in
+    flight while the node is destroyed) is refused with the reason, not left to time out."""
+    woken = []
+    q = TransitionQueue("force_1", lambda: woken.append(1))
+    q.refuse_all("node shutting down")
+    late = q.request("configure")
+    assert late.done() and late.result(0) == (False, "force_1: node shutting down")
+    assert not woken
