@@ -107,9 +107,10 @@ def _reserve_domain(start: int | None = None) -> Iterator[int]:
 
 def _left_on(domain: int, grace: float = 5.0) -> None:
     """Before ``domain`` is handed back: wait (up to ``grace`` s) until no participant on this
-    machine is on it, collecting this process's garbage first (a node nobody destroyed keeps
-    its participant until the collector finalises it: seen after a tip-controller test); warn
-    naming the processes still on it after that (the next reservation passes it over)."""
+    machine is on it, collecting this process's garbage first (a node whose state machine or
+    action client outlived ``destroy_node`` kept its participant until the collector
+    finalised it, test_node_teardown.py); warn naming the processes still on it after that
+    (the next reservation passes it over)."""
     if not _held(domain):
         return
     gc.collect()

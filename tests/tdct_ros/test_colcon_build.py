@@ -232,9 +232,12 @@ INSTALLED_PACKAGES = ("tdct_ros", "tdct_model", "hw_drivers", "tdct_msgs")
 # Put first on PYTHONPATH of every process started from the install (nodes, tdct-bringup and
 # the nodes it starts): takes the source tree off sys.path (the venv's editable installs put
 # it there: path entries and setuptools' __editable__ finders), and at exit writes which
-# file every imported tdct module came from, with the process' argv.
+# file every imported tdct module came from, with the process' argv. Also as a node's rclpy
+# teardown starts (when tdct_ros.teardown_watchdog arms faulthandler): a teardown the watchdog
+# cuts (Fast-DDS#6513, seen in a quiet CI: the stiffness scheduler's) ends the process from C,
+# and no atexit handler runs.
 SITECUSTOMIZE = '''\
-import atexit, json, os, sys
+import atexit, faulthandler, json, os, sys
 _root = os.environ["TDCT_SOURCE_TREE"]
 _tree = {_root} | {os.path.join(_root, p) for p in os.environ["TDCT_SOURCE_DIRS"].split(":")}
 sys.path[:] = [p for p in sys.path if os.path.realpath(p or os.getcwd()) not in _tree]
@@ -251,6 +254,11 @@ def _report():
     with open(path, "w") as f:
         json.dump({"argv": sys.argv, "modules": mods, "sys_path": sys.path}, f)
 atexit.register(_report)
+_arm = faulthandler.dump_traceback_later
+def _report_then_arm(*args, **kwargs):
+    _report()
+    _arm(*args, **kwargs)
+faulthandler.dump_traceback_later = _report_then_arm
 '''
 
 
@@ -290,6 +298,23 @@ def _reports(report: Path, install: Path) -> dict[str, dict]:
         assert not any(p and os.path.realpath(p) == str(ROOT) for p in data["sys_path"])
         out[prog] = data
     return out
+
+
+def test_a_process_the_teardown_watchdog_cuts_still_reports_its_modules(colcon_ws: Path,
+                                                                        ros_env, tmp_path):
+    """The harness's own check: a teardown cut by the watchdog (exit 1 from C, no atexit)
+    leaves its report all the same, written as the watchdog was armed."""
+    install = colcon_ws / "install"
+    report = tmp_path / "report"
+    env = _install_env(colcon_ws, ros_env, report)
+    py = str(Path(sys.prefix) / "bin" / "python")
+    cut = subprocess.run(
+        [py, "-c", "import time\nfrom tdct_ros import teardown_watchdog\n"
+         "with teardown_watchdog.armed(0.2):\n    time.sleep(30)"],
+        cwd=tmp_path, env=env, capture_output=True, text=True, timeout=60, check=False)
+    assert cut.returncode == 1 and cut.stderr.startswith("Timeout ("), cut.stderr
+    (data,) = _reports(report, install).values()
+    assert "tdct_ros.teardown_watchdog" in data["modules"], data["modules"]
 
 
 def test_installed_suite_runs_without_the_source_tree(colcon_ws: Path, ros_env, tmp_path):
