@@ -73,22 +73,40 @@ RTPS_PORT_BASE = 7400
 RTPS_DOMAIN_GAIN = 250
 
 
-def _bound_udp_ports() -> set[int] | None:
-    """Local UDP ports bound on this machine (IPv4 and IPv6), from /proc/net; None where
-    the IPv4 table cannot be read (no /proc: nothing can be concluded)."""
-    ports: set[int] = set()
+def _udp_sockets() -> list[tuple[int, str]] | None:
+    """(local port, socket inode) of every UDP socket on this machine (IPv4 and IPv6), from
+    /proc/net; None where the IPv4 table cannot be read (no /proc: nothing can be concluded)."""
+    sockets: list[tuple[int, str]] = []
     for table in ("/proc/net/udp", "/proc/net/udp6"):
         try:
             with open(table) as f:
                 next(f, None)
                 for line in f:
                     fields = line.split()
-                    if len(fields) > 1:
-                        ports.add(int(fields[1].rsplit(":", 1)[1], 16))
+                    if len(fields) > 9:
+                        sockets.append((int(fields[1].rsplit(":", 1)[1], 16), fields[9]))
         except OSError:
             if table == "/proc/net/udp":
                 return None
-    return ports
+    return sockets
+
+
+def _bound_udp_ports() -> set[int] | None:
+    """Local UDP ports bound on this machine; None where they cannot be read."""
+    sockets = _udp_sockets()
+    return None if sockets is None else {port for port, _ in sockets}
+
+
+def domain_block(domain_id: int) -> range:
+    """The UDP ports of ``domain_id``'s RTPS block (every port its participants bind)."""
+    lo = RTPS_PORT_BASE + RTPS_DOMAIN_GAIN * domain_id
+    return range(lo, lo + RTPS_DOMAIN_GAIN)
+
+
+def block_bound(domain_id: int, bound: set[int]) -> bool:
+    """Whether a port of ``domain_id``'s RTPS block is among the ``bound`` ports."""
+    block = domain_block(domain_id)
+    return any(p in block for p in bound)
 
 
 def discovery_is_local() -> bool:
@@ -107,8 +125,7 @@ def domain_unused_here(domain_id: int, bound: set[int] | None = None) -> bool:
         return False
     if bound is None and (bound := _bound_udp_ports()) is None:
         return False
-    lo = RTPS_PORT_BASE + RTPS_DOMAIN_GAIN * domain_id
-    return not any(lo <= p < lo + RTPS_DOMAIN_GAIN for p in bound)
+    return not block_bound(domain_id, bound)
 
 
 def choose_domain(requested: int | None, *, window: float = 5.0) -> int | None:

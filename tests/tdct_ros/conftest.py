@@ -31,7 +31,7 @@ from pathlib import Path
 
 import pytest
 
-from tdct_ros.graph_check import RTPS_DOMAIN_GAIN, RTPS_PORT_BASE, _bound_udp_ports
+from tdct_ros.graph_check import _bound_udp_ports, _udp_sockets, block_bound, domain_block
 
 try:
     import rclpy
@@ -84,8 +84,7 @@ def _held(domain: int, bound: set[int] | None = None) -> bool:
     test set its discovery variables to); False where /proc cannot tell."""
     if bound is None and (bound := _bound_udp_ports()) is None:
         return False
-    lo = RTPS_PORT_BASE + RTPS_DOMAIN_GAIN * domain
-    return any(lo <= p < lo + RTPS_DOMAIN_GAIN for p in bound)
+    return block_bound(domain, bound)
 
 
 @contextlib.contextmanager
@@ -124,14 +123,8 @@ def _left_on(domain: int, grace: float = 5.0) -> None:
 
 def _participants_on(domain: int) -> list[str]:
     """'pid command line' of the processes holding a UDP port of ``domain``'s RTPS block."""
-    lo = RTPS_PORT_BASE + RTPS_DOMAIN_GAIN * domain
-    inodes = set()
-    for table in ("/proc/net/udp", "/proc/net/udp6"):
-        with contextlib.suppress(OSError), open(table) as f:
-            for line in list(f)[1:]:
-                fields = line.split()
-                if lo <= int(fields[1].rsplit(":", 1)[1], 16) < lo + RTPS_DOMAIN_GAIN:
-                    inodes.add(f"socket:[{fields[9]}]")
+    block = domain_block(domain)
+    inodes = {f"socket:[{inode}]" for port, inode in _udp_sockets() or [] if port in block}
     found = []
     for entry in Path("/proc").iterdir():
         with contextlib.suppress(OSError):

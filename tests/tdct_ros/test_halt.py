@@ -63,11 +63,11 @@ class Probe(Node):
         self.move_axis = ActionCaller(self, MoveAxis, "insertion_driver/move")
         self.move_tip = ActionCaller(self, MoveTip, "tip_controller/move_tip")
 
-
     def destroy_node(self) -> None:
         self.move_axis.destroy()  # (Node.destroy_node leaves them, and they hold the node)
         self.move_tip.destroy()
         super().destroy_node()
+
     def _on_tendons(self, msg) -> None:
         with self.cond:
             self.tendons.append(np.asarray(msg.effort, float))

@@ -68,33 +68,30 @@ def _rviz_qos(topic: dict) -> QoSProfile:
 @pytest.fixture(scope="module")
 def published(request):
     """topic -> (type, QoS) of every publisher of the model and FBGS nodes (built, not run)."""
+    from tdct_ros.fbgs_node import FbgsNode
+    from tdct_ros.model_node import ModelNode
+
     ctx = rclpy.context.Context()
     nodes = []
     # (a domain of its own: a module fixture runs before the test's ROS_DOMAIN_ID is set, and
     # rclpy's default domain is 0, a lab's own)
     with _reserve_domain() as did:
         rclpy.init(context=ctx, domain_id=did)
-        yield from _publishers_of(ctx, nodes)
-
-
-def _publishers_of(ctx, nodes):
-    from tdct_ros.fbgs_node import FbgsNode  # noqa: PLC0415
-    from tdct_ros.model_node import ModelNode  # noqa: PLC0415
-
-    try:
-        nodes.append(ModelNode(context=ctx))
-        # no simulator and nothing listening on the port: the publishers exist all the same
-        nodes.append(FbgsNode(context=ctx, parameter_overrides=[
-            Parameter("simulate", value=False), Parameter("port", value=9)]))
-        out = {"frame_ids": {n.get_name(): n.get_parameter("frame_id").value for n in nodes}}
-        for n in nodes:
-            for pub in n.publishers:
-                out[pub.topic_name] = (_type_name(pub.msg_type), pub.qos_profile)
-        yield out
-    finally:
-        for n in nodes:
-            n.destroy_node()
-        rclpy.try_shutdown(context=ctx)
+        try:
+            nodes.append(ModelNode(context=ctx))
+            # no simulator and nothing listening on the port: the publishers exist all the same
+            nodes.append(FbgsNode(context=ctx, parameter_overrides=[
+                Parameter("simulate", value=False), Parameter("port", value=9)]))
+            out = {"frame_ids": {n.get_name(): n.get_parameter("frame_id").value
+                                 for n in nodes}}
+            for n in nodes:
+                for pub in n.publishers:
+                    out[pub.topic_name] = (_type_name(pub.msg_type), pub.qos_profile)
+            yield out
+        finally:
+            for n in nodes:
+                n.destroy_node()
+            rclpy.try_shutdown(context=ctx)
 
 
 def test_the_fixed_frame_is_the_frame_the_nodes_stamp(published):

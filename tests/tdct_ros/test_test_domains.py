@@ -14,7 +14,7 @@ import warnings
 
 import pytest
 
-from tdct_ros.graph_check import RTPS_DOMAIN_GAIN, RTPS_PORT_BASE, _bound_udp_ports
+from tdct_ros.graph_check import _bound_udp_ports, block_bound, domain_block
 
 from .conftest import _left_on, _reserve_domain
 
@@ -26,8 +26,7 @@ def _unheld_free_domain(mine: int) -> int:
     if bound is None:
         pytest.skip("no /proc/net/udp here")
     for domain in range(100, 0, -1):
-        lo = RTPS_PORT_BASE + RTPS_DOMAIN_GAIN * domain
-        if domain == mine or bound & set(range(lo, lo + RTPS_DOMAIN_GAIN)):
+        if domain == mine or block_bound(domain, bound):
             continue
         with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
             try:
@@ -40,7 +39,7 @@ def _unheld_free_domain(mine: int) -> int:
 
 def test_a_domain_a_participant_is_on_is_passed_over(ros_domain_id):
     """A participant (rclpy context, no reservation) on domain D: a reservation that would
-    start at D gets another domain; with nothing on D (a socket bound and closed) it gets D."""
+    start at D gets another domain."""
     rclpy = pytest.importorskip("rclpy")
     domain = _unheld_free_domain(ros_domain_id)
     ctx = rclpy.Context()
@@ -57,9 +56,10 @@ def test_a_domain_a_participant_is_on_is_passed_over(ros_domain_id):
 
 
 def test_a_domain_with_a_bound_port_is_passed_over_and_taken_once_it_is_free(ros_domain_id):
+    """A socket bound in D's block, then closed: D passed over, then taken."""
     domain = _unheld_free_domain(ros_domain_id)
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", RTPS_PORT_BASE + RTPS_DOMAIN_GAIN * domain + 10))
+        s.bind(("127.0.0.1", domain_block(domain)[10]))
         with _reserve_domain(start=domain - 1) as did:
             assert did != domain
     with _reserve_domain(start=domain - 1) as did:
@@ -71,7 +71,7 @@ def test_a_domain_still_used_after_its_test_is_named_in_a_warning(ros_domain_id)
     process, holding a port of its block), not handed back in silence."""
     domain = _unheld_free_domain(ros_domain_id)
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", RTPS_PORT_BASE + RTPS_DOMAIN_GAIN * domain + 10))
+        s.bind(("127.0.0.1", domain_block(domain)[10]))
         with pytest.warns(UserWarning, match=rf"ROS_DOMAIN_ID {domain} is still used after "
                           rf"its test: \['{os.getpid()} "):
             _left_on(domain, grace=0.3)

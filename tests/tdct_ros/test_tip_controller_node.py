@@ -71,10 +71,10 @@ class Probe(Node):
         self.controller_status: list[tuple[float, str]] = []  # receipt, its message
         self.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, 50)
 
-
     def destroy_node(self) -> None:
         self.client.destroy()  # (Node.destroy_node leaves it, and it holds the node)
         super().destroy_node()
+
     def _on_diag(self, msg) -> None:
         now = time.monotonic()
         for st in msg.status:
