@@ -346,13 +346,19 @@ class GdxForceSensor(DeviceLink):
                 sample = self.read(timeout)
             except ProtocolError as exc:
                 garbled = exc
-            # Drain reports already waiting (1 ms polls: timeout_ms=0 would block forever).
-            while True:
-                try:
-                    if not self._pump(time.monotonic() + 0.001):
-                        break
-                except ProtocolError as exc:
-                    garbled = garbled or exc
+            # Drain the reports already waiting, without waiting for more: non-blocking
+            # reads (hidapi's non-blocking mode; a read with timeout_ms=0 otherwise blocks
+            # forever). A 1 ms timed poll instead held every sample 1 ms and cost a wake.
+            self._set_nonblocking(True)
+            try:
+                while True:
+                    try:
+                        if not self._pump(None):
+                            break
+                    except ProtocolError as exc:
+                        garbled = garbled or exc
+            finally:
+                self._set_nonblocking(False)
             if self._samples:
                 sample = self._samples[-1]
                 self._samples.clear()
@@ -434,12 +440,27 @@ class GdxForceSensor(DeviceLink):
                 msg = f"GDX-FOR did not answer command 0x{cmd:02X} within the timeout"
                 raise DriverTimeout(msg)
 
-    def _pump(self, deadline: float) -> bool:
-        """Read one HID report before ``deadline``; False if none came (timeout)."""
-        remaining = deadline - time.monotonic()
-        if remaining <= 0:
-            return False
-        timeout_ms = max(1, math.ceil(remaining * 1000))  # never 0: that blocks forever
+    def _set_nonblocking(self, on: bool) -> None:
+        """hidapi's non-blocking mode on or off (no handle: nothing to set)."""
+        if self._dev is None:
+            return
+        try:
+            self._dev.set_nonblocking(1 if on else 0)
+        except (OSError, ValueError) as exc:
+            self._drop_handle()
+            msg = f"HID set_nonblocking failed (device unplugged?): {exc}"
+            raise DeviceDisconnected(msg) from exc
+
+    def _pump(self, deadline: float | None) -> bool:
+        """Read one HID report before ``deadline`` (None: only one already waiting, the
+        device in non-blocking mode); False if none came."""
+        if deadline is None:
+            timeout_ms = 0  # (non-blocking mode: returns at once)
+        else:
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                return False
+            timeout_ms = max(1, math.ceil(remaining * 1000))  # never 0: that blocks forever
         try:
             report = self._dev.read(REPORT_SIZE + 1, timeout_ms)
         except (OSError, ValueError) as exc:

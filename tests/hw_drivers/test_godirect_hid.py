@@ -497,3 +497,56 @@ def test_read_latest_keeps_the_good_sample_when_a_garbled_packet_follows():
         errors = drv.protocol_errors
         assert drv.read_latest(timeout=1.0).force == pytest.approx(4.0, abs=1e-5)
         assert drv.protocol_errors == errors + 1
+
+
+def test_read_latest_takes_what_is_waiting_without_waiting_for_more():
+    """The drain after the first sample reads in hidapi's non-blocking mode (returns at once
+    when nothing more is queued) and leaves the device blocking again: a timed poll there
+    held every sample for its timeout and cost the reader a wake per sample.
+
+    The simulated firmware's clock is the test's: exactly three samples are queued, none
+    comes while the driver drains, so every read after them finds nothing."""
+    now = [0.0]
+    sim = GdxSimulator(force_source=lambda t: 100.0 * t, clock=lambda: now[0])
+    reads: list[tuple[int, bool]] = []  # (timeout_ms, non-blocking) of each read
+
+    def recording_device():
+        dev = sim.device_factory()
+        real_read = dev.read
+
+        def read(max_length: int, timeout_ms: int = 0) -> list[int]:
+            reads.append((timeout_ms, dev._nonblocking))
+            return real_read(max_length, timeout_ms)
+
+        dev.read = read
+        return dev
+
+    with GdxForceSensor(device_factory=recording_device) as drv:
+        drv.start(0.01)
+        now[0] += 0.03
+        sim.generate()  # 10, 20, 30 ms
+        reads.clear()
+        assert drv.read_latest(timeout=1.0).force == pytest.approx(3.0, abs=1e-5)
+        first_timed = reads.pop(0)
+        assert first_timed[1] is False and first_timed[0] >= 1  # the wait for a first sample
+        assert reads and all(r == (0, True) for r in reads), reads
+        assert len(reads) == 3  # the two samples behind it, then one read finding nothing
+        assert drv._dev._nonblocking is False  # blocking again for the next read()
+
+
+def test_a_device_unplugged_while_draining_is_reported_as_disconnected():
+    now = [0.0]
+    sim = GdxSimulator(force_source=lambda t: 1.0, clock=lambda: now[0])
+    with GdxForceSensor(device_factory=sim.device_factory) as drv:
+        drv.start(0.01)
+        now[0] += 0.02
+        sim.generate()
+        dev = drv._dev
+
+        def unplugged(v: int) -> int:
+            raise OSError("device disconnected")
+
+        dev.set_nonblocking = unplugged
+        with pytest.raises(DeviceDisconnected, match="unplugged"):
+            drv.read_latest(timeout=1.0)
+        assert drv._dev is None and not drv.connected
