@@ -40,7 +40,7 @@ from rclpy.qos import QoSProfile
 from rclpy.service import Service
 from rclpy.subscription import Subscription
 
-__all__ = ["ThreadServedGroup"]
+__all__ = ["ThreadServedGroup", "received_monotonic"]
 
 
 class ThreadServedGroup(CallbackGroup):
@@ -63,7 +63,7 @@ class ThreadServedGroup(CallbackGroup):
         several unsynchronised 50 Hz streams was most of such a thread's CPU); 0 = on every
         message. The subscriptions' queues must hold what comes in that time."""
         super().__init__()
-        self._min_wake_interval = max(0.0, float(min_wake_interval))
+        self.min_wake_interval = min_wake_interval
         self._last_wake = -math.inf
         self._woken = threading.Event()  # wake(): the interval's wait ends at once
         # messages taken per subscription per wake: a burst costs one wait-set round; 1 for a
@@ -80,6 +80,16 @@ class ThreadServedGroup(CallbackGroup):
         self._guard = _rclpy.GuardCondition(context.handle)
         self._wait_set = None
         self._lock = threading.Lock()
+
+    @property
+    def min_wake_interval(self) -> float:
+        """See the constructor; set from the worker thread between :meth:`spin_once` calls (a
+        node whose inputs may wait while it is idle and not once it acts, the tip controller)."""
+        return self._min_wake_interval
+
+    @min_wake_interval.setter
+    def min_wake_interval(self, seconds: float) -> None:
+        self._min_wake_interval = max(0.0, float(seconds))
 
     # -- the executor's view: nothing here is the executor's to run ------------------------
     def can_execute(self, entity) -> bool:
@@ -239,6 +249,19 @@ def _hold(held: contextlib.ExitStack, entities: list, handle) -> list:
             continue
         live.append(entity)
     return live
+
+
+def received_monotonic(msg_info, now: float | None = None) -> float:
+    """When the middleware received a message, on the monotonic clock: its receipt stamp
+    (``msg_info['received_timestamp']``, system clock ns, as rclpy's take passes it to a
+    two-argument callback) carried over by the two clocks' offset now, and never later than
+    ``now`` (default: ``time.monotonic()``); no stamp: ``now``. For a worker that takes its
+    messages in batches and must still judge their age by when they came."""
+    mono = time.monotonic() if now is None else now
+    received = msg_info.get("received_timestamp", 0) if isinstance(msg_info, dict) else 0
+    if not received:
+        return mono
+    return mono - max(0.0, time.time() - received * 1e-9)
 
 
 def _latency(header, taken_at: float) -> float:

@@ -27,13 +27,16 @@ Node ``tip_controller`` (namespace /tdct), a thin adapter over
   /diagnostics), or the target turns out to need inputs beyond the limits. The reaction
   time is the timeout plus one control period (:class:`tdct_model.tip_control.Watchdog`;
   shapes 0.3 s + 20 ms in config/sim.yaml and config/rig.yaml; joint states 0.4 / 0.3 s).
-  Receipts are timed in the control thread that acts on them, so a controller that was
-  itself descheduled takes the shapes queued meanwhile before it judges their age.
+  While a target runs, receipts are timed in the control thread that acts on them, so a
+  controller that was itself descheduled takes the shapes queued meanwhile before it judges
+  their age; while idle, the thread takes its inputs every ``IDLE_WAKE_INTERVAL`` (0.1 s)
+  in one round and times each by the middleware's receipt stamp, so a goal started during a
+  stall sees the stall's true age.
 * while ``halt`` (std_msgs/Bool, latched) is true: goals and targets end or are refused with
   the reason ``halted`` and nothing is commanded; false re-arms.
 
-All the work runs on the node's control thread (``rate`` Hz); callbacks only store the latest
-message, so the executor never waits on a solve.
+All the work runs on the node's control thread (``rate`` Hz while a target runs); callbacks
+only store the latest message, so the executor never waits on a solve.
 """
 
 from __future__ import annotations
@@ -80,13 +83,19 @@ from .diagnostics import ERROR, OK, WARN, DiagnosticsUpdater
 from .halt import HALTED_MESSAGE, REASON, subscribe_halt
 from .joint_states import joint_values, single_joint, tendon_joint_names
 from .node_support import LATCHED_QOS, descriptor, run_node
-from .thread_served import ThreadServedGroup
+from .thread_served import ThreadServedGroup, received_monotonic
 
 __all__ = ["DRIVER_PREFIXES", "TipControllerNode", "goal_from_pose", "main"]
 
 INPUT_QOS = QoSProfile(depth=5, reliability=ReliabilityPolicy.BEST_EFFORT)
 DRIVER_PREFIXES = ("tdct/tendon_driver/", "tdct/insertion_driver/")
 FEEDBACK_PERIOD = 0.1  # s
+# while no target runs, the control thread wakes at most this often and takes what came
+# meanwhile in one round (a wake per message of its four 50 Hz inputs was most of an idle
+# controller's CPU); a goal, a target or a halt wakes it at once. The inputs' queues
+# (INPUT_QOS depth 5 at 50 Hz) hold what comes in that time; only the newest of each
+# matters while idle.
+IDLE_WAKE_INTERVAL = 0.1  # s
 SHAPE, TENDONS, INSERTION = "shape/measured", "tendons/joint_states", "insertion/joint_states"
 
 
@@ -262,7 +271,14 @@ class TipControllerNode(Node):
         return values
 
     # ------------------------------------------------------------------ callbacks (store)
-    def _on_shape(self, data: bytes) -> None:
+    def _received(self, info: Any) -> float:
+        """When an input came (monotonic): taken now while a target runs (see the module's
+        docstring), by the middleware's stamp while idle inputs are taken in batches."""
+        if self._inputs.min_wake_interval:
+            return received_monotonic(info)
+        return time.monotonic()
+
+    def _on_shape(self, data: bytes, info: Any) -> None:
         try:
             sec, nsec, _, s, pos, _ = cdr.robot_shape_from_bytes(data)
         except ValueError as exc:
@@ -270,7 +286,7 @@ class TipControllerNode(Node):
                                    throttle_duration_sec=5.0)
             return
         with self._lock:
-            self._shape = (s, pos, sec + nsec * 1e-9, time.monotonic())
+            self._shape = (s, pos, sec + nsec * 1e-9, self._received(info))
             self._new_shapes.append(self._shape)
             self._watchdog.feed(SHAPE, self._shape[3])
         self._note_ready()
@@ -291,12 +307,12 @@ class TipControllerNode(Node):
         else:
             self._diag.update(OK, "idle")
 
-    def _on_tendons(self, msg: JointState) -> None:
+    def _on_tendons(self, msg: JointState, info: Any) -> None:
         efforts, bad = joint_values(msg, self._tendon_joints, "effort")
         tau = np.array([math.nan if e is None else e for e in efforts])
         pos_ok = all(math.isfinite(x) for x in msg.position)
         with self._lock:
-            self._tendons = (tau, conv.stamp_seconds(msg.header.stamp), time.monotonic())
+            self._tendons = (tau, conv.stamp_seconds(msg.header.stamp), self._received(info))
             self._watchdog.feed(TENDONS, self._tendons[2])
             if bad:
                 self._faults["tendons"] = f"no tension reading on {', '.join(bad)}"
@@ -306,11 +322,11 @@ class TipControllerNode(Node):
                 self._faults.pop("tendons", None)
         self._note_ready()
 
-    def _on_insertion(self, msg: JointState) -> None:
+    def _on_insertion(self, msg: JointState, info: Any) -> None:
         d = single_joint(msg, self.p["insertion_joint"], "position")
         d = math.nan if d is None else d
         with self._lock:
-            self._depth = (d, conv.stamp_seconds(msg.header.stamp), time.monotonic())
+            self._depth = (d, conv.stamp_seconds(msg.header.stamp), self._received(info))
             self._watchdog.feed(INSERTION, self._depth[2])
             if math.isfinite(d):
                 self._faults.pop("insertion", None)
@@ -491,12 +507,8 @@ class TipControllerNode(Node):
         next_tick = time.monotonic()
         runner = self._runner
         while not self.stopping.is_set():
-            try:  # the input callbacks run here, in this thread
-                self._inputs.spin_once(max(0.0, next_tick - time.monotonic()))
-            except Exception as exc:
-                if self.stopping.is_set() or not self.context.ok():
-                    break
-                self.get_logger().error(f"input callback failed: {exc!r}")
+            if not self._take_inputs(next_tick):
+                break
             req = runner.take()
             with self._lock:
                 tendons, depth = self._tendons, self._depth
@@ -509,6 +521,10 @@ class TipControllerNode(Node):
                     held = runner.held(None if tendons is None else tendons[0],
                                        None if depth is None else depth[0])
                     runner.start(req, held, fault)
+                    continue
+                if not runner.running:  # idle: no tick (it would send nothing)
+                    self._keep_newest_shape()
+                    next_tick = now
                     continue
                 if now < next_tick:
                     continue
@@ -525,6 +541,26 @@ class TipControllerNode(Node):
                 self.get_logger().error(f"control step failed: {exc!r}")
                 if runner.stop(f"control step failed: {exc}"):
                     self._diag.update(ERROR, f"stopped: control step failed: {exc}")
+
+    def _take_inputs(self, next_tick: float) -> bool:
+        """Run the input callbacks (in this thread): until the next tick while a target
+        runs, in one round every IDLE_WAKE_INTERVAL while idle. False: stop the thread."""
+        idle = not self._runner.running
+        self._inputs.min_wake_interval = IDLE_WAKE_INTERVAL if idle else 0.0
+        wait = IDLE_WAKE_INTERVAL if idle else max(0.0, next_tick - time.monotonic())
+        try:
+            self._inputs.spin_once(wait)
+        except Exception as exc:
+            if self.stopping.is_set() or not self.context.ok():
+                return False
+            self.get_logger().error(f"input callback failed: {exc!r}")
+        return True
+
+    def _keep_newest_shape(self) -> None:
+        """Idle: the servo of the next target starts from the newest shape, not a backlog."""
+        with self._lock:
+            while len(self._new_shapes) > 1:
+                self._new_shapes.popleft()
 
     def _bad_shape(self, exc: ValueError) -> None:
         self.get_logger().warning(f"measured shape skipped: {exc}", throttle_duration_sec=2.0)

@@ -637,6 +637,44 @@ def test_stale_measurement_aborts_the_goal(rig):
     probe.fresh_shapes(10, timeout=30)  # the stream comes back
 
 
+def _silent_for(probe, seconds: float, timeout: float = 20.0) -> float:
+    """Wait (on the probe's shape events) until it has heard no shape for ``seconds``;
+    returns its newest shape's receipt (monotonic)."""
+    deadline = time.monotonic() + timeout
+    with probe.cond:
+        while True:
+            newest = probe.shapes[-1][0]
+            left = newest + seconds - time.monotonic()
+            if left <= 0:
+                return newest
+            assert time.monotonic() < deadline, "the shape stream did not fall silent"
+            probe.cond.wait(left)
+
+
+def test_a_goal_sent_to_the_idle_controller_after_a_stall_is_refused_at_the_stall_age(rig):
+    """While no target runs, the controller takes its inputs in rounds (every 0.1 s) and
+    times them by the middleware's receipt stamps: a goal sent once the interrogator has
+    been silent 0.5 s is ended as 'measurement stale' at once, judged at the stall's age (as
+    this probe saw it, within 0.1 s: the two subscribers' receipts of the last shape differ
+    by their scheduling), and nothing is commanded."""
+    _, probe = rig
+    probe.fresh_shapes(5, timeout=30)
+    _set_rig_parameter(probe, "fbgs_stalled", True)
+    try:
+        newest = _silent_for(probe, 0.5)
+        n_sp = len(probe.setpoints)
+        t_send = time.monotonic()
+        res = probe.move(angle_goal(30.0, 0.09))
+    finally:
+        _set_rig_parameter(probe, "fbgs_stalled", False)
+    assert not res.success
+    assert res.reason.startswith("measurement stale"), res.reason
+    age = float(re.search(r"shape/measured ([0-9.]+) s old", res.reason).group(1))
+    assert age >= t_send - newest - 0.1, (age, t_send - newest)
+    assert len(probe.setpoints) == n_sp  # nothing was commanded
+    probe.fresh_shapes(10, timeout=30)  # the stream comes back
+
+
 def test_driver_fault_aborts_the_goal(rig):
     suite, probe = rig
     probe.fresh_shapes(10, timeout=30)
