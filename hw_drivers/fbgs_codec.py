@@ -24,6 +24,7 @@ returns a valid :class:`FbgsFrame`.
 
 from __future__ import annotations
 
+import contextlib
 import re
 import struct
 from dataclasses import dataclass
@@ -49,7 +50,10 @@ _LEN = struct.Struct(">i")
 _INT_RE = re.compile(r"[+-]?\d{1,10}")
 _FLOAT = r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d{1,3})?"
 _FLOAT_RE = re.compile(_FLOAT)
-_FLOATS_RE = re.compile(f"{_FLOAT}(?:\t{_FLOAT})*")
+# the characters a decimal number may hold: a block of only these that float() reads is one
+# of decimal numbers (no nan/inf, no 1_0, no hex, no spaces); the full pattern above, run over
+# a ~1000-number block, cost most of a frame's parse (~380 of ~500 us on a slow host)
+_DECIMAL_CHARS = re.compile(r"[0-9eE+\-.\t]*")
 MAX_CHANNELS = 256
 MAX_GRATINGS = 10_000
 MAX_POINTS = 200_000
@@ -112,15 +116,20 @@ class _Tokens:
             msg = f"{what}: {n} values announced, {self.remaining()} fields left"
             raise ProtocolError(msg)
         toks = self.t[self.i : self.i + n]
-        # one regex over the block (the frame's hot path: ~1000 numbers at 50 Hz); only a
-        # bad block is searched token by token, for the message
-        if n and not _FLOATS_RE.fullmatch("\t".join(toks)):
+        # the frame's hot path (~1000 numbers at 50 Hz): one character-class check over the
+        # block and one conversion; only a bad block is searched token by token, for the
+        # message (float() refuses what the characters allow but is no number: "1e", "-")
+        out = None
+        if _DECIMAL_CHARS.fullmatch("\t".join(toks)):
+            with contextlib.suppress(ValueError):
+                out = np.array([float(t) for t in toks], dtype=np.float64)
+        if out is None:
             for k, tok in enumerate(toks):
                 if not _FLOAT_RE.fullmatch(tok):
                     msg = f"{what}[{k}] {tok[:20]!r} is not a decimal number"
                     raise ProtocolError(msg)
+            out = np.array(toks, dtype=np.float64)
         self.i += n
-        out = np.array(toks, dtype=np.float64)
         if not np.all(np.isfinite(out)):
             msg = f"{what} holds a value out of float range"
             raise ProtocolError(msg)

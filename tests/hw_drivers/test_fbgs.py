@@ -101,6 +101,15 @@ def _with_tokens(body: bytes, edit) -> bytes:
         (lambda t: t.__setitem__(-1, "nan"), "decimal"),
         (lambda t: t.__setitem__(-1, "1_0"), "decimal"),
         (lambda t: t.__setitem__(-1, "1e999"), "range"),
+        # the characters of a decimal number, but none: float() refuses them in the block
+        (lambda t: t.__setitem__(-1, "1e"), "decimal"),
+        (lambda t: t.__setitem__(-1, "-"), "decimal"),
+        (lambda t: t.__setitem__(-1, "1.2.3"), "decimal"),
+        (lambda t: t.__setitem__(-1, "+-1"), "decimal"),
+        # what float() reads but the protocol does not send
+        (lambda t: t.__setitem__(-1, "infinity"), "decimal"),
+        (lambda t: t.__setitem__(-1, " 1"), "decimal"),
+        (lambda t: t.__setitem__(-1, "0x1F"), "decimal"),
         (lambda t: t.pop(), "ended|fields left"),
         (lambda t: t.append("extra"), "end of frame"),
         (lambda t: t.__setitem__(t.index(CURVATURE_LABEL), "Curv"), "end of frame"),
