@@ -161,12 +161,15 @@ class DiagnosticsUpdater:
     def publish(self) -> None:
         with self._lock:
             now = time.monotonic()
+            # stamped as it is judged: a status computed before a stall carries a stamp from
+            # before it, whenever it goes out (a reader orders the statuses by their stamps)
+            stamp = self._node.get_clock().now().to_msg()
             level, message = self._current(now)
             self._last_publish = now
             self._published_level = self._level  # (the status's own: conditions say theirs)
             st = diagnostic_status(self._name, level, message, dict(self._values),
                                    self._hardware_id)
         msg = DiagnosticArray()
-        msg.header.stamp = self._node.get_clock().now().to_msg()
+        msg.header.stamp = stamp
         msg.status = [st]
         self._pub.publish(msg)

@@ -11,6 +11,7 @@ import signal
 import subprocess
 import sys
 import threading
+import time
 from pathlib import Path
 
 import pytest
@@ -23,6 +24,7 @@ from tdct_msgs.msg import Actuation, RobotShape  # noqa: E402
 from tdct_msgs.srv import SolveInverse  # noqa: E402
 
 from tdct_model import TDCTModel, load_params  # noqa: E402
+from tdct_ros import conversions as conv  # noqa: E402
 from tdct_ros.client import SERVICE_QOS  # noqa: E402
 
 from .ros_helpers import Collector, Spinner  # noqa: E402
@@ -34,6 +36,14 @@ VENV_BIN = Path(sys.executable).parent
 
 def model_statuses(msgs, since: int = 0) -> list:
     return [st for m in msgs[since:] for st in m.status if st.name == "tdct/model"]
+
+
+def model_statuses_stamped_after(msgs, t: float) -> list:
+    """The model's statuses published after ``t`` (system clock, s), by their arrays' header
+    stamps: not by arrival, as a status sent before a stall may arrive after it (its
+    reliable resend once the writer runs again, or a starved subscriber)."""
+    return [st for m in msgs if conv.stamp_seconds(m.header.stamp) > t
+            for st in m.status if st.name == "tdct/model"]
 
 
 def stop_node(proc: subprocess.Popen, timeout: float = 30.0) -> str:
@@ -136,18 +146,23 @@ def test_a_stopped_model_node_says_it_stalled_then_recovers(ros_env, ros_context
             feeder.start()
             diags.wait_for(lambda m: any(st.level == DiagnosticStatus.OK
                                          for st in model_statuses(m)), timeout=90)
+            t_stop = time.time()  # (the clock the node stamps its statuses with)
             proc.send_signal(signal.SIGSTOP)
             stopped = threading.Event()
             stopped.wait(3.0)  # the stall itself: what is under test lasts this long
-            n = len(diags.messages)
             proc.send_signal(signal.SIGCONT)
             diags.wait_for(lambda m: any(st.level == DiagnosticStatus.WARN
                                          and "stalled: " in st.message
-                                         for st in model_statuses(m, n)), timeout=10)
-            first = model_statuses(diags.messages, n)[0]
-            k = len(diags.messages)
+                                         for st in model_statuses_stamped_after(m, t_stop)),
+                           timeout=10)
+            after = [m for m in diags.messages if conv.stamp_seconds(m.header.stamp) > t_stop
+                     and model_statuses([m])]
+            first_msg = min(after, key=lambda m: conv.stamp_seconds(m.header.stamp))
+            first = model_statuses([first_msg])[0]
+            t_first = conv.stamp_seconds(first_msg.header.stamp)
             diags.wait_for(lambda m: any(st.level == DiagnosticStatus.OK
-                                         for st in model_statuses(m, k)), timeout=20)
+                                         for st in model_statuses_stamped_after(m, t_first)),
+                           timeout=20)
     finally:
         stop.set()
         if feeder.is_alive():  # (its last publish done before the publisher goes)
