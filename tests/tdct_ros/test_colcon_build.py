@@ -17,7 +17,9 @@ import shutil
 import signal
 import subprocess
 import sys
+import threading
 import venv
+import warnings
 from pathlib import Path
 
 import pytest
@@ -406,15 +408,23 @@ def test_installed_suite_runs_without_the_source_tree(colcon_ws: Path, ros_env, 
 
 def _solve_forward(domain_id: int):
     """One SolveForward (3 N on tendon 1, d = 50 mm) from a node of this test; None if the
-    service does not come up within 120 s."""
+    service does not come up within 120 s or no request is answered.
+
+    A request unanswered for 20 s is sent again (at most 3 in all; the solve is idempotent),
+    with a warning: rmw_fastrtps sends a response only once the server has matched the new
+    client's response reader and waits for that at most the response writer's
+    max_blocking_time (100 ms by default; ros2/rmw_fastrtps#390, #704), else the response is
+    dropped ("client will not receive response"). CI beside a second suite at load ~27 lost
+    the one response this test used to wait 60 s for."""
     import rclpy  # noqa: PLC0415
     import rclpy.context  # noqa: PLC0415
     from tdct_msgs.srv import SolveForward  # noqa: PLC0415
 
-    from .ros_helpers import Spinner, call  # noqa: PLC0415
+    from .ros_helpers import Spinner  # noqa: PLC0415
 
     ctx = rclpy.context.Context()
     rclpy.init(context=ctx, domain_id=domain_id)
+    node = None
     try:
         node = rclpy.create_node("colcon_probe", context=ctx)
         with Spinner(ctx, node):
@@ -423,6 +433,18 @@ def _solve_forward(domain_id: int):
                 return None
             req = SolveForward.Request(tendon_tensions=[3.0, 0.0, 0.0, 0.0],
                                        insertion_depth=0.05)
-            return call(cli, req, timeout=60.0)
+            for attempt in range(1, 4):
+                done = threading.Event()
+                future = cli.call_async(req)
+                future.add_done_callback(lambda _f, done=done: done.set())
+                if done.wait(20.0):
+                    if attempt > 1:
+                        warnings.warn(f"SolveForward answered on request {attempt}: the "
+                                      "earlier ones' responses were lost", stacklevel=2)
+                    return future.result()
+                cli.remove_pending_request(future)
+            return None
     finally:
+        if node is not None:
+            node.destroy_node()
         rclpy.try_shutdown(context=ctx)
