@@ -251,17 +251,14 @@ def _hold(held: contextlib.ExitStack, entities: list, handle) -> list:
     return live
 
 
-def received_monotonic(msg_info, now: float | None = None) -> float:
+def received_monotonic(msg_info) -> float:
     """When the middleware received a message, on the monotonic clock: its receipt stamp
     (``msg_info['received_timestamp']``, system clock ns, as rclpy's take passes it to a
-    two-argument callback) carried over by the two clocks' offset now, and never later than
-    ``now`` (default: ``time.monotonic()``); no stamp: ``now``. For a worker that takes its
-    messages in batches and must still judge their age by when they came."""
-    mono = time.monotonic() if now is None else now
+    two-argument callback) carried over by the two clocks' offset now, never later than now;
+    no stamp: now. For a worker that takes its messages in batches and must still judge their
+    age by when they came."""
     received = msg_info.get("received_timestamp", 0) if isinstance(msg_info, dict) else 0
-    if not received:
-        return mono
-    return mono - max(0.0, time.time() - received * 1e-9)
+    return time.monotonic() - (_seconds_since(received) if received else 0.0)
 
 
 def _latency(header, taken_at: float) -> float:
@@ -270,8 +267,12 @@ def _latency(header, taken_at: float) -> float:
     still counts), rather than NaN, which the service figures would read as no request."""
     received = getattr(header, "received_timestamp", 0) or getattr(header, "source_timestamp",
                                                                     0)
-    since = received * 1e-9 if received else taken_at
-    return max(0.0, time.time() - since)
+    return _seconds_since(received) if received else max(0.0, time.time() - taken_at)
+
+
+def _seconds_since(stamp_ns: int) -> float:
+    """Seconds from a middleware stamp (system clock, ns) to now, never negative."""
+    return max(0.0, time.time() - stamp_ns * 1e-9)
 
 
 class _Errors:
